@@ -1,0 +1,36 @@
+"""``dogma-bench scene``: simulate a scene and draw one frame of it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from dogma_bench.cli.app import app
+from dogma_bench.errors import DogmaBenchError
+
+PICTURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+@app.command()
+def scene(
+    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Sequence seed (non-negative integer)."),
+    out: Path = typer.Option(Path("scene.png"), "--out", help="Picture to write (.png, .svg or .pdf)."),
+    frame: int = typer.Option(0, "--frame", min=0, help="Frame to draw (0-based)."),
+) -> None:
+    """Simulate RECIPE with SEED and draw the world, the rig's beams and the boxes of FRAME."""
+    from dogma_bench.sim import load_recipe, simulate
+    from dogma_bench.sim.render import save_scene
+
+    if out.suffix.lower() not in PICTURE_SUFFIXES:
+        raise DogmaBenchError(f"--out {str(out)!r} must end in one of {', '.join(PICTURE_SUFFIXES)}")
+    if out.exists() and out.is_dir():
+        raise DogmaBenchError(f"--out {str(out)!r} is a folder; name a picture file such as scene.png")
+    loaded = load_recipe(recipe)
+    if frame >= loaded.frames:
+        raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")
+    seq = simulate(loaded, seed, frames=frame + 1)
+    path = save_scene(seq, frame, out)
+    n = int((seq.truth["frame"] == frame).sum())
+    typer.echo(f"wrote {path} ({loaded.name}, seed {seed}, frame {frame}: {n} road users, {len(seq.world.polygons)} static objects)")

@@ -1,0 +1,370 @@
+"""Road users: routes, motion, stopping and starting, entering and leaving, no collisions.
+
+Every agent follows a route (a smoothed polyline resampled every ``PATH_STEP`` metres) with a
+longitudinal speed controller: it accelerates toward its cruising speed, brakes for a
+scheduled stop (a pedestrian pausing at a waypoint, a car yielding) and for anything in its
+way ahead, and never moves into a pose that overlaps another agent, the ego vehicle or static
+structure (a hard check every step, so overlaps cannot happen whatever the controller does).
+Pedestrians cross anywhere on walkable ground between the building fronts; cars keep to the
+lanes and turn into the side street; cyclists do either. An agent blocked for longer than its
+patience plans a new route. Agents spawn at the scene's edges or out of doorways and are
+removed when their route ends, so the population stays near the recipe's counts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Polygon
+from shapely.prepared import prep
+
+from dogma_bench.sim.geometry import box_corners, fillet_path, rects_overlap, resample_path
+from dogma_bench.sim.layout import StaticWorld
+from dogma_bench.sim.recipe import AgentClassRecipe, AgentsRecipe
+
+__all__ = ["Agent", "Crowd", "CLASSES", "Dynamics", "DYNAMICS"]
+
+CLASSES = ("pedestrian", "cyclist", "car")
+PATH_STEP = 0.1  # m between route samples
+CONTACT_MARGIN = 0.1  # m: agents keep at least this gap to each other and to structure
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """Longitudinal behaviour of one class (m/s², m, s)."""
+
+    accel: float
+    decel: float  # comfortable braking
+    hard_decel: float  # emergency braking
+    gap: float  # distance kept to an obstacle ahead
+    turn_radius: float  # fillet radius of route corners
+    patience: float  # blocked this long -> plan a new route (inf: wait)
+
+
+DYNAMICS = {
+    "pedestrian": Dynamics(accel=1.0, decel=1.5, hard_decel=4.0, gap=0.4, turn_radius=0.8, patience=2.5),
+    "cyclist": Dynamics(accel=1.5, decel=2.5, hard_decel=6.0, gap=1.0, turn_radius=3.0, patience=4.0),
+    "car": Dynamics(accel=2.0, decel=3.0, hard_decel=8.0, gap=1.5, turn_radius=5.0, patience=np.inf),
+}
+
+
+@dataclass
+class Agent:
+    """One road user on its route. Positions in metres (world frame), speeds in m/s."""
+
+    track_id: int
+    cls: str
+    width: float
+    length: float
+    cruise_speed: float
+    path: np.ndarray  # [M, 2] samples every PATH_STEP metres
+    heading: np.ndarray  # [M] unwrapped direction of travel, radians
+    free_roaming: bool  # plans its own routes (pedestrians, some cyclists) vs keeps to lanes
+    s: float = 0.0
+    speed: float = 0.0
+    stops: list[tuple[float, float]] = field(default_factory=list)  # (arc length, seconds)
+    wait: float = 0.0
+    blocked: float = 0.0
+    is_ego: bool = False
+
+    @property
+    def length_of_route(self) -> float:
+        return (len(self.path) - 1) * PATH_STEP
+
+    def pose_at(self, s: float) -> tuple[float, float, float]:
+        f = min(max(s / PATH_STEP, 0.0), len(self.path) - 1.0)
+        i = min(int(f), len(self.path) - 2)
+        t = f - i
+        x = self.path[i, 0] * (1 - t) + self.path[i + 1, 0] * t
+        y = self.path[i, 1] * (1 - t) + self.path[i + 1, 1] * t
+        h = self.heading[i] * (1 - t) + self.heading[i + 1] * t
+        return float(x), float(y), float(h)
+
+    def pose(self) -> tuple[float, float, float]:
+        return self.pose_at(self.s)
+
+    def corners_at(self, s: float, grow: float = 0.0) -> np.ndarray:
+        x, y, h = self.pose_at(s)
+        return box_corners(x, y, self.width + 2 * grow, self.length + 2 * grow, h)
+
+    def velocity(self) -> tuple[float, float]:
+        _, _, h = self.pose()
+        return self.speed * np.cos(h), self.speed * np.sin(h)
+
+
+def route_arrays(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A polyline as route samples every ``PATH_STEP`` m and their unwrapped headings."""
+    xy, _, heading = resample_path(points, PATH_STEP)
+    return xy, np.unwrap(heading)
+
+
+class Crowd:
+    """All agents of a scene and the rules that move them. Deterministic given ``rng``."""
+
+    def __init__(self, world: StaticWorld, agents: AgentsRecipe, rng: np.random.Generator, dt: float, ego_corners: np.ndarray | None):
+        self.world = world
+        self.recipe = agents
+        self.rng = rng
+        self.dt = dt
+        self.agents: list[Agent] = []
+        self.next_id = 0
+        street = world.street
+        self.H = street.half_size
+        obstacles = [Polygon(p) for p in world.polygons]
+        if ego_corners is not None:  # the parked ego is an obstacle like any other
+            obstacles.append(Polygon(ego_corners))
+        self.static_union = shapely.union_all(obstacles) if obstacles else shapely.Polygon()
+        self.static_prepared = prep(self.static_union.buffer(CONTACT_MARGIN))
+        self._planning_cache: dict[float, object] = {}
+        self.lane_routes = self._lane_routes()
+        self.entries = self._walk_entries()
+
+    # --- routes ---------------------------------------------------------------------------
+
+    def _lane_routes(self) -> list[np.ndarray]:
+        s = self.world.street
+        far = self.H + 8.0
+        E, W = s.eastbound_y, s.westbound_y
+        routes = [np.array([[-far, E], [far, E]]), np.array([[far, W], [-far, W]])]
+        if s.cross_x is not None:
+            up = s.cross_x + s.lane_width / 2  # northbound lane of the side street
+            down = s.cross_x - s.lane_width / 2  # southbound lane
+            routes += [
+                np.array([[-far, E], [up, E], [up, far]]),
+                np.array([[far, W], [up, W], [up, far]]),
+                np.array([[down, far], [down, W], [-far, W]]),
+                np.array([[down, far], [down, E], [far, E]]),
+            ]
+        return routes
+
+    def _walk_entries(self) -> list[tuple[float, float]]:
+        """Where pedestrians appear and vanish: scene edges on the sidewalks, doorways, side street."""
+        s = self.world.street
+        carriage = s.carriageway_half_width
+        out = []
+        for x in (-self.H - 3.0, self.H + 3.0):
+            out.append((x, 0.5 * (carriage + s.north_front)))
+            out.append((x, 0.5 * (-carriage + s.south_front)))
+        out += [d for d in s.doorways if abs(d[0]) < self.H - 1.0]
+        if s.cross_x is not None:
+            out.append((s.cross_x, self.H + 3.0))
+        return out
+
+    def _obstacles(self, clearance: float):
+        key = round(clearance, 2)
+        if key not in self._planning_cache:
+            self._planning_cache[key] = prep(self.static_union.buffer(key))
+        return self._planning_cache[key]
+
+    def _clear(self, points: np.ndarray, clearance: float) -> bool:
+        return not self._obstacles(clearance).intersects(LineString(points))
+
+    def _random_walk_point(self) -> np.ndarray:
+        s = self.world.street
+        x = self.rng.uniform(-self.H + 1.0, self.H - 1.0)
+        y = self.rng.uniform(s.south_front + 0.5, s.north_front - 0.5)
+        return np.array([x, y])
+
+    def _free_route(self, start: np.ndarray, cls: str, radius: float, class_recipe: AgentClassRecipe):
+        """A walkable route start -> waypoints -> an exit, every leg clear of structure."""
+        dyn = DYNAMICS[cls]
+        points = [np.asarray(start, dtype=np.float64)]
+        for _ in range(int(self.rng.integers(1, 4))):
+            for _attempt in range(25):
+                q = self._random_walk_point()
+                if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
+                    points.append(q)
+                    break
+        exits = self.rng.permutation(len(self.entries))
+        for e in exits:
+            q = np.asarray(self.entries[e], dtype=np.float64)
+            if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
+                points.append(q)
+                break
+        else:
+            return None
+        raw = np.stack(points)
+        smooth = fillet_path(raw, dyn.turn_radius)
+        route = smooth if self._clear(smooth, radius) else raw
+        path, heading = route_arrays(route)
+        # a pause at each interior waypoint, with the class's probability
+        stops = []
+        for wp in raw[1:-1]:
+            if self.rng.random() < class_recipe.stop_probability:
+                i = int(np.argmin(np.linalg.norm(path - wp, axis=1)))
+                stops.append((i * PATH_STEP, float(class_recipe.stop_duration.sample(self.rng))))
+        return path, heading, sorted(stops)
+
+    def _lane_route(self, cls: str, class_recipe: AgentClassRecipe):
+        route = self.lane_routes[int(self.rng.integers(len(self.lane_routes)))]
+        if cls == "cyclist":  # keep right, about a metre from the lane centre
+            route = np.asarray(LineString(route).offset_curve(-0.9).coords)
+        path, heading = route_arrays(fillet_path(route, DYNAMICS[cls].turn_radius))
+        stops = []
+        if self.rng.random() < class_recipe.stop_probability:
+            inside = np.flatnonzero(np.all(np.abs(path) < 0.6 * self.H, axis=1))
+            if len(inside):
+                i = int(self.rng.choice(inside))
+                stops.append((i * PATH_STEP, float(class_recipe.stop_duration.sample(self.rng))))
+        return path, heading, stops
+
+    # --- population -----------------------------------------------------------------------
+
+    def _new_agent(self, cls: str, initial: bool) -> Agent | None:
+        rec: AgentClassRecipe = getattr(self.recipe, cls)
+        width = float(rec.width.sample(self.rng))
+        length = float(rec.length.sample(self.rng))
+        cruise = float(rec.speed.sample(self.rng))
+        radius = 0.5 * np.hypot(width, length) + CONTACT_MARGIN
+        free = cls == "pedestrian" or (cls == "cyclist" and self.rng.random() < 0.4)
+        if free:
+            if initial:
+                start = self._random_walk_point()
+                if self._obstacles(radius).intersects(shapely.Point(start)):
+                    return None
+            else:
+                start = np.asarray(self.entries[int(self.rng.integers(len(self.entries)))], dtype=np.float64)
+            planned = self._free_route(start, cls, radius, rec)
+            if planned is None:
+                return None
+            path, heading, stops = planned
+        else:
+            path, heading, stops = self._lane_route(cls, rec)
+        agent = Agent(
+            track_id=-1, cls=cls, width=width, length=length, cruise_speed=cruise,
+            path=path, heading=heading, free_roaming=free, stops=stops,
+        )
+        if initial and not free:
+            inside = np.flatnonzero(np.all(np.abs(path) < self.H, axis=1))
+            agent.s = float(self.rng.choice(inside)) * PATH_STEP if len(inside) else 0.0
+            agent.stops = [st for st in agent.stops if st[0] > agent.s]
+        agent.speed = cruise if initial else 0.5 * cruise
+        if not self._pose_is_free(agent, agent.s, margin=0.3):
+            return None
+        agent.track_id = self.next_id
+        self.next_id += 1
+        return agent
+
+    def populate(self) -> None:
+        """Place the recipe's counts of agents anywhere along their routes (frame 0)."""
+        for cls in CLASSES:
+            count = getattr(self.recipe, cls).count
+            for _ in range(count):
+                for _attempt in range(20):
+                    agent = self._new_agent(cls, initial=True)
+                    if agent is not None:
+                        self.agents.append(agent)
+                        break
+
+    def add_ego(self, path: np.ndarray, heading: np.ndarray, width: float, length: float, speed: float) -> Agent:
+        """A moving ego vehicle: an agent of its own (not in the truth), that others avoid."""
+        ego = Agent(
+            track_id=-1, cls="car", width=width, length=length, cruise_speed=speed,
+            path=path, heading=heading, free_roaming=False, speed=speed, is_ego=True,
+        )
+        self.agents.append(ego)
+        return ego
+
+    def _spawn(self) -> None:
+        for cls in CLASSES:
+            target = getattr(self.recipe, cls).count
+            present = sum(1 for a in self.agents if a.cls == cls and not a.is_ego)
+            deficit = target - present
+            if deficit > 0 and self.rng.random() < min(1.0, deficit * self.dt / 1.5):
+                agent = self._new_agent(cls, initial=False)
+                if agent is not None:
+                    self.agents.append(agent)
+
+    # --- collision checks -----------------------------------------------------------------
+
+    def _others(self, agent: Agent, reach: float) -> np.ndarray:
+        """Corners ``[M, 4, 2]`` of the agents within ``reach`` metres of ``agent``."""
+        x, y, _ = agent.pose()
+        rows = []
+        for other in self.agents:
+            if other is agent:
+                continue
+            ox, oy, _ = other.pose()
+            if abs(ox - x) < reach and abs(oy - y) < reach:
+                rows.append(other.corners_at(other.s))
+        return np.stack(rows) if rows else np.zeros((0, 4, 2))
+
+    def _pose_is_free(self, agent: Agent, s: float, margin: float = CONTACT_MARGIN, me: Agent | None = None) -> bool:
+        """Whether ``agent`` at arc length ``s`` is clear of structure and of every other agent
+        (``me``, default ``agent``, is the one in the population not to test against)."""
+        corners = agent.corners_at(s)
+        if self.static_prepared.intersects(Polygon(corners)):
+            return False
+        others = self._others(me or agent, reach=agent.length + 8.0)
+        return not rects_overlap(corners[None], others, margin).any()
+
+    # --- one step ---------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """Advance every agent by ``dt`` (in track order, so the result is deterministic)."""
+        dt = self.dt
+        leaving = []
+        for agent in self.agents:
+            dyn = DYNAMICS[agent.cls]
+            if agent.wait > 0:
+                agent.wait = max(0.0, agent.wait - dt)
+                agent.speed = 0.0
+                continue
+            target = agent.cruise_speed
+            if agent.stops:
+                to_stop = agent.stops[0][0] - agent.s
+                if to_stop <= 0.05:
+                    agent.wait = agent.stops.pop(0)[1]
+                    agent.speed = 0.0
+                    continue
+                target = min(target, np.sqrt(2 * dyn.decel * to_stop))
+            # brake for whatever is ahead along the route
+            look = agent.speed**2 / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
+            others = self._others(agent, reach=look + agent.length + 6.0)
+            if len(others):
+                ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
+                ahead = ahead[ahead <= agent.length_of_route]
+                if len(ahead):
+                    probes = np.stack([agent.corners_at(s, grow=CONTACT_MARGIN) for s in ahead])
+                    hit = rects_overlap(probes, others).any(axis=1)
+                    if hit.any():
+                        free = ahead[int(np.argmax(hit))] - agent.s - 0.5
+                        target = min(target, np.sqrt(2 * dyn.decel * max(free - dyn.gap, 0.0)))
+            if target >= agent.speed:
+                agent.speed = min(agent.speed + dyn.accel * dt, target)
+            else:
+                agent.speed = max(agent.speed - dyn.hard_decel * dt, target)
+            s_new = min(agent.s + agent.speed * dt, agent.length_of_route)
+            if s_new >= agent.length_of_route and not agent.is_ego:
+                leaving.append(agent)
+                continue
+            if s_new > agent.s and self._pose_is_free(agent, s_new):
+                agent.s = s_new
+                agent.blocked = 0.0
+            else:
+                agent.speed = 0.0
+                agent.blocked += dt
+                if agent.blocked > dyn.patience and agent.free_roaming:
+                    self._replan(agent)
+        for agent in leaving:
+            self.agents.remove(agent)
+        self._spawn()
+
+    def _replan(self, agent: Agent) -> None:
+        x, y, _ = agent.pose()
+        radius = 0.5 * np.hypot(agent.width, agent.length) + CONTACT_MARGIN
+        planned = self._free_route(np.array([x, y]), agent.cls, radius, getattr(self.recipe, agent.cls))
+        if planned is None:
+            agent.blocked = 0.0
+            return
+        path, heading, stops = planned
+        # turning on the spot must not swing the box into anything
+        trial = Agent(
+            track_id=agent.track_id, cls=agent.cls, width=agent.width, length=agent.length,
+            cruise_speed=agent.cruise_speed, path=path, heading=heading, free_roaming=True,
+        )
+        if self._pose_is_free(trial, 0.0, me=agent):
+            agent.path, agent.heading, agent.stops, agent.s = path, heading, stops, 0.0
+        agent.blocked = 0.0

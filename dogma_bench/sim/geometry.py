@@ -1,0 +1,135 @@
+"""Small planar geometry helpers: rotated rectangles, polygon edges, paths.
+
+Boxes follow DESIGN.md §2: ``(x, y, width, length, yaw)`` with ``length`` along the heading
+``yaw`` (radians CCW from east) and ``width`` across it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "box_corners",
+    "polygon_segments",
+    "rects_overlap",
+    "regular_polygon",
+    "resample_path",
+    "fillet_path",
+    "wrap_angle",
+]
+
+
+def wrap_angle(angle):
+    """Wrap radians to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def box_corners(x, y, width, length, yaw) -> np.ndarray:
+    """Corners of rotated boxes, counter-clockwise, shape ``[..., 4, 2]`` in metres."""
+    x, y, width, length, yaw = np.broadcast_arrays(*map(np.asarray, (x, y, width, length, yaw)))
+    c, s = np.cos(yaw), np.sin(yaw)
+    hl, hw = length / 2.0, width / 2.0
+    # local corners (along, across): front-right, front-left, rear-left, rear-right (CCW)
+    along = np.stack([hl, hl, -hl, -hl], axis=-1)
+    across = np.stack([-hw, hw, hw, -hw], axis=-1)
+    cx = x[..., None] + along * c[..., None] - across * s[..., None]
+    cy = y[..., None] + along * s[..., None] + across * c[..., None]
+    return np.stack([cx, cy], axis=-1)
+
+
+def regular_polygon(x: float, y: float, radius: float, sides: int = 8, phase: float = 0.0) -> np.ndarray:
+    """A regular polygon (CCW, ``[sides, 2]``) approximating a circle of ``radius`` metres."""
+    angles = phase + np.arange(sides) * 2 * np.pi / sides
+    return np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], axis=-1)
+
+
+def polygon_segments(polygon: np.ndarray) -> np.ndarray:
+    """Closed polygon ``[K, 2]`` to its edges ``[K, 4]`` as ``(x0, y0, x1, y1)``."""
+    polygon = np.asarray(polygon, dtype=np.float64)
+    nxt = np.roll(polygon, -1, axis=0)
+    return np.concatenate([polygon, nxt], axis=1)
+
+
+def rects_overlap(rects: np.ndarray, others: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Separating-axis test of rectangles ``[K, 4, 2]`` against rectangles ``[M, 4, 2]``.
+
+    Returns a boolean ``[K, M]``: True where a pair overlaps or comes closer than ``margin``
+    metres along every one of its four separating axes (so a gap below ``margin`` counts as
+    contact; with ``margin = 0`` touching edges do not count).
+    """
+    rects = np.asarray(rects, dtype=np.float64)
+    others = np.asarray(others, dtype=np.float64)
+    k, m = rects.shape[0], others.shape[0]
+    if k == 0 or m == 0:
+        return np.zeros((k, m), dtype=bool)
+    axes_a = rects[:, [1, 2]] - rects[:, [0, 1]]  # [K, 2, 2]
+    axes_b = others[:, [1, 2]] - others[:, [0, 1]]  # [M, 2, 2]
+    axes = np.concatenate(
+        [np.broadcast_to(axes_a[:, None], (k, m, 2, 2)), np.broadcast_to(axes_b[None], (k, m, 2, 2))], axis=2
+    )
+    axes = axes / np.linalg.norm(axes, axis=-1, keepdims=True)  # [K, M, 4, 2]
+    proj_a = np.einsum("kcd,kmad->kmac", rects, axes)  # [K, M, 4 axes, 4 corners]
+    proj_b = np.einsum("mcd,kmad->kmac", others, axes)
+    gap = np.maximum(proj_b.min(-1) - proj_a.max(-1), proj_a.min(-1) - proj_b.max(-1))
+    return np.all(gap < margin, axis=-1)
+
+
+def fillet_path(points: np.ndarray, radius: float, arc_step: float = 0.2) -> np.ndarray:
+    """Replace each interior corner of a polyline by a circular arc of (at most) ``radius``.
+
+    The radius at a corner shrinks so that the arc's tangent points stay within half of
+    each adjacent segment. Returns the new polyline ``[M, 2]``.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 3 or radius <= 0:
+        return points
+    out = [points[0]]
+    for i in range(1, len(points) - 1):
+        p_prev, p, p_next = points[i - 1], points[i], points[i + 1]
+        d1 = p - p_prev
+        d2 = p_next - p
+        l1, l2 = np.linalg.norm(d1), np.linalg.norm(d2)
+        if l1 < 1e-9 or l2 < 1e-9:
+            continue
+        u1, u2 = d1 / l1, d2 / l2
+        turn = np.arctan2(u1[0] * u2[1] - u1[1] * u2[0], u1 @ u2)  # signed turning angle
+        if abs(turn) < 1e-6:
+            out.append(p)
+            continue
+        tangent_len = radius * np.tan(abs(turn) / 2)
+        limit = 0.5 * min(l1, l2)
+        r = radius if tangent_len <= limit else limit / np.tan(abs(turn) / 2)
+        tangent_len = r * np.tan(abs(turn) / 2)
+        start = p - u1 * tangent_len
+        normal = np.array([-u1[1], u1[0]]) * np.sign(turn)  # towards the arc centre
+        centre = start + normal * r
+        n = max(2, int(np.ceil(abs(turn) * r / arc_step)) + 1)
+        phi0 = np.arctan2(start[1] - centre[1], start[0] - centre[0])
+        phis = phi0 + np.linspace(0.0, turn, n)
+        out.extend(np.stack([centre[0] + r * np.cos(phis), centre[1] + r * np.sin(phis)], axis=-1))
+    out.append(points[-1])
+    return np.asarray(out)
+
+
+def resample_path(points: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Resample a polyline at equal arc length.
+
+    Returns ``(xy [M, 2], s [M], heading [M])``: positions, arc length from the start in
+    metres, and the direction of travel in radians (CCW from east).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    seg = np.diff(points, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    keep = np.concatenate([[True], seg_len > 1e-9])
+    points = points[keep]
+    seg = np.diff(points, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    total = cum[-1]
+    n = max(2, int(np.ceil(total / step)) + 1)
+    s = np.linspace(0.0, total, n)
+    xy = np.stack([np.interp(s, cum, points[:, 0]), np.interp(s, cum, points[:, 1])], axis=-1)
+    # heading of the segment each sample lies on (the last sample takes the last segment's)
+    idx = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    heading = np.arctan2(seg[idx, 1], seg[idx, 0])
+    return xy, s, heading

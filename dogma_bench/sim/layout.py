@@ -1,0 +1,192 @@
+"""The static shared space: street, parking lane, building fronts, walls, parked cars, poles, trees.
+
+World frame: metres, x east, y north; the parked ego vehicle stands at the origin heading
+east in a central parking lane ("standing in the middle of the road on a parking lane", as in
+the paper's recordings). One driving lane passes on each side (right-hand traffic: eastbound
+to the south, westbound to the north); beyond the lanes lie sidewalks and building fronts with
+gaps (alleys and doorways that pedestrians come out of and vanish into). An optional side
+street leaves to the north, so cars turn. Every placed object keeps a walkable gap to its
+neighbours and stays off the driving lanes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon, box
+from shapely.prepared import prep
+
+from dogma_bench.sim.geometry import box_corners, regular_polygon
+from dogma_bench.sim.recipe import SceneRecipe
+
+__all__ = ["StaticWorld", "StreetGeometry", "generate_layout", "PARKING_HALF_WIDTH"]
+
+PARKING_HALF_WIDTH = 1.25  # m, half width of the central parking lane
+SIDEWALK_CLEARANCE = 1.0  # m, least gap between two static objects on a sidewalk
+
+
+@dataclass(frozen=True)
+class StreetGeometry:
+    """Where the lanes are, so that agents can plan routes on them (metres)."""
+
+    half_size: float
+    lane_width: float
+    eastbound_y: float  # centre line of the eastbound (southern) lane
+    westbound_y: float  # centre line of the westbound (northern) lane
+    north_front: float  # y of the northern building fronts
+    south_front: float  # y of the southern building fronts (negative)
+    cross_x: float | None  # centre x of the northern side street, None when absent
+    doorways: tuple[tuple[float, float], ...]  # points inside gaps of the building rows
+
+    @property
+    def carriageway_half_width(self) -> float:
+        return PARKING_HALF_WIDTH + self.lane_width
+
+
+@dataclass
+class StaticWorld:
+    """Static structure as closed CCW polygons, each with a kind."""
+
+    street: StreetGeometry
+    polygons: list[np.ndarray] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=list)
+
+    def segments(self) -> np.ndarray:
+        """All polygon edges ``[S, 4]`` as ``(x0, y0, x1, y1)``."""
+        if not self.polygons:
+            return np.zeros((0, 4))
+        return np.concatenate([np.concatenate([p, np.roll(p, -1, axis=0)], axis=1) for p in self.polygons])
+
+    def union(self):
+        return shapely.union_all([Polygon(p) for p in self.polygons]) if self.polygons else shapely.Polygon()
+
+
+def _ccw(polygon: np.ndarray) -> np.ndarray:
+    x, y = polygon[:, 0], polygon[:, 1]
+    area2 = np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    return polygon if area2 > 0 else polygon[::-1].copy()
+
+
+def _rect(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+
+
+def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: float, ego_width: float, ego_parked: bool) -> StaticWorld:
+    """Draw a shared-space street from ``scene``; deterministic given ``rng``'s state."""
+    H = scene.half_size
+    lw = scene.lane_width
+    carriage = PARKING_HALF_WIDTH + lw
+    north_front = float(scene.building_setback.sample(rng))
+    south_front = -float(scene.building_setback.sample(rng))
+    cross_half = lw + 2.0  # two lanes of the side street plus sidewalks
+    # the side street stays clear of the parked ego, so that turning cars never cross it
+    cross_lo = ego_length / 2 + lw + 7.0
+    cross_hi = min(H - cross_half - 5.0, 25.0)
+    cross_x = None
+    if scene.cross_street and cross_hi > cross_lo:
+        cross_x = float(rng.choice([-1.0, 1.0]) * rng.uniform(cross_lo, cross_hi))
+
+    polygons: list[np.ndarray] = []
+    kinds: list[str] = []
+    doorways: list[tuple[float, float]] = []
+
+    # --- building fronts: blocks with gaps, extending to the scene edge ---------------------
+    for side, front in ((1, north_front), (-1, south_front)):
+        x = -H - 5.0
+        while x < H + 5.0:
+            length = float(rng.uniform(6.0, 25.0))
+            x_end = min(x + length, H + 5.0)
+            if side == 1 and cross_x is not None:
+                # the side street cuts the northern row
+                if x < cross_x + cross_half and x_end > cross_x - cross_half:
+                    if x < cross_x - cross_half:
+                        x_end = cross_x - cross_half
+                    else:
+                        x = cross_x + cross_half
+                        continue
+            jitter = float(rng.uniform(-0.6, 0.6))
+            y_face = front + side * max(jitter, -0.6)
+            far = side * (H + 5.0)
+            if x_end - x > 1.0:
+                polygons.append(_ccw(_rect(x, min(y_face, far), x_end, max(y_face, far))))
+                kinds.append("building")
+            gap = float(rng.uniform(1.6, 4.0))
+            # a doorway/alley: pedestrians appear from and vanish into it
+            doorways.append((x_end + gap / 2, front + side * 1.5))
+            x = x_end + gap
+
+    # --- parked cars in the central parking lane --------------------------------------------
+    keep_out = [box(-ego_length / 2 - 1.0, -ego_width / 2 - 0.6, ego_length / 2 + 1.0, ego_width / 2 + 0.6)] if ego_parked else []
+    if cross_x is not None:
+        keep_out.append(box(cross_x - cross_half - 6.0, -carriage, cross_x + cross_half + 6.0, carriage))
+    keep_out_geom = prep(shapely.union_all(keep_out)) if keep_out else None
+    fill = min(0.9, 0.55 * scene.structure_density)
+    x = -H
+    while x < H:
+        slot = float(rng.uniform(5.2, 6.5))
+        car_len = float(rng.uniform(3.9, 4.9))
+        car_w = float(rng.uniform(1.7, 1.9))
+        if rng.random() < fill:
+            cx = x + slot / 2
+            cy = float(rng.normal(0.0, 0.08))
+            yaw = float(rng.choice([0.0, np.pi]) + rng.normal(0.0, 0.03))
+            poly = _ccw(box_corners(cx, cy, car_w, car_len, yaw))
+            if keep_out_geom is None or not keep_out_geom.intersects(Polygon(poly)):
+                polygons.append(poly)
+                kinds.append("parked_car")
+        x += slot
+
+    # --- street furniture on the sidewalks ----------------------------------------------------
+    lanes = box(-H - 10, -carriage, H + 10, carriage)
+    forbidden = [lanes]
+    if cross_x is not None:
+        forbidden.append(box(cross_x - cross_half, 0.0, cross_x + cross_half, H + 10))
+    forbidden_geom = prep(shapely.union_all(forbidden))
+    placed = [Polygon(p) for p in polygons]
+
+    def try_place(poly: np.ndarray, kind: str, clearance: float = SIDEWALK_CLEARANCE) -> bool:
+        geom = Polygon(poly)
+        if forbidden_geom.intersects(geom):
+            return False
+        if any(geom.distance(other) < clearance for other in placed):
+            return False
+        placed.append(geom)
+        polygons.append(_ccw(poly))
+        kinds.append(kind)
+        return True
+
+    density = scene.structure_density
+    for side, front in ((1, north_front), (-1, south_front)):
+        for _ in range(int(rng.poisson(density * 2 * H / 9.0))):  # poles by the curb
+            px = float(rng.uniform(-H, H))
+            py = side * (carriage + float(rng.uniform(0.4, 0.7)))
+            half = float(rng.uniform(0.06, 0.12))
+            try_place(_rect(px - half, py - half, px + half, py + half), "pole", clearance=1.5)
+        for _ in range(int(rng.poisson(density * 2 * H / 12.0))):  # trees in a row
+            tx = float(rng.uniform(-H, H))
+            ty = side * (carriage + float(rng.uniform(1.2, 2.0)))
+            try_place(regular_polygon(tx, ty, float(rng.uniform(0.15, 0.3)), 8, float(rng.uniform(0, np.pi))), "tree", clearance=2.0)
+        for _ in range(int(rng.poisson(density * 3.0))):  # low walls, planters, kiosks
+            length = float(rng.uniform(2.0, 6.0))
+            thick = float(rng.uniform(0.2, 0.35)) if rng.random() < 0.8 else float(rng.uniform(1.0, 2.0))
+            lo, hi = carriage + 2.0, abs(front) - 1.5
+            if hi <= lo:
+                continue
+            wx = float(rng.uniform(-H, H))
+            wy = side * float(rng.uniform(lo, hi))
+            yaw = float(rng.choice([0.0, np.pi / 2]) + rng.normal(0.0, 0.1))
+            try_place(box_corners(wx, wy, thick, length, yaw), "wall", clearance=1.6)
+
+    street = StreetGeometry(
+        half_size=H,
+        lane_width=lw,
+        eastbound_y=-(PARKING_HALF_WIDTH + lw / 2),
+        westbound_y=PARKING_HALF_WIDTH + lw / 2,
+        north_front=north_front,
+        south_front=south_front,
+        cross_x=cross_x,
+        doorways=tuple(doorways),
+    )
+    return StaticWorld(street=street, polygons=polygons, kinds=kinds)
