@@ -13,6 +13,7 @@ removed when their route ends, so the population stays near the recipe's counts.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,8 @@ class Agent:
     wait: float = 0.0
     blocked: float = 0.0
     is_ego: bool = False
+    _cache: np.ndarray | None = field(default=None, repr=False)
+    _cache_s: float = field(default=-1.0, repr=False)
 
     @property
     def length_of_route(self) -> float:
@@ -87,11 +90,36 @@ class Agent:
 
     def corners_at(self, s: float, grow: float = 0.0) -> np.ndarray:
         x, y, h = self.pose_at(s)
-        return box_corners(x, y, self.width + 2 * grow, self.length + 2 * grow, h)
+        return _corners(x, y, self.width + 2 * grow, self.length + 2 * grow, h)
+
+    def corners(self) -> np.ndarray:
+        """Corners ``[4, 2]`` at the current arc length (cached until the agent moves)."""
+        if self._cache_s != self.s or self._cache is None:
+            self._cache = self.corners_at(self.s)
+            self._cache_s = self.s
+        return self._cache
+
+    def corners_along(self, s: np.ndarray, grow: float = 0.0) -> np.ndarray:
+        """Corners ``[K, 4, 2]`` at several arc lengths along the route."""
+        f = np.clip(np.asarray(s) / PATH_STEP, 0.0, len(self.path) - 1.0)
+        idx = np.arange(len(self.path))
+        x = np.interp(f, idx, self.path[:, 0])
+        y = np.interp(f, idx, self.path[:, 1])
+        h = np.interp(f, idx, self.heading)
+        return box_corners(x, y, np.full_like(x, self.width + 2 * grow), np.full_like(x, self.length + 2 * grow), h)
 
     def velocity(self) -> tuple[float, float]:
         _, _, h = self.pose()
         return self.speed * np.cos(h), self.speed * np.sin(h)
+
+
+def _corners(x: float, y: float, width: float, length: float, yaw: float) -> np.ndarray:
+    """``box_corners`` for one box, without array broadcasting (the simulator's hot path)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = length / 2.0, width / 2.0
+    ax, ay = hl * c, hl * s  # half length along the heading
+    bx, by = -hw * s, hw * c  # half width across it
+    return np.array([[x + ax - bx, y + ay - by], [x + ax + bx, y + ay + by], [x - ax + bx, y - ay + by], [x - ax - bx, y - ay - by]])
 
 
 def route_arrays(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -288,7 +316,7 @@ class Crowd:
                 continue
             ox, oy, _ = other.pose()
             if abs(ox - x) < reach and abs(oy - y) < reach:
-                rows.append(other.corners_at(other.s))
+                rows.append(other.corners())
         return np.stack(rows) if rows else np.zeros((0, 4, 2))
 
     def _pose_is_free(self, agent: Agent, s: float, margin: float = CONTACT_MARGIN, me: Agent | None = None) -> bool:
@@ -327,7 +355,7 @@ class Crowd:
                 ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
                 ahead = ahead[ahead <= agent.length_of_route]
                 if len(ahead):
-                    probes = np.stack([agent.corners_at(s, grow=CONTACT_MARGIN) for s in ahead])
+                    probes = agent.corners_along(ahead, grow=CONTACT_MARGIN)
                     hit = rects_overlap(probes, others).any(axis=1)
                     if hit.any():
                         free = ahead[int(np.argmax(hit))] - agent.s - 0.5
