@@ -348,9 +348,14 @@ class Crowd:
                     agent.speed = 0.0
                     continue
                 target = min(target, np.sqrt(2 * dyn.decel * to_stop))
-            # brake for whatever is ahead along the route
+            # brake for whatever is ahead along the route; what is behind the agent's centre is
+            # for that one to avoid (else a turning car waits for the cyclist beside its tail)
             look = agent.speed**2 / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
             others = self._others(agent, reach=look + agent.length + 6.0)
+            if len(others):
+                x, y, h = agent.pose()
+                rel = others.mean(axis=1) - (x, y)
+                others = others[rel @ np.array([math.cos(h), math.sin(h)]) > 0.0]
             if len(others):
                 ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
                 ahead = ahead[ahead <= agent.length_of_route]
@@ -374,25 +379,36 @@ class Crowd:
             else:
                 agent.speed = 0.0
                 agent.blocked += dt
-                if agent.blocked > dyn.patience and agent.free_roaming:
-                    self._replan(agent)
+                if agent.blocked > dyn.patience and (agent.free_roaming or agent.cls == "cyclist"):
+                    self._replan(agent)  # a blocked lane cyclist leaves the lane and rides on
         for agent in leaving:
             self.agents.remove(agent)
         self._spawn()
 
-    def _replan(self, agent: Agent) -> None:
+    def _replan(self, agent: Agent, tries: int = 8) -> None:
+        """Plan a new route from where ``agent`` stands, one whose first metres are free now
+        (so that a pedestrian standing in front of a waiting car walks away from it)."""
         x, y, _ = agent.pose()
         radius = 0.5 * np.hypot(agent.width, agent.length) + CONTACT_MARGIN
-        planned = self._free_route(np.array([x, y]), agent.cls, radius, getattr(self.recipe, agent.cls))
-        if planned is None:
-            agent.blocked = 0.0
-            return
-        path, heading, stops = planned
-        # turning on the spot must not swing the box into anything
-        trial = Agent(
-            track_id=agent.track_id, cls=agent.cls, width=agent.width, length=agent.length,
-            cruise_speed=agent.cruise_speed, path=path, heading=heading, free_roaming=True,
-        )
-        if self._pose_is_free(trial, 0.0, me=agent):
-            agent.path, agent.heading, agent.stops, agent.s = path, heading, stops, 0.0
+        rec = getattr(self.recipe, agent.cls)
+        others = self._others(agent, reach=agent.length + 8.0)
         agent.blocked = 0.0
+        for _ in range(tries):
+            planned = self._free_route(np.array([x, y]), agent.cls, radius, rec)
+            if planned is None:
+                continue
+            path, heading, stops = planned
+            trial = Agent(
+                track_id=agent.track_id, cls=agent.cls, width=agent.width, length=agent.length,
+                cruise_speed=agent.cruise_speed, path=path, heading=heading, free_roaming=True,
+            )
+            # turning on the spot must not swing the box into anything, and the way ahead is open
+            if not self._pose_is_free(trial, 0.0, me=agent):
+                continue
+            ahead = np.arange(0.5, min(2.0 + DYNAMICS[agent.cls].gap, trial.length_of_route), 0.5)
+            if len(others) and rects_overlap(trial.corners_along(ahead, grow=CONTACT_MARGIN), others).any():
+                continue
+            agent.path, agent.heading, agent.stops, agent.s = path, heading, stops, 0.0
+            agent.free_roaming = True
+            agent._cache = None
+            return
