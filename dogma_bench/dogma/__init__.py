@@ -1,0 +1,34 @@
+"""The Dynamic Occupancy Grid Map: inverse sensor model and the Nuss particle filter."""
+
+import os
+
+import numba
+
+# numba's default OpenMP layer costs milliseconds per parallel launch on small VMs; the
+# workqueue layer does not (DESIGN.md §3.2). A user's NUMBA_THREADING_LAYER still wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+
+from dogma_bench.dogma.filter import CHANNELS, DogmaFilter, validate_measurement  # noqa: E402
+from dogma_bench.dogma.params import PRESET_PARAMS, FilterParams, params_for_preset  # noqa: E402
+from dogma_bench.dogma.sensor_model import SensorModel, dempster_combine, measurement_grid  # noqa: E402
+from dogma_bench.dogma.sequence import run_sequence  # noqa: E402
+
+__all__ = [
+    "CHANNELS",
+    "DogmaFilter",
+    "FilterParams",
+    "PRESET_PARAMS",
+    "SensorModel",
+    "dempster_combine",
+    "measurement_grid",
+    "occupancy_probability",
+    "params_for_preset",
+    "run_sequence",
+    "validate_measurement",
+]
+
+
+def occupancy_probability(state):
+    """``P_O = 0.5 * m_occ + 0.5 * (1 - m_free)`` from a state ``[..., 7, rows, cols]``."""
+    return 0.5 * state[..., 0, :, :] + 0.5 * (1.0 - state[..., 1, :, :])

@@ -1,0 +1,290 @@
+"""Compiled passes of the DOGMa particle filter (numba).
+
+Written by hand because the filter is a handful of passes over millions of particles whose
+loops have data-dependent bounds (per-cell particle ranges, searches in cumulative masses);
+NumPy would materialise every intermediate and run several times slower (the benchmark runs
+the NumPy form beside this one).
+
+Determinism whatever the thread count: random numbers are a counter-based hash of (seed,
+step, particle index, stream), not a per-thread generator, and every reduction runs in a
+fixed order (per cell over its contiguous, sorted particles).
+
+State layout: particles are structure-of-arrays float32 ``x, y`` (grid frame, metres) and
+``vx, vy`` (m/s); after resampling every particle carries the same weight, held as a scalar.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30 = np.uint64(30)
+_S27 = np.uint64(27)
+_S31 = np.uint64(31)
+_S11 = np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0  # 2**-53
+
+# random streams (the hash's counter is index * _STREAMS + stream)
+_STREAMS = np.uint64(8)
+STREAM_PREDICT = 0  # 4 normals: position x, y; velocity x, y
+STREAM_BIRTH = 4  # uniform x, y in the cell; mixture choice; 2 normals for the velocity
+
+
+@numba.njit(inline="always")
+def _mix(z):
+    """The splitmix64 finaliser: a bijective 64-bit hash."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@numba.njit(inline="always")
+def _uniform(key, counter):
+    """Uniform in (0, 1) from the splitmix64 sequence ``key`` at position ``counter``."""
+    z = _mix(key + (counter + np.uint64(1)) * _GOLDEN)
+    return (np.float64(z >> _S11) + 0.5) * _INV53
+
+
+_S40 = np.uint64(40)
+_F32 = np.float32
+_INV24 = _F32(1.0 / 16777216.0)  # 2**-24
+_TWO_PI32 = _F32(2.0 * np.pi)
+
+
+@numba.njit(inline="always")
+def _uniform32(key, counter):
+    """float32 uniform in (0, 1): the top 24 bits of the hash (all a float32 holds)."""
+    z = _mix(key + (counter + np.uint64(1)) * _GOLDEN)
+    return (_F32(z >> _S40) + _F32(0.5)) * _INV24
+
+
+@numba.njit(inline="always")
+def _normal_pair(key, counter):
+    """Two independent standard normals (Box–Muller, float32) from two hashed uniforms.
+
+    float32 transcendentals are half the cost of float64 ones, and the prediction draws four
+    normals per particle per step; the smallest uniform, 2**-25, still reaches 5.8 sigma.
+    """
+    u1 = _uniform32(key, counter)
+    u2 = _uniform32(key, counter + np.uint64(1))
+    radius = np.sqrt(_F32(-2.0) * np.log(u1))
+    angle = _TWO_PI32 * u2
+    return radius * np.cos(angle), radius * np.sin(angle)
+
+
+@numba.njit(cache=True)
+def step_key(seed, step):
+    """The hash key of one filter step."""
+    return _mix(np.uint64(seed) * _GOLDEN + _mix(np.uint64(step) + _GOLDEN))
+
+
+@numba.njit(cache=True, parallel=True, fastmath=True)
+def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell):
+    """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid)."""
+    n = x.shape[0]
+    half_w = cols * res / 2.0
+    half_h = rows * res / 2.0
+    for i in numba.prange(n):
+        base = np.uint64(i) * _STREAMS + np.uint64(STREAM_PREDICT)
+        n1, n2 = _normal_pair(key, base)
+        n3, n4 = _normal_pair(key, base + np.uint64(2))
+        nvx = vx[i] + sigma_vel * n3
+        nvy = vy[i] + sigma_vel * n4
+        nx = x[i] + nvx * dt + sigma_pos * n1
+        ny = y[i] + nvy * dt + sigma_pos * n2
+        x[i] = nx
+        y[i] = ny
+        vx[i] = nvx
+        vy[i] = nvy
+        c = int(np.floor((nx + half_w) / res))
+        r = int(np.floor((ny + half_h) / res))
+        if 0 <= c < cols and 0 <= r < rows:
+            cell[i] = r * cols + c
+        else:
+            cell[i] = -1
+
+
+@numba.njit(cache=True)
+def counting_sort(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets):
+    """Stable counting sort of the particles by cell into ``s*``; particles off the grid are
+    dropped. ``offsets`` (``[n_cells + 1]``) receives each cell's range. Returns the count kept."""
+    offsets[:] = 0
+    for i in range(cell.shape[0]):
+        c = cell[i]
+        if c >= 0:
+            offsets[c + 1] += 1
+    for c in range(n_cells):
+        offsets[c + 1] += offsets[c]
+    fill = offsets[:-1].copy()
+    for i in range(cell.shape[0]):
+        c = cell[i]
+        if c >= 0:
+            j = fill[c]
+            fill[c] = j + 1
+            sx[j] = x[i]
+            sy[j] = y[i]
+            svx[j] = vx[i]
+            svy[j] = vy[i]
+    return offsets[n_cells]
+
+
+@numba.njit(cache=True, parallel=True)
+def update_cells(offsets, particle_weight, free_prev, free_discount, meas_occ, meas_free, p_birth,
+                 occ_out, free_out, rho_b, rho_p):
+    """Steps 4 and the persistent/new-born split, per cell (flattened arrays).
+
+    Predicted ``m_p(O) = min(count * weight, 1)``, ``m_p(F) = min(discount * m(F), 1 − m_p(O))``,
+    Dempster's combination with the measurement, then ``ρ_b`` and ``ρ_p = m(O) − ρ_b``.
+    """
+    n = occ_out.shape[0]
+    for c in numba.prange(n):
+        mp_o = min((offsets[c + 1] - offsets[c]) * particle_weight, 1.0)
+        mp_f = min(free_discount * free_prev[c], 1.0 - mp_o)
+        mp_t = 1.0 - mp_o - mp_f
+        mz_o = meas_occ[c]
+        mz_f = meas_free[c]
+        mz_t = 1.0 - mz_o - mz_f
+        conflict = mp_f * mz_o + mp_o * mz_f
+        norm = 1.0 - conflict
+        m_o = (mp_o * mz_t + mp_t * mz_o + mp_o * mz_o) / norm
+        m_f = (mp_f * mz_t + mp_t * mz_f + mp_f * mz_f) / norm
+        occ_out[c] = m_o
+        free_out[c] = m_f
+        denom = mp_o + p_birth * (1.0 - mp_o)
+        born = m_o * p_birth * (1.0 - mp_o) / denom if denom > 0.0 else m_o
+        rho_b[c] = born
+        rho_p[c] = max(m_o - born, 0.0)
+
+
+@numba.njit(cache=True, parallel=True)
+def cell_moments(offsets, vx, vy, prior_var, v_east, v_north, var_east, var_north, cov_en):
+    """Step 7: per-cell mean velocity, variances and covariance of the persistent particles.
+
+    Within a cell every persistent particle has the same weight, so these are plain means,
+    computed in two passes over the cell's contiguous particles. Cells without persistent
+    particles report zero velocity and the birth prior's variance.
+    """
+    n = v_east.shape[0]
+    for c in numba.prange(n):
+        a = offsets[c]
+        b = offsets[c + 1]
+        k = b - a
+        if k == 0:
+            v_east[c] = 0.0
+            v_north[c] = 0.0
+            var_east[c] = prior_var
+            var_north[c] = prior_var
+            cov_en[c] = 0.0
+            continue
+        mx = 0.0
+        my = 0.0
+        for j in range(a, b):
+            mx += vx[j]
+            my += vy[j]
+        mx /= k
+        my /= k
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        for j in range(a, b):
+            dx = vx[j] - mx
+            dy = vy[j] - my
+            sxx += dx * dx
+            syy += dy * dy
+            sxy += dx * dy
+        v_east[c] = mx
+        v_north[c] = my
+        var_east[c] = sxx / k
+        var_north[c] = syy / k
+        cov_en[c] = sxy / k
+
+
+@numba.njit(cache=True)
+def prefix_sum(values, out):
+    """Inclusive prefix sum in a fixed order (float64)."""
+    total = 0.0
+    for i in range(values.shape[0]):
+        total += values[i]
+        out[i] = total
+    return total
+
+
+@numba.njit(inline="always")
+def _search(cum, target):
+    """First index whose inclusive cumulative value exceeds ``target``."""
+    lo = 0
+    hi = cum.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cum[mid] > target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@numba.njit(cache=True, parallel=True, fastmath=True)
+def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_birth, n_birth,
+             sx, sy, svx, svy, key, u0, rows, cols, res, birth_static_fraction, sigma_static, sigma_wide,
+             ox, oy, ovx, ovy):
+    """Steps 6 and 8: systematic resampling of ``n_out`` particles from the persistent particles
+    (weight ``ρ_p(c) / count(c)`` each) and ``n_birth`` new-born ones (weight ``Σρ_b / n_birth``
+    each, spread over cells in proportion to ``ρ_b`` by the same systematic rule, so that the
+    birth mass is conserved however many cells carry it).
+
+    A new-born particle is made on demand from its index: uniform in its cell, velocity from the
+    birth prior (a mixture: a narrow "static" part and a wide part). Output is in cell order.
+    """
+    n_out = ox.shape[0]
+    total = total_persistent + total_birth
+    step = total / n_out
+    half_w = cols * res / 2.0
+    half_h = rows * res / 2.0
+    birth_step = total_birth / n_birth if n_birth > 0 else 0.0
+    n_cells = offsets.shape[0] - 1
+    # the targets grow with k, so each chunk searches once and then walks forward (a merge);
+    # the chunking is fixed, so the result does not depend on the thread count
+    chunk = 4096
+    for first in numba.prange((n_out + chunk - 1) // chunk):
+        k0 = first * chunk
+        k1 = min(k0 + chunk, n_out)
+        c = _search(cum_persistent, (u0 + k0) * step)
+        cb = 0
+        cb_started = False
+        for k in range(k0, k1):
+            t = (u0 + k) * step
+            if t < total_persistent:
+                while c < n_cells - 1 and cum_persistent[c] <= t:
+                    c += 1
+                count = offsets[c + 1] - offsets[c]
+                start = cum_persistent[c] - rho_p[c]
+                j = int((t - start) / rho_p[c] * count) if rho_p[c] > 0.0 else 0
+                j = min(max(j, 0), count - 1) + offsets[c]
+                ox[k] = sx[j]
+                oy[k] = sy[j]
+                ovx[k] = svx[j]
+                ovy[k] = svy[j]
+            else:
+                b = min(int((t - total_persistent) / birth_step), n_birth - 1)
+                # the cell of birth particle b: systematic over cumulative ρ_b, half a share in
+                target = (b + 0.5) * birth_step
+                if not cb_started:
+                    cb = _search(cum_birth, target)
+                    cb_started = True
+                while cb < n_cells - 1 and cum_birth[cb] <= target:
+                    cb += 1
+                base = np.uint64(b) * _STREAMS + np.uint64(STREAM_BIRTH)
+                ux = _uniform(key, base)
+                uy = _uniform(key, base + np.uint64(1))
+                choice = _uniform(key, base + np.uint64(2))
+                n1, n2 = _normal_pair(key, base + np.uint64(3))
+                sigma = sigma_static if choice < birth_static_fraction else sigma_wide
+                r = cb // cols
+                col = cb - r * cols
+                ox[k] = (col + ux) * res - half_w
+                oy[k] = (r + uy) * res - half_h
+                ovx[k] = sigma * n1
+                ovy[k] = sigma * n2
