@@ -17,6 +17,7 @@ fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
 
 if [ "${1:-}" != "--install-only" ]; then
-    # the main job: simulate a scene of the default recipe and draw it
+    # the main job: simulate a scene of the default recipe, draw it, run the DOGMa, draw that
     .venv/bin/dogma-bench scene datasets/small.toml --seed 0 --frame 30 --out out/scene.png
+    .venv/bin/dogma-bench dogma datasets/small.toml --seed 0 --frame 30 --out out/dogma.png
 fi

@@ -1,22 +1,19 @@
-"""``python -m benchmarks [NAME ...]``: run the benchmark suite (one core, see each module)."""
+"""``python -m benchmarks [NAME ...]``: run the benchmark suite.
+
+Each module says how many cores it measures on (ray casting: one, as its issue asks; the DOGMa
+filter: all of this machine's).
+"""
 
 from __future__ import annotations
 
+import argparse
+import importlib
+import json
 import os
+import platform
+from pathlib import Path
 
-# one core, one thread, before numpy/numba load: figures are per core, as the issues ask
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(var, "1")
-if hasattr(os, "sched_setaffinity"):
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-
-import argparse  # noqa: E402
-import importlib  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-BENCHMARKS = ["raycast"]
+BENCHMARKS = ["raycast", "dogma"]
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -32,7 +29,9 @@ def main() -> int:
     for name in args.names or BENCHMARKS:
         module = importlib.import_module(f"benchmarks.{name}")
         result = module.run(quick=args.quick)
-        result["machine"] = {"python": platform.python_version(), "processor": platform.processor() or platform.machine(), "cores_used": 1}
+        result.setdefault("machine", {}).update(
+            {"python": platform.python_version(), "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+        )
         (RESULTS / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")
         print(f"[{name}] written to {RESULTS / (name + '.json')}")
     return 0

@@ -9,6 +9,7 @@ Target (issue 2): <= 10 ms per frame and >= 100x the loop.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -51,6 +52,20 @@ def benchmark_world(seed: int = 0):
 
 
 def run(quick: bool = False) -> dict:
+    """One core: the process is pinned to its first CPU while it measures."""
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if cpus:
+        os.sched_setaffinity(0, {min(cpus)})
+    try:
+        result = _measure(quick)
+    finally:
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    result["machine"] = {"cores_used": 1}
+    return result
+
+
+def _measure(quick: bool) -> dict:
     rig = build_rig(Recipe().rig, 4.6, 1.9)
     ego = np.zeros(3)
     segments = benchmark_world()

@@ -60,3 +60,17 @@ def test_scene_bad_input_is_one_clear_error(capsys, tmp_path, args, words):
     assert words in err
     assert "Traceback" not in err + out
     assert not (tmp_path / "s.png").exists()
+
+
+def test_dogma_writes_a_picture(capsys, tmp_path):
+    out = tmp_path / "dogma.png"
+    code, stdout, _ = run(capsys, "dogma", str(DATASETS / "tiny.toml"), "--seed", "1", "--frame", "5", "--out", str(out))
+    assert code == 0, stdout
+    assert out.read_bytes().startswith(PNG_MAGIC)
+    assert "64x64 cells" in stdout
+
+
+@pytest.mark.parametrize("args,words", [(["--frame", "99"], "past the recipe's"), (["--out", "d.gif"], "must end in one of")])
+def test_dogma_bad_input(capsys, tmp_path, args, words):
+    code, out, err = run(capsys, "dogma", str(DATASETS / "tiny.toml"), *args)
+    assert code == 2 and words in err and "Traceback" not in err + out

@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 from dogma_bench.cli.app import app
+from dogma_bench.cli import dogma as _dogma  # noqa: F401  (registers the command)
 from dogma_bench.cli import scene as _scene  # noqa: F401  (registers the command)
 from dogma_bench.errors import DogmaBenchError
 

@@ -12,6 +12,14 @@ from dogma_bench.errors import DogmaBenchError
 PICTURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
+def check_picture_path(out: Path) -> None:
+    """Refuse an ``--out`` that is not a picture file name."""
+    if out.suffix.lower() not in PICTURE_SUFFIXES:
+        raise DogmaBenchError(f"--out {str(out)!r} must end in one of {', '.join(PICTURE_SUFFIXES)}")
+    if out.is_dir():
+        raise DogmaBenchError(f"--out {str(out)!r} is a folder; name a picture file such as scene.png")
+
+
 @app.command()
 def scene(
     recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
@@ -23,10 +31,7 @@ def scene(
     from dogma_bench.sim import load_recipe, simulate
     from dogma_bench.sim.render import save_scene
 
-    if out.suffix.lower() not in PICTURE_SUFFIXES:
-        raise DogmaBenchError(f"--out {str(out)!r} must end in one of {', '.join(PICTURE_SUFFIXES)}")
-    if out.exists() and out.is_dir():
-        raise DogmaBenchError(f"--out {str(out)!r} is a folder; name a picture file such as scene.png")
+    check_picture_path(out)
     loaded = load_recipe(recipe)
     if frame >= loaded.frames:
         raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")

@@ -29,31 +29,76 @@ from dogma_bench.dogma import kernels
 from dogma_bench.dogma.params import FilterParams
 from dogma_bench.grid import GridSpec
 
-__all__ = ["CHANNELS", "DogmaFilter", "validate_measurement"]
+__all__ = ["CHANNELS", "DogmaFilter", "check_step_args", "compensate_ego_motion", "validate_measurement"]
 
 CHANNELS = ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en")
 
 
 def validate_measurement(m_occ, m_free, grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Check a measurement grid; returns float64 copies. Raises ``ValueError`` naming the problem."""
-    out = []
+    """Check a measurement grid; returns flattened float arrays (views where possible).
+
+    Raises ``ValueError`` naming the problem and how many cells have it.
+    """
+    flat = []
     for name, m in (("m_occ", m_occ), ("m_free", m_free)):
         m = np.asarray(m)
         if m.shape != grid.shape:
             raise ValueError(f"measurement {name} has shape {m.shape}, expected {grid.shape} (rows, cols) of the filter's grid")
-        if not np.issubdtype(m.dtype, np.floating):
-            raise ValueError(f"measurement {name} must be a float array, got dtype {m.dtype}")
-        bad = ~np.isfinite(m)
-        if bad.any():
-            raise ValueError(f"measurement {name} has {int(bad.sum())} cells that are NaN or inf")
-        outside = (m < 0) | (m > 1)
-        if outside.any():
-            raise ValueError(f"measurement {name} has {int(outside.sum())} cells outside [0, 1]")
-        out.append(m.astype(np.float64).ravel())
-    over = out[0] + out[1] > 1.0 + 1e-6
-    if over.any():
-        raise ValueError(f"measurement has {int(over.sum())} cells with m_occ + m_free > 1")
-    return out[0], out[1]
+        if m.dtype not in (np.float32, np.float64):
+            raise ValueError(f"measurement {name} must be a float32 or float64 array, got dtype {m.dtype}")
+        flat.append(np.ascontiguousarray(m).ravel())
+    if flat[0].dtype != flat[1].dtype:
+        flat[0] = flat[0].astype(np.float64)
+        flat[1] = flat[1].astype(np.float64)
+    bad_o, bad_f, out_o, out_f, over = kernels.check_masses(flat[0], flat[1])
+    for count, what in ((bad_o, "m_occ has {} cells that are NaN or inf"), (bad_f, "m_free has {} cells that are NaN or inf"),
+                        (out_o, "m_occ has {} cells outside [0, 1]"), (out_f, "m_free has {} cells outside [0, 1]"),
+                        (over, "has {} cells with m_occ + m_free > 1")):
+        if count:
+            raise ValueError("measurement " + what.format(int(count)))
+    return flat[0], flat[1]
+
+
+def compensate_ego_motion(x, y, vx, vy, free: np.ndarray, grid: GridSpec, ego_motion) -> np.ndarray:
+    """Stage 1: move particles (in place) and the free-mass grid into the new grid frame.
+
+    ``ego_motion = (dx, dy, dyaw)``: the new frame's origin in the old frame (metres) and the
+    rotation of its axes (radians, counter-clockwise). Positions become
+    ``R(-dyaw) (p - d)`` and velocities ``R(-dyaw) v``. The free mass (flattened ``[rows*cols]``)
+    is sampled at each new cell centre from the old grid (bilinear; unknown where it falls
+    outside). Returns the new free-mass grid.
+    """
+    dx, dy, dyaw = (float(v) for v in ego_motion)
+    if dx == 0.0 and dy == 0.0 and dyaw == 0.0:
+        return free
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    px = x.astype(np.float64) - dx
+    py = y.astype(np.float64) - dy
+    x[:] = c * px + s * py
+    y[:] = -s * px + c * py
+    ux = vx.astype(np.float64)
+    uy = vy.astype(np.float64)
+    vx[:] = c * ux + s * uy
+    vy[:] = -s * ux + c * uy
+    xs, ys = grid.cell_centers()
+    old_x = c * xs - s * ys + dx
+    old_y = s * xs + c * ys + dy
+    col = (old_x + grid.width / 2) / grid.resolution - 0.5
+    row = (old_y + grid.height / 2) / grid.resolution - 0.5
+    warped = ndimage.map_coordinates(free.reshape(grid.shape), [row, col], order=1, mode="constant", cval=0.0)
+    return np.clip(warped, 0.0, 1.0).ravel()
+
+
+def check_step_args(dt, ego_motion):
+    """Validate ``dt`` and ``ego_motion`` of a filter step; returns the motion as an array or None."""
+    if not (isinstance(dt, (int, float, np.floating)) and not isinstance(dt, bool) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if ego_motion is None:
+        return None
+    motion = np.asarray(ego_motion, dtype=np.float64)
+    if motion.shape != (3,) or not np.isfinite(motion).all():
+        raise ValueError(f"ego_motion must be three finite numbers (dx, dy, dyaw), got {ego_motion!r}")
+    return motion
 
 
 class DogmaFilter:
@@ -89,34 +134,6 @@ class DogmaFilter:
         self._rho_p = np.empty(g)
         self._cum_p = np.empty(g)
         self._cum_b = np.empty(g)
-        self._moments = [np.empty(g) for _ in range(5)]
-
-    # --- stage 1 --------------------------------------------------------------------------
-
-    def _compensate_ego_motion(self, ego_motion) -> None:
-        """Move the state into the new grid frame, whose origin is at ``(dx, dy)`` in the old
-        frame and whose axes are turned by ``dyaw`` (radians, counter-clockwise)."""
-        dx, dy, dyaw = (float(v) for v in ego_motion)
-        if dx == 0.0 and dy == 0.0 and dyaw == 0.0:
-            return
-        c, s = np.cos(dyaw), np.sin(dyaw)
-        px = self.x.astype(np.float64) - dx
-        py = self.y.astype(np.float64) - dy
-        self.x[:] = c * px + s * py
-        self.y[:] = -s * px + c * py
-        vx = self.vx.astype(np.float64)
-        vy = self.vy.astype(np.float64)
-        self.vx[:] = c * vx + s * vy
-        self.vy[:] = -s * vx + c * vy
-        # free mass: sample the old grid at each new cell centre (bilinear; unknown outside)
-        g = self.grid
-        xs, ys = g.cell_centers()
-        old_x = c * xs - s * ys + dx
-        old_y = s * xs + c * ys + dy
-        col = (old_x + g.width / 2) / g.resolution - 0.5
-        row = (old_y + g.height / 2) / g.resolution - 0.5
-        warped = ndimage.map_coordinates(self.free.reshape(g.shape), [row, col], order=1, mode="constant", cval=0.0)
-        self.free = np.clip(warped, 0.0, 1.0).ravel()
 
     # --- one step ---------------------------------------------------------------------------
 
@@ -132,14 +149,10 @@ class DogmaFilter:
         Returns:
             float32 ``[7, rows, cols]`` in the order of :data:`CHANNELS`.
         """
-        if not (isinstance(dt, (int, float, np.floating)) and np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        motion = check_step_args(dt, ego_motion)
         meas_occ, meas_free = validate_measurement(m_occ, m_free, self.grid)
-        if ego_motion is not None:
-            motion = np.asarray(ego_motion, dtype=np.float64)
-            if motion.shape != (3,) or not np.isfinite(motion).all():
-                raise ValueError(f"ego_motion must be three finite numbers (dx, dy, dyaw), got {ego_motion!r}")
-            self._compensate_ego_motion(motion)
+        if motion is not None:
+            self.free = compensate_ego_motion(self.x, self.y, self.vx, self.vy, self.free, self.grid, motion)
         p, g = self.params, self.grid
         n_cells = g.rows * g.cols
         key = np.uint64(kernels.step_key(self.seed, self.steps))
@@ -149,12 +162,13 @@ class DogmaFilter:
                         p.noise_velocity * sqrt_dt, g.rows, g.cols, g.resolution, self._cell)
         sx, sy, svx, svy = self._sorted
         kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy, self._offsets)
+        state = np.empty((len(CHANNELS), n_cells), np.float32)
         # 4, 5: occupancy update and the persistent / new-born split
         kernels.update_cells(self._offsets, self.particle_weight * p.p_s, self.free, p.free_discount**dt,
-                             meas_occ, meas_free, p.p_b, self._occ, self._free_new, self._rho_b, self._rho_p)
-        # 7: moments of the persistent particles
-        ve, vn, vare, varn, cov = self._moments
-        kernels.cell_moments(self._offsets, svx, svy, p.birth_prior_variance, ve, vn, vare, varn, cov)
+                             meas_occ, meas_free, p.p_b, self._occ, self._free_new, self._rho_b, self._rho_p,
+                             state[0], state[1])
+        # 7: moments of the persistent particles, straight into the output
+        kernels.cell_moments(self._offsets, svx, svy, p.birth_prior_variance, *state[2:])
         # 6, 8: births and resampling
         total_p = kernels.prefix_sum(self._rho_p, self._cum_p)
         total_b = kernels.prefix_sum(self._rho_b, self._cum_b)
@@ -168,5 +182,4 @@ class DogmaFilter:
         self.particle_weight = total / p.particles
         self.free, self._free_new = self._free_new, self.free
         self.steps += 1
-        state = np.stack([self._occ, self.free, ve, vn, vare, varn, cov]).astype(np.float32)
         return state.reshape(len(CHANNELS), g.rows, g.cols)

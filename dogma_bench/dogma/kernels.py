@@ -81,6 +81,28 @@ def step_key(seed, step):
     return _mix(np.uint64(seed) * _GOLDEN + _mix(np.uint64(step) + _GOLDEN))
 
 
+@numba.njit(cache=True, parallel=True)
+def check_masses(occ, free):
+    """One pass over a measurement grid: counts of (non-finite occ, non-finite free, occ outside
+    [0, 1], free outside [0, 1], cells with occ + free > 1)."""
+    bad_o = 0
+    bad_f = 0
+    out_o = 0
+    out_f = 0
+    over = 0
+    for i in numba.prange(occ.shape[0]):
+        o = occ[i]
+        f = free[i]
+        fin_o = np.isfinite(o)
+        fin_f = np.isfinite(f)
+        bad_o += 0 if fin_o else 1
+        bad_f += 0 if fin_f else 1
+        out_o += 1 if fin_o and (o < 0.0 or o > 1.0) else 0
+        out_f += 1 if fin_f and (f < 0.0 or f > 1.0) else 0
+        over += 1 if fin_o and fin_f and o + f > 1.0 + 1e-6 else 0
+    return bad_o, bad_f, out_o, out_f, over
+
+
 @numba.njit(cache=True, parallel=True, fastmath=True)
 def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell):
     """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid)."""
@@ -133,7 +155,7 @@ def counting_sort(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets):
 
 @numba.njit(cache=True, parallel=True)
 def update_cells(offsets, particle_weight, free_prev, free_discount, meas_occ, meas_free, p_birth,
-                 occ_out, free_out, rho_b, rho_p):
+                 occ_out, free_out, rho_b, rho_p, state_occ, state_free):
     """Steps 4 and the persistent/new-born split, per cell (flattened arrays).
 
     Predicted ``m_p(O) = min(count * weight, 1)``, ``m_p(F) = min(discount * m(F), 1 − m_p(O))``,
@@ -153,6 +175,8 @@ def update_cells(offsets, particle_weight, free_prev, free_discount, meas_occ, m
         m_f = (mp_f * mz_t + mp_t * mz_f + mp_f * mz_f) / norm
         occ_out[c] = m_o
         free_out[c] = m_f
+        state_occ[c] = m_o
+        state_free[c] = m_f
         denom = mp_o + p_birth * (1.0 - mp_o)
         born = m_o * p_birth * (1.0 - mp_o) / denom if denom > 0.0 else m_o
         rho_b[c] = born

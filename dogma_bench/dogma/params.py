@@ -39,10 +39,10 @@ class FilterParams:
     p_b: float = 0.02
     free_discount: float = 0.8
     noise_position: float = 0.1
-    noise_velocity: float = 0.5
+    noise_velocity: float = 0.4
     birth_sigma_wide: float = 6.0
     birth_sigma_static: float = 0.1
-    birth_static_fraction: float = 0.5
+    birth_static_fraction: float = 0.2
 
     def __post_init__(self) -> None:
         checks = {

@@ -173,13 +173,11 @@ def dempster_combine(occ_a, free_a, occ_b, free_b):
 
 
 def _clamp(occ: np.ndarray, free: np.ndarray) -> None:
-    np.clip(occ, MASS_EPS, 1.0 - MASS_EPS, out=occ)
-    np.clip(free, MASS_EPS, 1.0 - MASS_EPS, out=free)
-    over = occ + free > 1.0 - MASS_EPS  # keep o + f <= 1 after the clamp
-    if over.any():
-        scale = (1.0 - MASS_EPS) / (occ[over] + free[over])
-        occ[over] *= scale
-        free[over] *= scale
+    """Clamp float32 masses to [1e-5, 1 - 1e-5] (in float32), keeping ``occ + free <= 1``."""
+    lo, hi = np.float32(MASS_EPS), np.float32(1.0 - MASS_EPS)
+    np.clip(occ, lo, hi, out=occ)
+    np.clip(free, lo, hi, out=free)
+    np.minimum(occ, np.float32(1.0) - free, out=occ)
 
 
 def nearest_returns(scan: ScanFrame) -> np.ndarray:
@@ -227,13 +225,10 @@ def measurement_grid(
             corner_angle, float(sensor.max_range), max(float(sensor.range_sigma), model.min_sigma),
             model.p_occupied, model.p_free_near, grid.rows, grid.cols, grid.resolution, o, f,
         )
-        _clamp(o, f)
         if s is scans[0]:
             occ, free = o, f
-        else:
+        else:  # the raw masses never conflict completely (at most 0.95 against 0.85)
             occ, free = dempster_combine(occ, free, o, f)
-    if not scans:
-        occ[:] = MASS_EPS
-        free[:] = MASS_EPS
+    occ, free = occ.astype(np.float32), free.astype(np.float32)
     _clamp(occ, free)
-    return occ.astype(np.float32), free.astype(np.float32)
+    return occ, free

@@ -1,0 +1,35 @@
+"""``dogma-bench dogma``: simulate a scene, run the DOGMa filter, draw one frame of it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from dogma_bench.cli.app import app
+from dogma_bench.cli.scene import check_picture_path
+from dogma_bench.errors import DogmaBenchError
+
+
+@app.command()
+def dogma(
+    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Sequence seed (non-negative integer)."),
+    out: Path = typer.Option(Path("dogma.png"), "--out", help="Picture to write (.png, .svg or .pdf)."),
+    frame: int = typer.Option(30, "--frame", min=0, help="Frame to draw (0-based); the filter runs up to it."),
+) -> None:
+    """Run the DOGMa over RECIPE with SEED and draw P_O and the cell velocities of FRAME."""
+    from dogma_bench.dogma import run_sequence
+    from dogma_bench.dogma.render import save_dogma
+    from dogma_bench.sim import load_recipe, simulate
+
+    check_picture_path(out)
+    loaded = load_recipe(recipe)
+    if frame >= loaded.frames:
+        raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")
+    seq = simulate(loaded, seed, frames=frame + 1)
+    states = run_sequence(seq)
+    boxes = seq.truth[seq.truth["frame"] == frame]
+    title = f"{loaded.name} seed {seed} frame {frame}: P_O and cell velocities (green: truth boxes)"
+    path = save_dogma(states[frame], seq.grid, out, boxes=boxes, title=title)
+    typer.echo(f"wrote {path} ({loaded.name}, seed {seed}, frame {frame}, {seq.grid.rows}x{seq.grid.cols} cells)")
