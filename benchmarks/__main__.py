@@ -13,7 +13,7 @@ import os
 import platform
 from pathlib import Path
 
-BENCHMARKS = ["raycast", "dogma"]
+BENCHMARKS = ["raycast", "dogma", "dogma_accuracy"]
 RESULTS = Path(__file__).resolve().parent / "results"
 
 

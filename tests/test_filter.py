@@ -4,10 +4,10 @@ import pytest
 
 from dogma_bench.dogma import CHANNELS, DogmaFilter, FilterParams, params_for_preset, run_sequence
 from dogma_bench.dogma.filter import compensate_ego_motion
+from dogma_bench.dogma.quality import static_cells, static_speed_profile, velocity_errors
 from dogma_bench.dogma.reference import NumpyDogmaFilter
 from dogma_bench.grid import GridSpec
 from dogma_bench.sim import load_recipe, simulate
-from dogma_bench.sim.world import rasterize_box
 from tests.conftest import DATASETS
 
 GRID = GridSpec(96, 96, 0.2)  # 19.2 m
@@ -197,33 +197,14 @@ def test_run_sequence_on_a_simulated_scene(simulated_dogma):
     assert out.shape == (40, 7, 192, 192) and out.dtype == np.float32
     assert np.isfinite(out).all()
     # moving road users' cells carry velocities close to the truth
-    grid = seq.grid
-    errors = []
-    for r in seq.truth[(seq.truth["frame"] >= 20) & (seq.truth["visibility"] > 0.5)].itertuples():
-        cells = np.zeros(grid.shape, bool)
-        rasterize_box(cells, grid, r.x, r.y, r.width, r.length, r.yaw)
-        cells &= out[r.frame, 0] > 0.5
-        if cells.sum() >= 2 and np.hypot(r.vx, r.vy) > 0.5:
-            errors.append(np.hypot(out[r.frame, 2][cells].mean() - r.vx, out[r.frame, 3][cells].mean() - r.vy))
-    rmse = float(np.sqrt(np.mean(np.square(errors))))
+    errors = velocity_errors(seq, out)
+    rmse = float(np.sqrt(np.mean(errors["error"] ** 2)))
     assert len(errors) > 30 and rmse < 2.0, rmse
-
-
-def _static_cells(seq):
-    import shapely
-    from shapely.geometry import Polygon
-
-    xs, ys = seq.grid.cell_centers()
-    union = shapely.union_all([Polygon(p) for p in seq.world.polygons]).buffer(0.15)
-    return shapely.contains_xy(union, xs, ys)
 
 
 def test_freshly_seen_static_structure_shows_transient_false_velocities(simulated_dogma):
     seq, out = simulated_dogma
-    static = _static_cells(seq)
-    speed = np.hypot(out[:, 2], out[:, 3])
-    seen = static[None] & (out[:, 0] > 0.6)
-    fast = [(speed[t][seen[t]] > 1.0).mean() for t in range(out.shape[0])]
+    fast = static_speed_profile(seq, out, threshold=1.0)
     # every structure is new at the first frames: new-born particles from the wide part of the
     # birth prior make it look like it moves; later it settles
     assert fast[1] > 0.05
@@ -235,7 +216,7 @@ def test_uncovered_structure_moves_under_the_papers_single_wide_prior(simulated_
     # uncovered in mid-sequence shows false velocities, which the paper's labels see through
     seq, _ = simulated_dogma
     out = run_sequence(seq, params=params_for_preset("small", birth_static_fraction=0.0), progress=False)
-    static = _static_cells(seq)
+    static = static_cells(seq)
     occupied = out[:, 0] > 0.6
     seen_at = np.where(occupied.any(0), occupied.argmax(0), -1)
     speed = np.hypot(out[:, 2], out[:, 3])
