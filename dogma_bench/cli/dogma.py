@@ -7,8 +7,7 @@ from pathlib import Path
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.scene import check_picture_path
-from dogma_bench.errors import DogmaBenchError
+from dogma_bench.cli.scene import check_picture_path, load_recipe_for_frame
 
 
 @app.command()
@@ -21,12 +20,10 @@ def dogma(
     """Run the DOGMa over RECIPE with SEED and draw P_O and the cell velocities of FRAME."""
     from dogma_bench.dogma import run_sequence
     from dogma_bench.dogma.render import save_dogma
-    from dogma_bench.sim import load_recipe, simulate
+    from dogma_bench.sim import simulate
 
     check_picture_path(out)
-    loaded = load_recipe(recipe)
-    if frame >= loaded.frames:
-        raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")
+    loaded = load_recipe_for_frame(recipe, frame)
     seq = simulate(loaded, seed, frames=frame + 1)
     states = run_sequence(seq)
     boxes = seq.truth[seq.truth["frame"] == frame]

@@ -20,6 +20,16 @@ def check_picture_path(out: Path) -> None:
         raise DogmaBenchError(f"--out {str(out)!r} is a folder; name a picture file such as scene.png")
 
 
+def load_recipe_for_frame(recipe: Path, frame: int):
+    """Load a recipe and check that it has ``frame``; one clear error otherwise."""
+    from dogma_bench.sim import load_recipe
+
+    loaded = load_recipe(recipe)
+    if frame >= loaded.frames:
+        raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")
+    return loaded
+
+
 @app.command()
 def scene(
     recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
@@ -28,13 +38,11 @@ def scene(
     frame: int = typer.Option(0, "--frame", min=0, help="Frame to draw (0-based)."),
 ) -> None:
     """Simulate RECIPE with SEED and draw the world, the rig's beams and the boxes of FRAME."""
-    from dogma_bench.sim import load_recipe, simulate
+    from dogma_bench.sim import simulate
     from dogma_bench.sim.render import save_scene
 
     check_picture_path(out)
-    loaded = load_recipe(recipe)
-    if frame >= loaded.frames:
-        raise DogmaBenchError(f"--frame {frame} is past the recipe's {loaded.frames} frames; pick 0..{loaded.frames - 1}")
+    loaded = load_recipe_for_frame(recipe, frame)
     seq = simulate(loaded, seed, frames=frame + 1)
     path = save_scene(seq, frame, out)
     n = int((seq.truth["frame"] == frame).sum())
