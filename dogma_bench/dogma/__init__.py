@@ -12,7 +12,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 from dogma_bench.dogma.filter import CHANNELS, DogmaFilter, validate_measurement  # noqa: E402
 from dogma_bench.dogma.params import PRESET_PARAMS, FilterParams, params_for_preset  # noqa: E402
 from dogma_bench.dogma.sensor_model import SensorModel, dempster_combine, measurement_grid  # noqa: E402
-from dogma_bench.dogma.sequence import run_sequence  # noqa: E402
+from dogma_bench.dogma.sequence import iter_sequence, run_sequence  # noqa: E402
 
 __all__ = [
     "CHANNELS",
@@ -22,6 +22,7 @@ __all__ = [
     "SensorModel",
     "dempster_combine",
     "measurement_grid",
+    "iter_sequence",
     "occupancy_probability",
     "params_for_preset",
     "run_sequence",

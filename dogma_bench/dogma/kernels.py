@@ -103,7 +103,7 @@ def check_masses(occ, free):
     return bad_o, bad_f, out_o, out_f, over
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True)
+@numba.njit(cache=True, parallel=True)
 def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell):
     """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid)."""
     n = x.shape[0]
@@ -250,7 +250,7 @@ def _search(cum, target):
     return lo
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True)
+@numba.njit(cache=True, parallel=True)
 def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_birth, n_birth,
              sx, sy, svx, svy, key, u0, rows, cols, res, birth_static_fraction, sigma_static, sigma_wide,
              ox, oy, ovx, ovy):

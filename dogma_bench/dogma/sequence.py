@@ -11,7 +11,7 @@ from dogma_bench.dogma.sensor_model import MASS_EPS, SensorModel, measurement_gr
 from dogma_bench.grid import PRESETS, GridSpec
 from dogma_bench.sim.world import SimSequence, rasterize_box
 
-__all__ = ["run_sequence", "ego_motion_between", "ego_mask"]
+__all__ = ["run_sequence", "iter_sequence", "ego_motion_between", "ego_mask"]
 
 
 def ego_motion_between(previous_pose, pose) -> tuple[float, float, float]:
@@ -30,6 +30,33 @@ def ego_mask(seq: SimSequence, grid: GridSpec, frame: int) -> np.ndarray:
     yaw = float(seq.ego_poses[frame, 2])
     rasterize_box(mask, grid, 0.0, 0.0, rig.ego_width + grid.resolution, rig.ego_length + grid.resolution, yaw)
     return mask
+
+
+def iter_sequence(
+    sim_sequence: SimSequence,
+    grid: GridSpec | None = None,
+    params: FilterParams | None = None,
+    model: SensorModel | None = None,
+    seed: int = 0,
+):
+    """Yield ``(frame, state)`` per frame, state float32 ``[7, rows, cols]`` (constant memory).
+
+    Arguments as for :func:`run_sequence`.
+    """
+    seq = sim_sequence
+    grid = grid or seq.grid
+    if params is None:
+        name = next((k for k, v in PRESETS.items() if v == grid), None)
+        params = params_for_preset(name) if name else FilterParams()
+    dogma = DogmaFilter(grid, params, seed=seed)
+    for t in range(seq.frames):
+        pose = seq.ego_poses[t]
+        m_occ, m_free = measurement_grid(seq.scan(t), grid, model, ego_pose=pose)
+        body = ego_mask(seq, grid, t)
+        m_occ[body] = MASS_EPS
+        m_free[body] = MASS_EPS
+        motion = None if t == 0 else ego_motion_between(seq.ego_poses[t - 1], pose)
+        yield t, dogma.step(m_occ, m_free, seq.dt, ego_motion=motion)
 
 
 def run_sequence(
@@ -56,21 +83,11 @@ def run_sequence(
     """
     seq = sim_sequence
     grid = grid or seq.grid
-    if params is None:
-        name = next((k for k, v in PRESETS.items() if v == grid), None)
-        params = params_for_preset(name) if name else FilterParams()
-    dogma = DogmaFilter(grid, params, seed=seed)
     out = np.empty((seq.frames, len(CHANNELS), grid.rows, grid.cols), np.float32)
     show = progress if progress is not None else seq.frames > 20
     with Progress(TextColumn("DOGMa"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), disable=not show, transient=True) as bar:
         task = bar.add_task("frames", total=seq.frames)
-        for t in range(seq.frames):
-            pose = seq.ego_poses[t]
-            m_occ, m_free = measurement_grid(seq.scan(t), grid, model, ego_pose=pose)
-            body = ego_mask(seq, grid, t)
-            m_occ[body] = MASS_EPS
-            m_free[body] = MASS_EPS
-            motion = None if t == 0 else ego_motion_between(seq.ego_poses[t - 1], pose)
-            out[t] = dogma.step(m_occ, m_free, seq.dt, ego_motion=motion)
+        for t, state in iter_sequence(seq, grid, params, model, seed):
+            out[t] = state
             bar.advance(task)
     return out

@@ -33,6 +33,7 @@ __all__ = [
     "RigRecipe",
     "SceneRecipe",
     "SensorRecipe",
+    "SplitsRecipe",
     "load_recipe",
 ]
 
@@ -192,6 +193,22 @@ class EgoRecipe:
 
 
 @dataclass(frozen=True)
+class SplitsRecipe:
+    """Shares of the sequences held out for validation and testing; the rest trains.
+
+    With N sequences, ``round(val * N)`` go to ``val``, ``round(test * N)`` to ``test``; which
+    ones is fixed by the data set seed.
+    """
+
+    val: float = field(default=0.1, metadata=_bounds("share of sequences for validation", ge=0.0, le=1.0))
+    test: float = field(default=0.1, metadata=_bounds("share of sequences for testing", ge=0.0, le=1.0))
+
+    def check(self, key: str) -> None:
+        if self.val + self.test > 1.0:
+            raise RecipeError(f"recipe keys '{key}.val' + '{key}.test' must not exceed 1, got {self.val + self.test}")
+
+
+@dataclass(frozen=True)
 class Recipe:
     """A whole data set recipe. ``simulate(recipe, seed)`` turns it into one sequence."""
 
@@ -200,6 +217,7 @@ class Recipe:
     dt: float = field(default=0.1, metadata=_bounds("time between frames, s", gt=0.0, le=1.0))
     grid: str = field(default="small", metadata=_bounds("grid preset", choices=tuple(PRESETS)))
     sequences: int = field(default=10, metadata=_bounds("sequences in the data set", ge=1, le=100_000))
+    splits: SplitsRecipe = field(default_factory=SplitsRecipe)
     scene: SceneRecipe = field(default_factory=SceneRecipe)
     agents: AgentsRecipe = field(default_factory=AgentsRecipe)
     rig: RigRecipe = field(default_factory=RigRecipe)

@@ -1,0 +1,82 @@
+"""``dogma-bench build``, ``info`` and ``check``: make a data set store, describe it, verify it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from dogma_bench.cli.app import app
+
+
+def _human(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.1f} TiB"
+
+
+@app.command()
+def build(
+    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/tiny.toml."),
+    out: str = typer.Option(..., "--out", help="Store to write: a folder (x.zarr) or an fsspec URL."),
+    sequences: Optional[int] = typer.Option(None, "--sequences", min=1, help="Number of sequences (default: the recipe's)."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Data set seed."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Local worker processes (default: one per CPU)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a dask.distributed scheduler to run on."),
+) -> None:
+    """Build (or resume) the data set of RECIPE: simulate, run the DOGMa, write, per sequence."""
+    from dogma_bench.store import build_store
+
+    result = build_store(recipe, out, sequences=sequences, seed=seed, workers=workers, scheduler=scheduler)
+    stages = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(result.stage_seconds.items()))
+    rate = result.frames / result.seconds if result.seconds > 0 and result.frames else 0.0
+    typer.echo(
+        f"built {len(result.built)} sequence(s), kept {len(result.kept)} already complete; "
+        f"{result.frames} frames in {result.seconds:.1f} s ({rate:.1f} frames/s)" + (f"; where the time went: {stages}" if stages else "")
+    )
+    typer.echo(f"fingerprint {result.fingerprint}")
+
+
+@app.command()
+def info(path: str = typer.Argument(..., help="A store built by dogma-bench build.")) -> None:
+    """Sequences, frames, split sizes, objects per class, size on disk and fingerprint of a store."""
+    from dogma_bench.store import open_store
+    from dogma_bench.store.check import store_info
+
+    i = store_info(open_store(path))
+    table = Table(title=f"dogma-bench store {path}", show_header=False)
+    table.add_column("what", no_wrap=True)
+    table.add_column("value", overflow="fold")
+    table.add_row("sequences", f"{i.complete} complete of {i.sequences}")
+    table.add_row("frames", str(i.frames))
+    table.add_row("grid", f"{i.grid['rows']} x {i.grid['cols']} cells of {i.grid['resolution']} m")
+    table.add_row("splits", ", ".join(f"{k} {v}" for k, v in i.splits.items()))
+    for cls, counts in i.objects.items():
+        table.add_row(f"{cls}s", f"{counts['tracks']} tracks, {counts['boxes']} boxes")
+    table.add_row("labels", ", ".join(f"{k}: {v}" for k, v in i.labels.items()) or "-")
+    ratio = i.raw_bytes / i.size_bytes if i.size_bytes else 0.0
+    per_frame = i.size_bytes / i.frames if i.frames else 0
+    table.add_row("size on disk", f"{_human(i.size_bytes)} ({_human(per_frame)} per frame, {ratio:.1f}x smaller than raw)")
+    table.add_row("fingerprint", i.fingerprint or "(none: the build has not finished)")
+    Console().print(table)
+
+
+@app.command()
+def check(path: str = typer.Argument(..., help="A store built by dogma-bench build.")) -> None:
+    """Validate shapes, dtypes, value ranges, completion, digests and the fingerprint; exit 1 if broken."""
+    from dogma_bench.store import open_store
+    from dogma_bench.store.check import check_store
+
+    store = open_store(path)
+    problems = check_store(store)
+    if problems:
+        for p in problems:
+            typer.echo(f"broken: {p}", err=True)
+        typer.echo(f"{len(problems)} problem(s) in {path}", err=True)
+        raise typer.Exit(1)
+    typer.echo(f"ok: {len(store.sequences)} sequences, fingerprint {store.fingerprint}")

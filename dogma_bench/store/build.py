@@ -1,0 +1,213 @@
+"""``build_store``: a data set from a recipe, one Dask task per sequence, resumable.
+
+Sequences are independent, so building is a map over them: each task simulates, runs the
+DOGMa and writes its own group (no two writers ever touch one group); the driver alone writes
+the root. Local worker processes by default, or any ``dask.distributed`` scheduler; a single
+worker runs in this process without Dask. A killed build is resumed by running it again:
+complete sequences are kept, half-written ones (no completion marker) are rebuilt.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zarr
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from dogma_bench.dogma import params_for_preset
+from dogma_bench.grid import preset
+from dogma_bench.sim import Recipe, load_recipe
+from dogma_bench.store.fingerprint import store_fingerprint
+from dogma_bench.store.format import SEQUENCES, StoreError, sequence_id
+from dogma_bench.store.read import root_attrs
+from dogma_bench.store.write import SequenceResult, build_sequence, ensure_writable, fingerprint_header, store_header
+
+__all__ = ["BuildResult", "build_store", "sequence_seed", "make_splits", "prepare_store", "finalize_store"]
+
+
+def sequence_seed(seed: int, index: int) -> int:
+    """The seed of sequence ``index`` of a data set built with ``seed`` (independent of N)."""
+    return int(np.random.SeedSequence([int(seed), int(index), 0x53455153]).generate_state(1, dtype=np.uint32)[0])
+
+
+def make_splits(ids: list[str], val: float, test: float, seed: int) -> dict[str, list[str]]:
+    """Fixed by the ids, the recipe's shares and the seed: ``round(share * N)`` each for val/test."""
+    n = len(ids)
+    n_val, n_test = int(round(val * n)), int(round(test * n))
+    n_test = min(n_test, n - n_val)
+    order = np.random.default_rng(np.random.SeedSequence([int(seed), 0x53504C54])).permutation(n)
+    picked = [ids[i] for i in order]
+    return {
+        "train": sorted(picked[n_val + n_test :]),
+        "val": sorted(picked[:n_val]),
+        "test": sorted(picked[n_val : n_val + n_test]),
+    }
+
+
+@dataclass
+class BuildResult:
+    path: str
+    fingerprint: str
+    built: list[str]
+    kept: list[str]
+    frames: int
+    seconds: float
+    stage_seconds: dict
+
+
+def _is_empty_dir(path: str) -> bool:
+    p = Path(path)
+    return p.is_dir() and not any(p.iterdir())
+
+
+def prepare_store(out: str, header: dict) -> zarr.Group:
+    """Create the store, or check that an existing one was built from the same definition."""
+    ensure_writable(out)
+    local = "://" not in out
+    existing = root_attrs(out)
+    if existing is None:
+        if local and Path(out).exists() and not _is_empty_dir(out):
+            raise StoreError(f"--out {out!r} exists and is not a dogma-bench store; it was left untouched: choose a new path")
+        if not local:
+            try:
+                listed = zarr.open_group(out, mode="r")
+                if list(listed.keys()) or dict(listed.attrs):
+                    raise StoreError(f"--out {out!r} holds other data; it was left untouched: choose a new path")
+            except StoreError:
+                raise
+            except Exception:  # noqa: BLE001 - nothing there yet
+                pass
+        root = zarr.open_group(out, mode="w")
+        root.attrs.update(header)
+        root.require_group(SEQUENCES)
+        return root
+    ours, theirs = fingerprint_header(header), fingerprint_header(existing)
+    if ours != theirs:
+        differing = sorted(k for k in ours if ours[k] != theirs.get(k))
+        raise StoreError(
+            f"--out {out!r} holds a store built from a different definition (differs in: {', '.join(differing)}); "
+            "it was left untouched: rebuild with the same recipe, --seed and --sequences, or choose a new path"
+        )
+    return zarr.open_group(out, mode="r+")
+
+
+def finalize_store(root: zarr.Group, ids: list[str]) -> str:
+    """Set the fingerprint from every sequence's digest (all must be complete)."""
+    digests = {}
+    parent = root[SEQUENCES]
+    for seq in ids:
+        attrs = parent[seq].attrs
+        if not attrs.get("complete"):
+            raise StoreError(f"sequence {seq} is not complete; run the build again")
+        digests[seq] = attrs["digest"]
+    fingerprint = store_fingerprint(fingerprint_header(dict(root.attrs)), digests)
+    root.attrs["fingerprint"] = fingerprint
+    return fingerprint
+
+
+def _complete(root: zarr.Group, seq: str) -> bool:
+    parent = root[SEQUENCES]
+    try:
+        return seq in parent and bool(parent[seq].attrs.get("complete", False))
+    except Exception:  # noqa: BLE001 - a half-written group may not even parse: rebuild it
+        return False
+
+
+def build_store(
+    recipe: Recipe | str | Path,
+    out: str | Path,
+    sequences: int | None = None,
+    seed: int = 0,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> BuildResult:
+    """Build (or resume) the data set of ``recipe`` at ``out`` (a path or an fsspec URL).
+
+    Args:
+        recipe: a :class:`Recipe` or the path of a recipe file.
+        out: the store's path or URL.
+        sequences: how many sequences (default: the recipe's).
+        seed: the data set seed; sequence i is simulated with :func:`sequence_seed`.
+        workers: local worker processes (default: one per CPU); 1 builds in this process.
+        scheduler: address of a running ``dask.distributed`` scheduler (overrides ``workers``).
+        progress: show a progress bar.
+    """
+    recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+    out = str(out)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise StoreError(f"--seed must be a non-negative integer, got {seed!r}")
+    n = recipe.sequences if sequences is None else int(sequences)
+    if n < 1:
+        raise StoreError(f"--sequences must be at least 1, got {n}")
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise StoreError(f"--workers must be at least 1, got {workers}")
+    ids = [sequence_id(i) for i in range(n)]
+    seeds = {seq: sequence_seed(seed, i) for i, seq in enumerate(ids)}
+    grid = preset(recipe.grid)
+    header = store_header(recipe, grid, recipe.dt, seed, ids, make_splits(ids, recipe.splits.val, recipe.splits.test, seed),
+                          params_for_preset(recipe.grid).to_dict())
+    root = prepare_store(out, header)
+    todo = [seq for seq in ids if not _complete(root, seq)]
+    kept = [seq for seq in ids if seq not in todo]
+    recipe_dict = recipe.to_dict()
+    started = time.perf_counter()
+    stage: dict[str, float] = {}
+    frames_done = 0
+    columns = (TextColumn("[bold]build[/] {task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*columns, disable=not progress) as bar:
+        task = bar.add_task("sequences", total=n, completed=len(kept), rate="")
+
+        def done(result: SequenceResult) -> None:
+            nonlocal frames_done
+            frames_done += result.frames
+            for k, v in result.seconds.items():
+                stage[k] = stage.get(k, 0.0) + v
+            rate = frames_done / max(time.perf_counter() - started, 1e-9)
+            bar.update(task, advance=1, rate=f"{rate:.1f} frames/s")
+
+        if todo and scheduler is None and workers == 1:
+            for seq in todo:
+                done(build_sequence(out, seq, recipe_dict, seeds[seq]))
+        elif todo:
+            _run_on_dask(out, todo, recipe_dict, seeds, workers, scheduler, done)
+    fingerprint = finalize_store(zarr.open_group(out, mode="r+"), ids)
+    return BuildResult(out, fingerprint, todo, kept, frames_done, time.perf_counter() - started, stage)
+
+
+def _run_on_dask(out, todo, recipe_dict, seeds, workers, scheduler, done) -> None:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except OSError as err:
+            raise StoreError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}") from None
+        threads = None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+        threads = max(1, (os.cpu_count() or 1) // workers)
+    try:
+        futures = {client.submit(build_sequence, out, seq, recipe_dict, seeds[seq], threads, key=f"build-{seq}", pure=False): seq
+                   for seq in todo}
+        for future in as_completed(futures):
+            try:
+                done(future.result())
+            except Exception as err:  # noqa: BLE001 - report which sequence failed, keep the others
+                for f in futures:
+                    f.cancel()
+                raise StoreError(f"building sequence {futures[future]} failed: {type(err).__name__}: {err}") from None
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

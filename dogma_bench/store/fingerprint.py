@@ -1,0 +1,61 @@
+"""Content hashes: of an array, of a sequence group, of a whole store.
+
+A sequence's digest covers every array and table column in it (path, dtype, shape and the
+decoded values in C order), so it is the same however and wherever the sequence was written.
+The store fingerprint covers the format version, grid, channels, dt, recipe, seed, splits and
+every sequence's digest: the same recipe and seed give the same fingerprint whether built with
+1 or 4 workers, serially or on Dask, in one go or resumed after a kill.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import zarr
+
+__all__ = ["ArrayHasher", "array_digest", "sequence_digest", "store_fingerprint", "stored_array_digest"]
+
+
+class ArrayHasher:
+    """sha256 of an array fed in C-order pieces (e.g. frame by frame)."""
+
+    def __init__(self) -> None:
+        self._h = hashlib.sha256()
+
+    def update(self, values: np.ndarray) -> None:
+        self._h.update(np.ascontiguousarray(values).tobytes())
+
+    def hexdigest(self) -> str:
+        return self._h.hexdigest()
+
+
+def array_digest(values: np.ndarray) -> str:
+    h = ArrayHasher()
+    h.update(values)
+    return h.hexdigest()
+
+
+def stored_array_digest(array: zarr.Array) -> str:
+    """The digest of a stored array, read one chunk row (first-axis chunk) at a time."""
+    h = ArrayHasher()
+    if array.ndim == 0 or array.shape[0] == 0:
+        h.update(array[...])
+        return h.hexdigest()
+    step = array.chunks[0]
+    for start in range(0, array.shape[0], step):
+        h.update(array[start : start + step])
+    return h.hexdigest()
+
+
+def sequence_digest(entries: dict[str, tuple[str, tuple[int, ...], str]]) -> str:
+    """Combine ``{path: (dtype, shape, array digest)}`` into one digest (order-independent)."""
+    lines = [f"{path}|{dtype}|{list(shape)}|{digest}" for path, (dtype, shape, digest) in sorted(entries.items())]
+    return hashlib.sha256("\n".join(lines).encode()).hexdigest()
+
+
+def store_fingerprint(header: dict, digests: dict[str, str]) -> str:
+    """The fingerprint of a store from its defining header and every sequence's digest."""
+    payload = {"header": header, "sequences": sorted(digests.items())}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
