@@ -80,3 +80,21 @@ def check(path: str = typer.Argument(..., help="A store built by dogma-bench bui
         typer.echo(f"{len(problems)} problem(s) in {path}", err=True)
         raise typer.Exit(1)
     typer.echo(f"ok: {len(store.sequences)} sequences, fingerprint {store.fingerprint}")
+
+
+@app.command("import-kitti")
+def import_kitti_cmd(
+    folder: Path = typer.Argument(..., help="Folder of KITTI velodyne .bin frames (or holding velodyne/)."),
+    out: str = typer.Option(..., "--out", help="Store to write."),
+    poses: Optional[Path] = typer.Option(None, "--poses", help="KITTI odometry poses file (default: FOLDER/poses.txt if present)."),
+    grid: str = typer.Option("small", "--grid", help="Grid preset: tiny, small or paper."),
+) -> None:
+    """Run the DOGMa over recorded KITTI scans and write them as a store."""
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.grid import PRESETS
+    from dogma_bench.store.kitti import import_kitti
+
+    if grid not in PRESETS:
+        raise DogmaBenchError(f"--grid {grid!r} is not a preset; choose one of {', '.join(PRESETS)}")
+    fingerprint = import_kitti(folder, out, poses=poses, grid=grid)
+    typer.echo(f"imported {folder} into {out}; fingerprint {fingerprint}")

@@ -11,7 +11,7 @@ from dogma_bench.dogma.sensor_model import MASS_EPS, SensorModel, measurement_gr
 from dogma_bench.grid import PRESETS, GridSpec
 from dogma_bench.sim.world import SimSequence, rasterize_box
 
-__all__ = ["run_sequence", "iter_sequence", "ego_motion_between", "ego_mask"]
+__all__ = ["run_sequence", "iter_sequence", "iter_states", "ego_motion_between", "ego_mask"]
 
 
 def ego_motion_between(previous_pose, pose) -> tuple[float, float, float]:
@@ -32,6 +32,24 @@ def ego_mask(seq: SimSequence, grid: GridSpec, frame: int) -> np.ndarray:
     return mask
 
 
+def iter_states(scans, ego_poses: np.ndarray, dt: float, grid: GridSpec, params: FilterParams, model: SensorModel | None = None,
+                seed: int = 0, unknown_masks=None):
+    """The DOGMa over any scans: ``scans`` yields each frame's list of :class:`ScanFrame`,
+    ``ego_poses`` ``[T, 3]`` the ego world poses; ``unknown_masks`` (optional) yields per frame a
+    boolean ``[rows, cols]`` of cells to measure as unknown. Yields ``(frame, state)``."""
+    dogma = DogmaFilter(grid, params, seed=seed)
+    masks = iter(unknown_masks) if unknown_masks is not None else None
+    for t, frame_scans in enumerate(scans):
+        pose = ego_poses[t]
+        m_occ, m_free = measurement_grid(frame_scans, grid, model, ego_pose=pose)
+        if masks is not None:
+            body = next(masks)
+            m_occ[body] = MASS_EPS
+            m_free[body] = MASS_EPS
+        motion = None if t == 0 else ego_motion_between(ego_poses[t - 1], pose)
+        yield t, dogma.step(m_occ, m_free, dt, ego_motion=motion)
+
+
 def iter_sequence(
     sim_sequence: SimSequence,
     grid: GridSpec | None = None,
@@ -48,15 +66,9 @@ def iter_sequence(
     if params is None:
         name = next((k for k, v in PRESETS.items() if v == grid), None)
         params = params_for_preset(name) if name else FilterParams()
-    dogma = DogmaFilter(grid, params, seed=seed)
-    for t in range(seq.frames):
-        pose = seq.ego_poses[t]
-        m_occ, m_free = measurement_grid(seq.scan(t), grid, model, ego_pose=pose)
-        body = ego_mask(seq, grid, t)
-        m_occ[body] = MASS_EPS
-        m_free[body] = MASS_EPS
-        motion = None if t == 0 else ego_motion_between(seq.ego_poses[t - 1], pose)
-        yield t, dogma.step(m_occ, m_free, seq.dt, ego_motion=motion)
+    scans = (seq.scan(t) for t in range(seq.frames))
+    bodies = (ego_mask(seq, grid, t) for t in range(seq.frames))
+    yield from iter_states(scans, seq.ego_poses, seq.dt, grid, params, model, seed, bodies)
 
 
 def run_sequence(

@@ -1,0 +1,108 @@
+"""Training access: a torch ``Dataset`` of windows of consecutive frames from a store.
+
+Each item is a window of ``window`` frames of one sequence: the DOGMa channels (all seven, the
+two masses as in the paper's second experiment, or any list of channel names), the label cells
+and the label boxes of those frames. The store is opened lazily in each process, so the dataset
+works with ``DataLoader(num_workers > 0)``; use :func:`collate_windows` to batch the boxes.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from dogma_bench.store.format import StoreError
+from dogma_bench.store.read import Store, open_store
+
+__all__ = ["DogmaWindows", "collate_windows", "CHANNEL_SETS"]
+
+CHANNEL_SETS = {
+    "all": ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en"),
+    "masses": ("m_occ", "m_free"),
+}
+
+
+class DogmaWindows(Dataset):
+    """Windows of ``window`` consecutive frames, every ``stride`` frames, of one split.
+
+    Items are dicts: ``x`` float32 ``[T, C, rows, cols]``, ``cells`` uint8 ``[T, rows, cols]``
+    (label cells), ``boxes`` float32 ``[K, 6]`` rows ``(t, x, y, width, length, yaw)`` with ``t``
+    the frame within the window, ``sequence`` and ``start`` (first frame).
+    """
+
+    def __init__(self, path: str, split: str = "train", window: int = 8, stride: int | None = None,
+                 channels: str | Sequence[str] = "all", truth_cells: bool = False):
+        store = open_store(path)
+        if isinstance(window, bool) or not isinstance(window, int) or window < 1:
+            raise ValueError(f"window must be a positive number of frames, got {window!r}")
+        stride = window if stride is None else stride
+        if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+            raise ValueError(f"stride must be a positive number of frames, got {stride!r}")
+        names = CHANNEL_SETS[channels] if isinstance(channels, str) and channels in CHANNEL_SETS else channels
+        if isinstance(names, str):
+            raise ValueError(f"channels {channels!r}: use 'all', 'masses' or a list of channel names")
+        unknown = [c for c in names if c not in store.channels]
+        if unknown or not names:
+            raise ValueError(f"unknown channels {unknown}; the store has {', '.join(store.channels)}")
+        self.path = str(path)
+        self.window = window
+        self.channel_names = tuple(names)
+        self.channel_index = [store.channels.index(c) for c in names]
+        self.truth_cells = truth_cells
+        self.items: list[tuple[str, int]] = []
+        for seq in store.split(split):
+            if not store.is_complete(seq):
+                raise StoreError(f"sequence {seq} of {path!r} is incomplete; finish the build first")
+            frames = store.frames(seq)
+            self.items += [(seq, start) for start in range(0, frames - window + 1, stride)]
+        self._store: Store | None = None
+        self._boxes: dict[str, object] = {}
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_store"] = None  # each worker process opens its own
+        state["_boxes"] = {}
+        return state
+
+    @property
+    def store(self) -> Store:
+        if self._store is None:
+            self._store = open_store(self.path)
+        return self._store
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict:
+        seq, start = self.items[i]
+        frames = slice(start, start + self.window)
+        x = self.store.group(seq)["dogma"][frames][:, self.channel_index].astype(np.float32)
+        item = {
+            "x": torch.from_numpy(x),
+            "cells": torch.from_numpy(np.asarray(self.store.label_cells(seq, frames))),
+            "sequence": seq,
+            "start": start,
+        }
+        if seq not in self._boxes:
+            self._boxes[seq] = self.store.label_boxes(seq)
+        boxes = self._boxes[seq]
+        rows = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + self.window)]
+        table = np.column_stack([rows["frame"].to_numpy() - start, rows[["x", "y", "width", "length", "yaw"]].to_numpy()])
+        item["boxes"] = torch.from_numpy(table.astype(np.float32).reshape(-1, 6))
+        if self.truth_cells:
+            item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, frames))
+        return item
+
+
+def collate_windows(batch: list[dict]) -> dict:
+    """Stack windows into a batch: ``x`` ``[B, T, C, r, c]``, ``cells`` ``[B, T, r, c]``; ``boxes``
+    stays a list of ``[K_i, 6]`` tensors (their counts differ)."""
+    out = {"x": torch.stack([b["x"] for b in batch]), "cells": torch.stack([b["cells"] for b in batch]),
+           "boxes": [b["boxes"] for b in batch], "sequence": [b["sequence"] for b in batch],
+           "start": torch.tensor([b["start"] for b in batch])}
+    if "truth_cells" in batch[0]:
+        out["truth_cells"] = torch.stack([b["truth_cells"] for b in batch])
+    return out

@@ -1,0 +1,227 @@
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import zarr
+
+from dogma_bench.cli import main
+from dogma_bench.dogma import run_sequence
+from dogma_bench.sim import load_recipe, simulate
+from dogma_bench.store import StoreError, build_store, check_sequence_id, open_store, sequence_seed
+from dogma_bench.store.check import check_store, store_info
+from tests.conftest import DATASETS
+
+TINY = DATASETS / "tiny.toml"
+N = 3
+
+
+@pytest.fixture(scope="module")
+def serial_store(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stores") / "serial.zarr"
+    result = build_store(TINY, out, sequences=N, workers=1, progress=False)
+    return out, result
+
+
+def test_round_trip_of_every_array_and_table(serial_store):
+    out, _ = serial_store
+    store = open_store(out)
+    recipe = load_recipe(TINY)
+    seq = simulate(recipe, sequence_seed(0, 1))
+    states = run_sequence(seq, seed=sequence_seed(0, 1), progress=False)
+    sid = "seq-00001"
+    assert np.array_equal(store.group(sid)["dogma"][...], states.astype(np.float16))
+    assert store.dogma(sid).dtype == np.float32
+    assert np.array_equal(store.truth_cells(sid), seq.truth_cells())
+    assert np.array_equal(store.ego_pose(sid), seq.ego_poses)
+    truth = store.truth_boxes(sid)
+    expected = seq.truth.assign(sequence=sid)[["sequence", *seq.truth.columns]]
+    pd.testing.assert_frame_equal(truth, expected, check_dtype=False, check_categorical=False)
+    assert list(truth["cls"].cat.categories) == ["pedestrian", "cyclist", "car"]
+    assert store.label_cells(sid).shape == (recipe.frames, 64, 64) and store.label_cells(sid).max() == 0
+    assert len(store.label_boxes(sid)) == 0 and store.labels_status(sid) == "none"
+    assert store.grid.to_dict() == {"rows": 64, "cols": 64, "resolution": 0.3}
+    assert store.channels[0] == "m_occ" and store.dt == 0.1
+
+
+def test_root_attributes_and_splits(serial_store):
+    out, result = serial_store
+    attrs = dict(zarr.open_group(str(out), mode="r").attrs)
+    for key in ("format", "format_version", "grid", "channels", "dt", "recipe", "seed", "toolkit_version", "splits", "fingerprint"):
+        assert key in attrs
+    assert attrs["fingerprint"] == result.fingerprint
+    splits = attrs["splits"]
+    assert sorted(sum(splits.values(), [])) == [f"seq-0000{i}" for i in range(N)]
+    assert len(splits["val"]) == 1 and len(splits["test"]) == 1  # round(0.25 * 3)
+
+
+def test_ordinary_zarr_clients_read_it(serial_store):
+    xr = pytest.importorskip("xarray")
+    import dask.array as da
+
+    out, _ = serial_store
+    ds = xr.open_zarr(str(out / "sequences" / "seq-00000"), consolidated=False)
+    assert ds["dogma"].dims == ("frame", "channel", "row", "col")
+    assert ds["ego_pose"].dims == ("frame", "pose")
+    arr = da.from_zarr(str(out / "sequences" / "seq-00000" / "dogma"))
+    assert arr.shape == (30, 7, 64, 64) and arr.chunksize == (1, 7, 64, 64)
+
+
+def test_same_fingerprint_on_a_dask_cluster_over_loopback(serial_store, tmp_path):
+    from dask.distributed import LocalCluster
+
+    _, serial = serial_store
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        on_dask = build_store(TINY, tmp_path / "dask.zarr", sequences=N, scheduler=cluster.scheduler_address, progress=False)
+    assert on_dask.fingerprint == serial.fingerprint
+    two = build_store(TINY, tmp_path / "two.zarr", sequences=N, workers=2, progress=False)
+    assert two.fingerprint == serial.fingerprint
+
+
+def test_killed_build_resumes_to_the_same_fingerprint(serial_store, tmp_path):
+    _, serial = serial_store
+    out = tmp_path / "killed.zarr"
+    exe = Path(sys.executable).parent / "dogma-bench"
+    proc = subprocess.Popen([str(exe), "build", str(TINY), "--out", str(out), "--sequences", str(N), "--workers", "1"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    # wait until the first sequence is complete and the second is being written, then SIGKILL
+    while time.time() < deadline:
+        if (out / "sequences" / "seq-00001" / "dogma").exists():
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = open_store(out)
+    assert before.is_complete("seq-00000") and not before.is_complete("seq-00002") and before.fingerprint is None
+    assert check_store(before)  # the half-written state is reported
+    first = sorted(p.stat().st_mtime_ns for p in (out / "sequences" / "seq-00000").rglob("*") if p.is_file())
+    resumed = build_store(TINY, out, sequences=N, workers=1, progress=False)
+    assert "seq-00000" in resumed.kept and "seq-00002" in resumed.built
+    assert resumed.fingerprint == serial.fingerprint
+    assert sorted(p.stat().st_mtime_ns for p in (out / "sequences" / "seq-00000").rglob("*") if p.is_file()) == first
+
+
+def test_half_written_sequence_is_detected_and_rebuilt(serial_store, tmp_path):
+    src, serial = serial_store
+    out = tmp_path / "half.zarr"
+    shutil.copytree(src, out)
+    group = zarr.open_group(str(out / "sequences" / "seq-00002"), mode="r+")
+    group.attrs["complete"] = False
+    shutil.rmtree(out / "sequences" / "seq-00002" / "dogma" / "c" / "7")
+    problems = check_store(open_store(out))
+    assert any("seq-00002" in p and "incomplete" in p for p in problems)
+    resumed = build_store(TINY, out, sequences=N, workers=1, progress=False)
+    assert resumed.built == ["seq-00002"] and resumed.fingerprint == serial.fingerprint
+    assert check_store(open_store(out)) == []
+
+
+def test_check_finds_a_corrupted_chunk(serial_store, tmp_path):
+    src, _ = serial_store
+    out = tmp_path / "corrupt.zarr"
+    shutil.copytree(src, out)
+    assert check_store(open_store(out)) == []
+    chunk = out / "sequences" / "seq-00001" / "dogma" / "c" / "4" / "0" / "0" / "0"
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+    problems = check_store(open_store(out))
+    assert problems and all("seq-00001" in p or p.startswith("root") for p in problems)
+    assert any("sequences/seq-00001/dogma" in p or "digest" in p for p in problems)
+
+
+def test_refuses_foreign_or_different_out(serial_store, tmp_path):
+    foreign = tmp_path / "photos"
+    foreign.mkdir()
+    (foreign / "holiday.jpg").write_bytes(b"not yours")
+    with pytest.raises(StoreError, match="not a dogma-bench store"):
+        build_store(TINY, foreign, sequences=1, workers=1, progress=False)
+    assert (foreign / "holiday.jpg").read_bytes() == b"not yours" and len(list(foreign.iterdir())) == 1
+    a_file = tmp_path / "file.zarr"
+    a_file.write_text("x")
+    with pytest.raises(StoreError, match="is a file"):
+        build_store(TINY, a_file, sequences=1, workers=1, progress=False)
+    src, _ = serial_store
+    with pytest.raises(StoreError, match="different definition"):
+        build_store(TINY, src, sequences=N, seed=7, workers=1, progress=False)
+
+
+@pytest.mark.parametrize("bad", ["../escape", "a/b", "..", "", ".hidden", "x\\y", "seq 1", "a..b"])
+def test_sequence_ids_cannot_escape(serial_store, bad):
+    with pytest.raises(StoreError, match="not allowed"):
+        check_sequence_id(bad)
+    with pytest.raises(StoreError):
+        open_store(serial_store[0]).group(bad)
+
+
+def test_info_counts(serial_store):
+    info = store_info(open_store(serial_store[0]))
+    assert info.sequences == N and info.complete == N and info.frames == 30 * N
+    assert info.splits == {"train": 1, "val": 1, "test": 1}
+    assert info.objects["pedestrian"]["tracks"] > 0 and info.size_bytes > 0
+    assert info.raw_bytes > info.size_bytes
+
+
+def test_fsspec_url_output():
+    url = "memory://dogma-test/store.zarr"
+    result = build_store(TINY, url, sequences=1, workers=1, progress=False)
+    store = open_store(url)
+    assert store.fingerprint == result.fingerprint and check_store(store) == []
+
+
+def test_cli_build_info_check(capsys, tmp_path):
+    out = tmp_path / "cli.zarr"
+    assert main(["build", str(TINY), "--out", str(out), "--sequences", "1", "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    assert "fingerprint" in printed and "frames/s" in printed
+    assert main(["info", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "fingerprint" in printed and "pedestrians" in printed
+    assert main(["check", str(out)]) == 0
+    zarr.open_group(str(out / "sequences" / "seq-00000"), mode="r+").attrs["complete"] = False
+    assert main(["check", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "seq-00000" in err and "incomplete" in err
+
+
+@pytest.mark.parametrize("args,words", [
+    (["info", "{tmp}/nothing.zarr"], "does not exist"),
+    (["check", "{tmp}"], "not a dogma-bench store"),
+    (["build", "no/such.toml", "--out", "{tmp}/x.zarr"], "does not exist"),
+    (["build", "{tiny}", "--out", "{tmp}/y.zarr", "--workers", "0"], "workers"),
+])
+def test_cli_bad_input(capsys, tmp_path, args, words):
+    args = [a.format(tmp=tmp_path, tiny=TINY) for a in args]
+    code = main(args)
+    out, err = capsys.readouterr()
+    assert code == 2 and words in err and "Traceback" not in out + err
+
+
+def test_torch_windows_with_worker_processes(serial_store):
+    torch = pytest.importorskip("torch")
+    from torch.utils.data import DataLoader
+
+    from dogma_bench.store.torch_dataset import DogmaWindows, collate_windows
+
+    out, _ = serial_store
+    ds = DogmaWindows(str(out), split="train", window=8, stride=4, channels="masses")
+    assert len(ds) == 6  # one train sequence of 30 frames: starts 0, 4, ..., 20
+    item = ds[1]
+    assert item["x"].shape == (8, 2, 64, 64) and item["x"].dtype == torch.float32 and item["start"] == 4
+    full = DogmaWindows(str(out), split="train", window=8, channels="all", truth_cells=True)
+    assert full[0]["x"].shape == (8, 7, 64, 64) and full[0]["truth_cells"].dtype == torch.bool
+    batches = list(DataLoader(ds, batch_size=2, num_workers=2, collate_fn=collate_windows))
+    assert len(batches) == 3 and batches[0]["x"].shape == (2, 8, 2, 64, 64) and len(batches[0]["boxes"]) == 2
+    expected = open_store(out).dogma(ds.items[0][0], slice(0, 8))[:, :2]
+    assert np.array_equal(batches[0]["x"][0].numpy(), expected)
+    with pytest.raises(ValueError, match="unknown channels"):
+        DogmaWindows(str(out), channels=["speed"])
+    with pytest.raises(StoreError, match="unknown split"):
+        DogmaWindows(str(out), split="holdout")
