@@ -20,4 +20,7 @@ if [ "${1:-}" != "--install-only" ]; then
     # the main job: simulate a scene of the default recipe, draw it, run the DOGMa, draw that
     .venv/bin/dogma-bench scene datasets/small.toml --seed 0 --frame 30 --out out/scene.png
     .venv/bin/dogma-bench dogma datasets/small.toml --seed 0 --frame 30 --out out/dogma.png
+    # ... and build the tiny data set store (kept and reused when run again)
+    .venv/bin/dogma-bench build datasets/tiny.toml --out out/tiny.zarr
+    .venv/bin/dogma-bench info out/tiny.zarr
 fi
