@@ -153,6 +153,16 @@ def build_store(
     grid = preset(recipe.grid)
     header = store_header(recipe, grid, recipe.dt, seed, ids, make_splits(ids, recipe.splits.val, recipe.splits.test, seed),
                           params_for_preset(recipe.grid).to_dict())
+    client = _connect(scheduler) if scheduler else None  # before touching --out: a typo changes nothing
+    try:
+        return _build(recipe, out, ids, seeds, header, workers, client, progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _build(recipe, out, ids, seeds, header, workers, client, progress) -> BuildResult:
+    n = len(ids)
     root = prepare_store(out, header)
     todo = [seq for seq in ids if not _complete(root, seq)]
     kept = [seq for seq in ids if seq not in todo]
@@ -173,24 +183,31 @@ def build_store(
             rate = frames_done / max(time.perf_counter() - started, 1e-9)
             bar.update(task, advance=1, rate=f"{rate:.1f} frames/s")
 
-        if todo and scheduler is None and workers == 1:
+        if todo and client is None and workers == 1:
             for seq in todo:
                 done(build_sequence(out, seq, recipe_dict, seeds[seq]))
         elif todo:
-            _run_on_dask(out, todo, recipe_dict, seeds, workers, scheduler, done)
+            _run_on_dask(out, todo, recipe_dict, seeds, workers, client, done)
     fingerprint = finalize_store(zarr.open_group(out, mode="r+"), ids)
     return BuildResult(out, fingerprint, todo, kept, frames_done, time.perf_counter() - started, stage)
 
 
-def _run_on_dask(out, todo, recipe_dict, seeds, workers, scheduler, done) -> None:
+def _connect(scheduler: str):
+    from dask.distributed import Client
+
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, ValueError, TypeError) as err:
+        raise StoreError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}") from None
+
+
+def _run_on_dask(out, todo, recipe_dict, seeds, workers, client, done) -> None:
+    """Run the tasks on ``client`` (kept open), or on a local cluster made and closed here."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except OSError as err:
-            raise StoreError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}") from None
+    own_client = client is None
+    if client is not None:
         threads = None
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -208,6 +225,7 @@ def _run_on_dask(out, todo, recipe_dict, seeds, workers, scheduler, done) -> Non
                     f.cancel()
                 raise StoreError(f"building sequence {futures[future]} failed: {type(err).__name__}: {err}") from None
     finally:
-        client.close()
+        if own_client:
+            client.close()
         if cluster is not None:
             cluster.close()
