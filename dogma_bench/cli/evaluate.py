@@ -1,0 +1,101 @@
+"""``dogma-bench evaluate``, ``predict-naive`` and ``leaderboard add|show``."""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import time
+from pathlib import Path
+from typing import List
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from dogma_bench.cli.app import app
+
+leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, show the table.", no_args_is_help=True)
+app.add_typer(leaderboard_app, name="leaderboard")
+
+
+def _summary(results: dict, against: str) -> None:
+    from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
+
+    table = Table(title=f"scored against the {against}")
+    for _, title in TABLE_COLUMNS:
+        table.add_column(title)
+    for row in table_rows(results):
+        table.add_row(*[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS])
+    Console().print(table)
+
+
+@app.command()
+def evaluate(
+    predictions: List[Path] = typer.Argument(..., help="One or more prediction sets (.zarr)."),
+    data: str = typer.Option(..., "--data", help="The data set store the predictions are for."),
+    split: str = typer.Option("test", "--split", help="Split to score: train, val or test."),
+    out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png."),
+    against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (labels where present)."),
+) -> None:
+    """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
+    from dogma_bench.evaluate import evaluate as run
+
+    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against)
+    _summary(results, used)
+    typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png)")
+
+
+@app.command("predict-naive")
+def predict_naive(
+    data: str = typer.Option(..., "--data", help="The data set store."),
+    out: Path = typer.Option(..., "--out", help="Prediction set to write (a new path)."),
+    split: str = typer.Option("test", "--split", help="Split to predict."),
+    model: str = typer.Option("naive-velocity", "--model", help="Model name in the meta block."),
+    team: str = typer.Option("dogma-bench", "--team", help="Team in the meta block."),
+    code: str = typer.Option("https://pypi.org/project/dogma-bench/", "--code", help="Link to the code."),
+) -> None:
+    """The reference predictor (filter velocity clustering, no learning) as a prediction set."""
+    from dogma_bench.evaluate import naive
+    from dogma_bench.evaluate.predictions import write_predictions
+    from dogma_bench.store import open_store
+
+    store = open_store(data)
+    t0 = time.perf_counter()
+    boxes, dynamic = naive.naive_predict(store, split)
+    frames = sum(v.shape[0] for v in dynamic.values())
+    meta = {
+        "model": model, "team": team, "code": code,
+        "checkpoint_sha256": hashlib.sha256(Path(naive.__file__).read_bytes()).hexdigest(),
+        "data_fingerprint": store.fingerprint or "0" * 64, "split": split,
+        "hardware": f"{platform.machine()} CPU ({platform.python_implementation()} {platform.python_version()})",
+        "ms_per_frame": 1e3 * (time.perf_counter() - t0) / max(frames, 1),
+    }
+    write_predictions(out, meta, boxes, dynamic)
+    typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({meta['ms_per_frame']:.1f} ms per frame)")
+
+
+@leaderboard_app.command("add")
+def leaderboard_add(
+    predictions: Path = typer.Argument(..., help="Prediction set on the benchmark's test split."),
+    data: str = typer.Option(..., "--data", help="The benchmark-small store (its fingerprint is checked)."),
+    board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
+    baseline: bool = typer.Option(False, "--baseline", help="Mark the entry as a baseline shipped with the toolkit."),
+) -> None:
+    """Recompute the metrics of PREDICTIONS on the benchmark and add the entry."""
+    from dogma_bench.leaderboard import add_entry
+
+    entry = add_entry(predictions, data, board=board, baseline=baseline)
+    m = entry["metrics"]
+    typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md regenerated")
+
+
+@leaderboard_app.command("show")
+def leaderboard_show(board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder.")) -> None:
+    """Print the leaderboard."""
+    from dogma_bench.leaderboard import load_entries, render_markdown
+
+    entries = load_entries(board)
+    if not entries:
+        typer.echo(f"the leaderboard in {board}/ has no entries yet")
+        return
+    typer.echo(render_markdown(entries))

@@ -1,0 +1,78 @@
+"""The reference predictor: what the DOGMa's own velocities give, without any learning.
+
+The alternative the paper argues against: a cell is dynamic when its filtered speed is high,
+and objects are the connected regions of fast occupied cells. Per frame:
+
+- dynamic score of a cell: ``sigmoid((speed - 1 m/s) / 0.25 m/s)`` where the cell is occupied
+  (``m_occ > 0.5``), else its value times ``m_occ``;
+- boxes: 8-connected components of cells with ``m_occ > 0.6`` and speed > 1 m/s, at least two
+  cells; heading from the component's mean velocity, length and width from the spread of its
+  cell centres along and across it (plus one cell); score = mean dynamic score of its cells
+  times ``1 - exp(-cells / 4)``.
+
+It is the documented stand-in on the leaderboard until trained baselines exist, and the floor
+any learned model must clear.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import ndimage
+
+from dogma_bench.grid import GridSpec
+from dogma_bench.store.read import Store
+
+__all__ = ["naive_frame", "naive_predict"]
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+def naive_frame(state: np.ndarray, grid: GridSpec, speed_threshold: float = 1.0, occupied: float = 0.6):
+    """Dynamic scores ``[rows, cols]`` and boxes (list of ``(x, y, width, length, yaw, score)``) of one frame."""
+    m_occ = state[0]
+    speed = np.hypot(state[2], state[3])
+    dyn = 1.0 / (1.0 + np.exp(-(speed - speed_threshold) / 0.25))
+    score = np.where(m_occ > 0.5, dyn, dyn * m_occ).astype(np.float32)
+    fast = (m_occ > occupied) & (speed > speed_threshold)
+    labels, n = ndimage.label(fast, structure=_EIGHT)
+    boxes = []
+    if n:
+        xs, ys = grid.cell_centers()
+        for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+            cells = labels[sl] == k
+            count = int(cells.sum())
+            if count < 2:
+                continue
+            px, py = xs[sl][cells], ys[sl][cells]
+            vx, vy = state[2][sl][cells].mean(), state[3][sl][cells].mean()
+            yaw = float(np.arctan2(vy, vx))
+            cx, cy = px.mean(), py.mean()
+            along = (px - cx) * np.cos(yaw) + (py - cy) * np.sin(yaw)
+            across = -(px - cx) * np.sin(yaw) + (py - cy) * np.cos(yaw)
+            length = float(along.max() - along.min() + grid.resolution)
+            width = float(across.max() - across.min() + grid.resolution)
+            centre_along = 0.5 * (along.max() + along.min())
+            centre_across = 0.5 * (across.max() + across.min())
+            x = cx + centre_along * np.cos(yaw) - centre_across * np.sin(yaw)
+            y = cy + centre_along * np.sin(yaw) + centre_across * np.cos(yaw)
+            conf = float(score[sl][cells].mean() * (1.0 - np.exp(-count / 4.0)))
+            boxes.append((float(x), float(y), width, length, yaw, min(max(conf, 0.0), 1.0)))
+    return score, boxes
+
+
+def naive_predict(store: Store, split: str, progress=None) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+    """Run the reference predictor over a split: ``(boxes DataFrame, {sequence: dynamic scores})``."""
+    rows, dynamic = [], {}
+    grid = store.grid
+    for seq in store.split(split):
+        states = store.dogma(seq)
+        scores = np.empty((states.shape[0], grid.rows, grid.cols), np.float32)
+        for t, state in enumerate(states):
+            scores[t], boxes = naive_frame(state, grid)
+            rows += [(seq, t, *b) for b in boxes]
+        dynamic[seq] = scores
+        if progress:
+            progress(seq)
+    boxes = pd.DataFrame(rows, columns=["sequence", "frame", "x", "y", "width", "length", "yaw", "score"])
+    return boxes.astype({"frame": "int32"}), dynamic

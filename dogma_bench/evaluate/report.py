@@ -1,0 +1,112 @@
+"""Reports: metrics.json, the side-by-side table (Markdown, CSV, LaTeX), ROC and PR plots."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+__all__ = ["TABLE_COLUMNS", "table_rows", "write_report", "paper_curves"]
+
+# the paper's Table I (width, length, position, orientation RMSE, AP), then AUC and occlusion
+TABLE_COLUMNS = [
+    ("model", "Model"), ("width", "Width [m]"), ("length", "Length [m]"), ("position", "Position [m]"),
+    ("orientation_deg", "Orientation [deg]"), ("ap", "AP"), ("auc", "AUC"), ("occluded_recall", "Occluded recall"),
+]
+
+
+def paper_curves() -> dict[str, np.ndarray]:
+    """The paper's published curves (real Ulm data), where the shared folder is beside the project."""
+    here = Path(__file__).resolve()
+    for base in here.parents:
+        folder = base / "shared" / "paper"
+        if folder.is_dir():
+            out = {}
+            for name in ("precision_recall_convlstm", "precision_recall_cnn", "roc_convlstm"):
+                f = folder / f"{name}.csv"
+                if f.is_file():
+                    out[name] = np.loadtxt(f, delimiter=",", skiprows=1)
+            return out
+    return {}
+
+
+def table_rows(results: dict[str, dict]) -> list[dict]:
+    rows = []
+    for name, r in results.items():
+        det, seg = r["detection"], r["segmentation"]
+        rows.append({"model": name, **det["rmse"], "ap": det["ap"], "auc": seg["auc"], "occluded_recall": det.get("occluded_recall")})
+    return rows
+
+
+def _fmt(key: str, value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, str):
+        return value
+    return f"{value:.1f}" if key == "orientation_deg" else f"{value:.3f}" if key not in ("ap", "auc") else f"{value:.4f}"
+
+
+def _latex_escape(text: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("$", r"\$"), ("#", r"\#"), ("_", r"\_"),
+                 ("{", r"\{"), ("}", r"\}"), ("~", r"\textasciitilde{}"), ("^", r"\textasciicircum{}")):
+        text = text.replace(a, b)
+    return text
+
+
+def write_report(results: dict[str, dict], out: str | Path, against: str) -> dict[str, Path]:
+    """Write every report file into folder ``out``; returns their paths by kind."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    paths["json"] = out / "metrics.json"
+    paths["json"].write_text(json.dumps({"against": against, "models": results}, indent=2, sort_keys=True) + "\n")
+    rows = table_rows(results)
+    header = [title for _, title in TABLE_COLUMNS]
+    cells = [[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS] for row in rows]
+    md = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(c) + " |" for c in cells]
+    paths["markdown"] = out / "table.md"
+    paths["markdown"].write_text(f"Scored against the {against}.\n\n" + "\n".join(md) + "\n")
+    paths["csv"] = out / "table.csv"
+    with paths["csv"].open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow([k for k, _ in TABLE_COLUMNS])
+        for row in rows:
+            writer.writerow([row[k] if row[k] is not None else "" for k, _ in TABLE_COLUMNS])
+    tex = [r"\begin{tabular}{l" + "r" * (len(header) - 1) + "}", r"\hline",
+           " & ".join(_latex_escape(h) for h in header) + r" \\", r"\hline"]
+    tex += [" & ".join(_latex_escape(c) for c in row) + r" \\" for row in cells]
+    tex += [r"\hline", r"\end{tabular}"]
+    paths["latex"] = out / "table.tex"
+    paths["latex"].write_text("\n".join(tex) + "\n")
+    paper = paper_curves()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for key, label in (("precision_recall_convlstm", "paper CNN+ConvLSTM (Ulm data)"), ("precision_recall_cnn", "paper CNN (Ulm data)")):
+        if key in paper:
+            ax.plot(paper[key][:, 0], paper[key][:, 1], color="gray", alpha=0.35, lw=1, ls="--" if "cnn" == key[-3:] else "-", label=label)
+    for name, r in results.items():
+        pr = r["detection"]["pr_curve"]
+        ax.plot(pr["recall"], pr["precision"], lw=1.5, label=f"{name} (AP {r['detection']['ap']:.3f})")
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title=f"Detection, IoU 0.5, against the {against}")
+    ax.legend(fontsize=7)
+    paths["pr"] = out / "pr.png"
+    fig.savefig(paths["pr"], dpi=140, bbox_inches="tight")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    if "roc_convlstm" in paper:
+        ax.plot(paper["roc_convlstm"][:, 0], paper["roc_convlstm"][:, 1], color="gray", alpha=0.35, lw=1, label="paper CNN+ConvLSTM (Ulm data)")
+    for name, r in results.items():
+        roc = r["segmentation"]["roc_curve"]
+        ax.plot(roc["fpr"], roc["tpr"], lw=1.5, label=f"{name} (AUC {r['segmentation']['auc']:.4f})")
+    ax.plot([0, 1], [0, 1], color="black", lw=0.5, ls=":")
+    ax.set(xlabel="false positive rate", ylabel="true positive rate", xlim=(0, 1), ylim=(0, 1.02), title=f"Static vs dynamic cells, against the {against}")
+    ax.legend(fontsize=7)
+    paths["roc"] = out / "roc.png"
+    fig.savefig(paths["roc"], dpi=140, bbox_inches="tight")
+    plt.close(fig)
+    return paths

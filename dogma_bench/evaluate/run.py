@@ -1,0 +1,80 @@
+"""``evaluate``: validate prediction sets against a store's split and score each of them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dogma_bench.errors import DogmaBenchError
+from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
+from dogma_bench.evaluate.report import write_report
+from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
+from dogma_bench.store.read import Store, open_store
+
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST"]
+
+AGAINST = ("auto", "labels", "truth")
+_BLOCK = 25  # frames per streamed block
+
+
+def _labelled(store: Store, seqs: list[str]) -> bool:
+    return all(store.labels_status(s) != "none" for s in seqs)
+
+
+def resolve_against(store: Store, split: str, against: str) -> str:
+    if against not in AGAINST:
+        raise DogmaBenchError(f"--against {against!r}: choose one of {', '.join(AGAINST)}")
+    seqs = store.split(split)
+    if against == "auto":
+        return "labels" if _labelled(store, seqs) else "truth"
+    if against == "labels" and not _labelled(store, seqs):
+        raise DogmaBenchError(f"the {split} split of {store.path!r} has no labels yet; score --against truth, or label the store first")
+    return against
+
+
+def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
+    """The boxes to score against: truth (with class, visibility, track) or the label boxes."""
+    frames = [store.truth_boxes(s) if against == "truth" else store.label_boxes(s) for s in store.split(split)]
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
+    validate_predictions(pred, store, split)
+    reference = reference_tables(store, split, against) if reference is None else reference
+    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2)
+
+    def blocks():
+        for seq in store.split(split):
+            frames = store.frames(seq)
+            for t in range(0, frames, _BLOCK):
+                sl = slice(t, t + _BLOCK)
+                m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
+                labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
+                                             store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
+                yield pred.dynamic(seq, sl), labels
+
+    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks())}
+
+
+def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
+             against: str = "auto") -> tuple[dict[str, dict], str]:
+    """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
+
+    Returns ``({model name: metrics}, against)``.
+    """
+    store = open_store(data)
+    store.split(split)
+    against = resolve_against(store, split, against)
+    reference = reference_tables(store, split, against)
+    results: dict[str, dict] = {}
+    for path in predictions:
+        pred = read_predictions(path)
+        name = pred.meta["model"]
+        if name in results:
+            name = f"{name} ({Path(str(path)).name})"
+        results[name] = score_prediction_set(pred, store, split, against, reference)
+    if out is not None:
+        write_report(results, out, against)
+    return results, against

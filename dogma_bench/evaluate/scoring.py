@@ -1,0 +1,193 @@
+"""Scoring a prediction set: the headline metrics and the breakdowns, from tables and arrays.
+
+Detection truth is every box whose centre lies inside the grid. Boxes that are hardly visible
+(``visibility < 0.3``, truth only) are *ignored* in AP and box errors, as KITTI ignores its
+"don't care" regions: a prediction that matches one is neither a true nor a false positive. Their
+recall is reported in the visibility breakdown, where memory should help. The same rule gives
+the per-class and per-range numbers: truth outside the group is ignored, and so is a
+prediction that matches it (or, for range rings, whose centre lies outside the ring); an
+unmatched prediction counts as a false positive in every class (predictions carry no class).
+
+Segmentation: ROC/AUC of "dynamic" against "static" over the cells labelled static or dynamic.
+Against the labels these are ``labels/cells``; against the truth, the occupied cells of the DOGMa
+(``m_occ > 0.5``) are dynamic where a road user covers them (``truth/cells``) and static
+elsewhere (cells a road user covers but the DOGMa does not see as occupied are not scored, as
+label cells that are free or unknown are not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from dogma_bench.metrics import (
+    StreamingAUC,
+    average_precision,
+    box_rmse,
+    match,
+    operating_point,
+    precision_recall_curve,
+)
+
+__all__ = ["IGNORE_VISIBILITY", "RANGE_RINGS", "VISIBILITY_BINS", "score_detections", "score_segmentation", "segmentation_labels"]
+
+IGNORE_VISIBILITY = 0.3
+RANGE_RINGS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, np.inf))
+VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
+CLASSES = ("pedestrian", "cyclist", "car")
+AUC_BINS = 10_000
+
+
+def _cared(pred: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, iou_threshold: float, pred_care=None):
+    """Predictions and truth to score when only truth rows with ``care`` count (others ignored)."""
+    m = match(pred, truth, iou_threshold)
+    ignored_truth = set(truth.index[~care])
+    keep = ~m["truth_index"].isin(ignored_truth)
+    if pred_care is not None:
+        keep &= pred_care | (m["matched"] & m["truth_index"].isin(set(truth.index[care])))
+    return pred[keep.to_numpy()], truth[care]
+
+
+def _ap(pred, truth, iou_threshold) -> float | None:
+    if len(truth) == 0:
+        return None
+    return float(average_precision(pred, truth, iou_threshold))
+
+
+def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float | None = None,
+                     iou_threshold: float = 0.5) -> dict:
+    """AP, the PR curve, box errors at the operating point, and breakdowns.
+
+    Args:
+        pred: ``sequence, frame, x, y, width, length, yaw, score``.
+        truth: ``sequence, frame, x, y, width, length, yaw`` and, where known, ``cls``,
+            ``visibility`` and ``track_id`` (label boxes have no class or visibility).
+        grid_half_extent: truth outside ``|x|, |y| <= this`` is dropped (metres).
+    """
+    truth = truth.reset_index(drop=True)
+    pred = pred.reset_index(drop=True)
+    if grid_half_extent is not None:
+        inside = (truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)
+        truth = truth[inside].reset_index(drop=True)
+    has_vis = "visibility" in truth.columns
+    visible = (truth["visibility"] >= IGNORE_VISIBILITY).to_numpy() if has_vis else np.ones(len(truth), bool)
+    p, t = _cared(pred, truth, visible, iou_threshold)
+    if len(t) == 0:
+        raise ValueError("no truth boxes to score against in this split")
+    precision, recall, thresholds = precision_recall_curve(p, t, iou_threshold)
+    threshold = operating_point(p, t, iou_threshold)
+    errors = box_rmse(p, t, iou_threshold, score_threshold=threshold)
+    out = {
+        "ap": float(average_precision(p, t, iou_threshold)),
+        "iou_threshold": iou_threshold,
+        "truth_boxes": int(len(t)),
+        "ignored_truth_boxes": int((~visible).sum()),
+        "predicted_boxes": int(len(pred)),
+        "operating_score": float(threshold),
+        "rmse": {k: errors[k] for k in ("width", "length", "position", "orientation_deg")},
+        "matched_pairs": int(errors["n"]),
+        "pr_curve": {"precision": precision.tolist(), "recall": recall.tolist(), "score": thresholds.tolist()},
+    }
+    # recall of every truth box (visible or not) at the operating point: the visibility breakdown
+    operating = pred[pred["score"] >= threshold]
+    m_all = match(operating, truth, iou_threshold)
+    found = np.zeros(len(truth), bool)
+    found[m_all.loc[m_all["matched"], "truth_index"].to_numpy(dtype=np.int64)] = True
+    if has_vis:
+        vis = truth["visibility"].to_numpy()
+        out["by_visibility"] = {
+            f"{lo:.1f}-{min(hi, 1.0):.1f}": {"truth_boxes": int(((vis >= lo) & (vis < hi)).sum()),
+                                            "recall": _share(found[(vis >= lo) & (vis < hi)])}
+            for lo, hi in VISIBILITY_BINS
+        }
+        out["occluded_recall"] = out["by_visibility"]["0.0-0.3"]["recall"]
+    if "cls" in truth.columns:
+        out["by_class"] = {}
+        for cls in CLASSES:
+            care = visible & (truth["cls"].astype(str) == cls).to_numpy()
+            # class-agnostic predictions: one matched to another class is ignored, an unmatched
+            # one counts as a false positive in every class
+            pc, tc = _cared(pred, truth, care, iou_threshold)
+            entry = {"truth_boxes": int(care.sum()), "recall": _share(found[care]), "ap": _ap(pc, tc, iou_threshold)}
+            if care.any():
+                e = box_rmse(pc, tc, iou_threshold, score_threshold=threshold)
+                entry["rmse"] = {k: e[k] for k in ("width", "length", "position", "orientation_deg")}
+            out["by_class"][cls] = entry
+    out["by_range"] = {}
+    truth_range = np.hypot(truth["x"], truth["y"]).to_numpy()
+    pred_range = np.hypot(pred["x"], pred["y"]).to_numpy()
+    for lo, hi in RANGE_RINGS:
+        care = visible & (truth_range >= lo) & (truth_range < hi)
+        if not care.any():
+            continue
+        pc, tc = _cared(pred, truth, care, iou_threshold, pred_care=(pred_range >= lo) & (pred_range < hi))
+        out["by_range"][f"{lo:g}-{hi:g} m"] = {"truth_boxes": int(care.sum()), "recall": _share(found[care]),
+                                              "ap": _ap(pc, tc, iou_threshold)}
+    if "track_id" in truth.columns:
+        out["tracks"] = _track_consistency(pred, truth, m_all, found, iou_threshold)
+    return _finite_or_none(out)
+
+
+def _finite_or_none(value):
+    """NaN (a metric over nothing, e.g. errors with no matched pair) becomes None: valid JSON."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return None if not np.isfinite(value) else float(value)
+    return value
+
+
+def _share(mask: np.ndarray) -> float | None:
+    return float(mask.mean()) if mask.size else None
+
+
+def _track_consistency(pred, truth, m_all, found, iou_threshold) -> dict:
+    """Size spread along matched truth tracks, and frames lost while occluded."""
+    matched = m_all[m_all["matched"]]
+    pairs = pd.DataFrame({
+        "track": truth.loc[matched["truth_index"].to_numpy(dtype=np.int64), "track_id"].to_numpy(),
+        "sequence": matched["sequence"].to_numpy(),
+        "width": matched["width"].to_numpy(), "length": matched["length"].to_numpy(),
+    })
+    spread = pairs.groupby(["sequence", "track"]).agg(n=("width", "size"), width=("width", "std"), length=("length", "std"))
+    spread = spread[spread["n"] >= 5]
+    out = {
+        "tracks_matched_5_frames": int(len(spread)),
+        "width_std_along_track": float(spread["width"].mean()) if len(spread) else None,
+        "length_std_along_track": float(spread["length"].mean()) if len(spread) else None,
+    }
+    if "visibility" in truth.columns:
+        occluded = truth["visibility"].to_numpy() < IGNORE_VISIBILITY
+        lost = pd.DataFrame({"sequence": truth["sequence"], "track": truth["track_id"], "lost": occluded & ~found,
+                             "occluded": occluded})
+        per_track = lost.groupby(["sequence", "track"]).agg(lost=("lost", "sum"), occluded=("occluded", "sum"))
+        per_track = per_track[per_track["occluded"] > 0]
+        out["occluded_frames"] = int(per_track["occluded"].sum())
+        out["occluded_frames_lost"] = int(per_track["lost"].sum())
+    return out
+
+
+def segmentation_labels(kind: str, label_cells: np.ndarray, truth_cells: np.ndarray, m_occ: np.ndarray) -> np.ndarray:
+    """Static (1) / dynamic (2) / ignored (0) labels of a frame block for the AUC."""
+    if kind == "labels":
+        return label_cells
+    occupied = m_occ > 0.5
+    out = np.zeros(truth_cells.shape, np.uint8)
+    out[occupied & ~truth_cells] = 1
+    out[occupied & truth_cells] = 2
+    return out
+
+
+def score_segmentation(blocks) -> dict:
+    """AUC and ROC from an iterable of ``(dynamic_score, labels)`` blocks, in constant memory."""
+    auc = StreamingAUC(bins=AUC_BINS)
+    cells = {"static": 0, "dynamic": 0}
+    for scores, labels in blocks:
+        auc.update(scores, labels)
+        cells["static"] += int((labels == 1).sum())
+        cells["dynamic"] += int((labels == 2).sum())
+    fpr, tpr, thresholds = auc.roc_curve()
+    return {"auc": float(auc.compute()), "bins": AUC_BINS, "cells": cells,
+            "roc_curve": {"fpr": np.asarray(fpr).tolist(), "tpr": np.asarray(tpr).tolist()}}

@@ -1,0 +1,148 @@
+"""Prediction sets: the writer, the reader, and every refusal (with a fuzzed reader)."""
+
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+import zarr
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.evaluate.predictions import PredictionError, read_predictions, validate_predictions, write_predictions
+from dogma_bench.store import build_store, open_store
+from tests.conftest import DATASETS
+
+
+@pytest.fixture(scope="module")
+def store_path(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pred") / "tiny.zarr"
+    build_store(DATASETS / "tiny.toml", out, sequences=4, workers=1, progress=False)
+    return out
+
+
+def meta_for(store, **kw):
+    meta = {"model": "m", "team": "t", "code": "https://example.org/code", "checkpoint_sha256": "a" * 64,
+            "data_fingerprint": store.fingerprint, "split": "test", "hardware": "cpu", "ms_per_frame": 3.0}
+    meta.update(kw)
+    return meta
+
+
+@pytest.fixture(scope="module")
+def naive(store_path):
+    store = open_store(store_path)
+    return naive_predict(store, "test")
+
+
+@pytest.fixture(scope="module")
+def good(store_path, naive, tmp_path_factory):
+    store = open_store(store_path)
+    path = tmp_path_factory.mktemp("pred") / "good.zarr"
+    boxes, dynamic = naive
+    write_predictions(path, meta_for(store), boxes, dynamic)
+    return path
+
+
+def test_round_trip(store_path, good, naive):
+    store = open_store(store_path)
+    pred = read_predictions(good)
+    validate_predictions(pred, store, "test")
+    boxes, dynamic = naive
+    pd.testing.assert_frame_equal(pred.boxes.reset_index(drop=True), boxes.reset_index(drop=True), check_dtype=False)
+    seq = store.split("test")[0]
+    assert np.allclose(pred.dynamic(seq), dynamic[seq], atol=1e-3)
+    assert pred.meta["ms_per_frame"] == 3.0
+
+
+def _write(tmp_path, store, boxes, dynamic, name="p.zarr", **meta):
+    path = tmp_path / name
+    write_predictions(path, meta_for(store, **meta), boxes, dynamic)
+    return read_predictions(path)
+
+
+@pytest.mark.parametrize("mutate,words", [
+    (lambda b, d, s: (b, {k: v for k, v in list(d.items())[1:]} | {}), "have no dynamic scores"),
+    (lambda b, d, s: (b, {**d, s.split("train")[0]: next(iter(d.values()))}), "not in the test split"),
+    (lambda b, d, s: (b, {k: v[:-12] for k, v in d.items()}), "12 frames of sequence"),
+    (lambda b, d, s: (b, {k: v[:, :10] for k, v in d.items()}), "grid"),
+    (lambda b, d, s: (b, {k: np.where(v > 0.9, np.nan, v) for k, v in d.items()}), "NaN or inf cells"),
+    (lambda b, d, s: (b.assign(score=b["score"] + 2.0), d), "scores outside [0, 1]"),
+    (lambda b, d, s: (b.assign(width=-b["width"]), d), "negative width or length"),
+    (lambda b, d, s: (pd.concat([b, b.iloc[:3]]), d), "3 boxes are duplicates"),
+    (lambda b, d, s: (b.assign(x=np.where(np.arange(len(b)) < 2, np.inf, b["x"])), d), "2 boxes have NaN or inf"),
+    (lambda b, d, s: (b.assign(frame=b["frame"] + 500), d), "frame numbers outside"),
+])
+def test_bad_content_is_refused_with_counts(store_path, naive, tmp_path, mutate, words):
+    store = open_store(store_path)
+    boxes, dynamic = mutate(*naive, store)
+    assert len(naive[0]) > 3
+    pred = _write(tmp_path, store, boxes, dynamic)
+    with pytest.raises(PredictionError, match=None) as info:
+        validate_predictions(pred, store, "test")
+    assert words in str(info.value)
+
+
+def test_wrong_fingerprint_split_and_meta(store_path, naive, tmp_path):
+    store = open_store(store_path)
+    pred = _write(tmp_path, store, *naive, name="fp.zarr", data_fingerprint="b" * 64)
+    with pytest.raises(PredictionError, match="another data set"):
+        validate_predictions(pred, store, "test")
+    pred = _write(tmp_path, store, *naive, name="split.zarr", split="val")
+    with pytest.raises(PredictionError, match="split"):
+        validate_predictions(pred, store, "test")
+    for bad, words in (({"code": "ftp://x"}, "http"), ({"checkpoint_sha256": "xyz"}, "sha256"), ({"ms_per_frame": -1}, "non-negative"),
+                       ({"model": ""}, "non-empty")):
+        with pytest.raises(PredictionError, match=words):
+            write_predictions(tmp_path / "m.zarr", meta_for(store, **bad), *naive)
+    meta = meta_for(store)
+    del meta["team"]
+    with pytest.raises(PredictionError, match="missing team"):
+        write_predictions(tmp_path / "m2.zarr", meta, *naive)
+
+
+def test_wrong_dtypes_and_foreign_paths(good, tmp_path, store_path):
+    copy = tmp_path / "dtype.zarr"
+    shutil.copytree(good, copy)
+    g = zarr.open_group(str(copy / "boxes"), mode="r+")
+    g.create_array("frame", data=g["frame"][...].astype(np.float64), overwrite=True)
+    with pytest.raises(PredictionError, match="column 'frame' has dtype float64"):
+        read_predictions(copy)
+    with pytest.raises(PredictionError, match="does not exist"):
+        read_predictions(tmp_path / "nothing.zarr")
+    with pytest.raises(PredictionError, match="not a dogma-bench prediction set"):
+        read_predictions(store_path)
+    with pytest.raises(PredictionError, match="already exists"):
+        write_predictions(good, meta_for(open_store(store_path)), pd.DataFrame(), {})
+
+
+_JSONISH = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=8),
+                        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3), max_leaves=6)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(meta_key=st.sampled_from(["model", "team", "code", "checkpoint_sha256", "data_fingerprint", "split", "hardware",
+                                 "ms_per_frame", "extra"]),
+       meta_value=_JSONISH, column=st.sampled_from(["sequence", "frame", "x", "score", "yaw"]),
+       values=st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=20),
+       dtype=st.sampled_from(["float32", "int8", "int64", "uint16", "bool"]), which=st.integers(0, 2))
+def test_fuzzed_reader_only_ever_refuses_cleanly(good, store_path, tmp_path_factory, meta_key, meta_value, column, values, dtype, which):
+    copy = tmp_path_factory.mktemp("fuzz") / "f.zarr"
+    shutil.copytree(good, copy)
+    root = zarr.open_group(str(copy), mode="r+")
+    if which == 0:
+        meta = dict(root.attrs["meta"])
+        meta[meta_key] = meta_value
+        root.attrs["meta"] = meta
+    elif which == 1:
+        arr = np.asarray(values, dtype=np.float64)
+        with np.errstate(all="ignore"):
+            data = arr.astype(dtype) if dtype != "bool" else arr > 0
+        root["boxes"].create_array(column, data=data, overwrite=True)
+    else:
+        root["boxes"].attrs["sequences"] = meta_value
+    try:
+        pred = read_predictions(copy)
+        validate_predictions(pred, open_store(store_path), "test")
+    except PredictionError:
+        pass
