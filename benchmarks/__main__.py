@@ -13,7 +13,7 @@ import os
 import platform
 from pathlib import Path
 
-BENCHMARKS = ["raycast", "dogma", "dogma_accuracy", "store"]
+BENCHMARKS = ["raycast", "dogma", "dogma_accuracy", "store", "metrics", "scoring"]
 RESULTS = Path(__file__).resolve().parent / "results"
 
 

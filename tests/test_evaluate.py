@@ -126,3 +126,9 @@ def test_score_regression_pinned():
 # AUC: binned (10 000 bins); the exact value is 0.8416531285.
 PINNED = {"ap": 0.9, "width": 0.125, "length": 0.30000000000000016, "position": 0.17499999999999982,
           "orientation": 3.465086179597096, "auc": 0.8416449236121367, "matched": 4, "ignored": 1}
+
+
+def test_no_predictions_scores_zero_without_crashing():
+    pred, truth = _synthetic()
+    det = score_detections(pred.iloc[0:0], truth)
+    assert det["ap"] == 0.0 and det["matched_pairs"] == 0 and det["rmse"]["width"] is None

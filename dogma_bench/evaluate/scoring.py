@@ -75,8 +75,9 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     if len(t) == 0:
         raise ValueError("no truth boxes to score against in this split")
     precision, recall, thresholds = precision_recall_curve(p, t, iou_threshold)
-    threshold = operating_point(p, t, iou_threshold)
-    errors = box_rmse(p, t, iou_threshold, score_threshold=threshold)
+    # no predictions at all: AP 0, no operating point, no box errors (reported as None)
+    threshold = operating_point(p, t, iou_threshold) if len(p) else float("nan")
+    errors = box_rmse(p, t, iou_threshold, score_threshold=threshold if len(p) else 1.0)
     out = {
         "ap": float(average_precision(p, t, iou_threshold)),
         "iou_threshold": iou_threshold,
@@ -109,7 +110,7 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
             # one counts as a false positive in every class
             pc, tc = _cared(pred, truth, care, iou_threshold)
             entry = {"truth_boxes": int(care.sum()), "recall": _share(found[care]), "ap": _ap(pc, tc, iou_threshold)}
-            if care.any():
+            if care.any() and len(pc):
                 e = box_rmse(pc, tc, iou_threshold, score_threshold=threshold)
                 entry["rmse"] = {k: e[k] for k in ("width", "length", "position", "orientation_deg")}
             out["by_class"][cls] = entry

@@ -1,0 +1,52 @@
+"""Scoring a whole test split: the harness end to end, as after every epoch.
+
+A 1 000-frame test split at the small preset (10 sequences of ``datasets/small.toml``, all held
+out for testing; or the store named by ``DOGMA_BENCH_STORE``, e.g. benchmark-small), the naive
+reference predictor's predictions on it, then ``evaluate``: validation, AP with its breakdowns,
+box errors, streaming AUC over every cell, and the report files. Target (issue 7): <= 10 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from dogma_bench.evaluate import evaluate, write_predictions
+from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.sim import load_recipe
+from dogma_bench.store import build_store, open_store
+
+DATASETS = Path(__file__).resolve().parents[1] / "datasets"
+
+
+def run(quick: bool = False) -> dict:
+    work = Path(tempfile.mkdtemp(prefix="dogma-bench-scoring-"))
+    try:
+        store_path = os.environ.get("DOGMA_BENCH_STORE")
+        if not store_path:
+            recipe = load_recipe(DATASETS / "small.toml")
+            recipe = dataclasses.replace(recipe, splits=dataclasses.replace(recipe.splits, val=0.0, test=1.0))
+            store_path = str(work / "test.zarr")
+            build_store(recipe, store_path, sequences=2 if quick else 10, workers=2, progress=False)
+        store = open_store(store_path)
+        boxes, dynamic = naive_predict(store, "test")
+        meta = {"model": "naive", "team": "bench", "code": "https://example.org/", "checkpoint_sha256": "0" * 64,
+                "data_fingerprint": store.fingerprint, "split": "test", "hardware": "cpu", "ms_per_frame": 0.0}
+        pred = write_predictions(work / "pred.zarr", meta, boxes, dynamic)
+        frames = sum(store.frames(s) for s in store.split("test"))
+        t0 = time.perf_counter()
+        results, against = evaluate([pred], store_path, split="test", out=work / "report")
+        seconds = time.perf_counter() - t0
+        r = results["naive"]
+        out = {"frames": frames, "truth_boxes": r["detection"]["truth_boxes"] + r["detection"]["ignored_truth_boxes"],
+               "predicted_boxes": len(boxes), "seconds": round(seconds, 2), "ap": r["detection"]["ap"],
+               "auc": r["segmentation"]["auc"], "against": against, "target": "<= 10 s"}
+        print(f"scored {frames} frames ({out['truth_boxes']} truth boxes, {len(boxes)} predictions, every cell for the AUC) "
+              f"in {seconds:.2f} s (target <= 10 s); naive AP {out['ap']:.4f}, AUC {out['auc']:.4f} against the {against}")
+        return out
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
