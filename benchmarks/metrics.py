@@ -18,7 +18,6 @@ One core: the process is pinned to its first CPU while it measures (every path h
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -26,6 +25,7 @@ import pandas as pd
 import shapely
 from shapely import affinity
 
+from benchmarks._util import on_one_core
 from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, rotated_iou, segmentation_auc
 
 FRAMES = 1000
@@ -133,16 +133,7 @@ def synthetic_segmentation(frames: int, seed: int = 1) -> tuple[np.ndarray, np.n
 
 def run(quick: bool = False) -> dict:
     """One core: the process is pinned to its first CPU while it measures."""
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    if cpus:
-        os.sched_setaffinity(0, {min(cpus)})
-    try:
-        result = _measure(quick)
-    finally:
-        if cpus:
-            os.sched_setaffinity(0, cpus)
-    result["machine"] = {"cores_used": 1}
-    return result
+    return on_one_core(_measure, quick)
 
 
 def _best_of(fn, repeats: int) -> float:

@@ -9,10 +9,11 @@ Target (issue 2): <= 10 ms per frame and >= 100x the loop.
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
+
+from benchmarks._util import on_one_core
 
 from dogma_bench.sim.geometry import box_corners, polygon_segments
 from dogma_bench.sim.layout import generate_layout
@@ -53,16 +54,7 @@ def benchmark_world(seed: int = 0):
 
 def run(quick: bool = False) -> dict:
     """One core: the process is pinned to its first CPU while it measures."""
-    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    if cpus:
-        os.sched_setaffinity(0, {min(cpus)})
-    try:
-        result = _measure(quick)
-    finally:
-        if cpus:
-            os.sched_setaffinity(0, cpus)
-    result["machine"] = {"cores_used": 1}
-    return result
+    return on_one_core(_measure, quick)
 
 
 def _measure(quick: bool) -> dict:
