@@ -11,6 +11,7 @@ import sys
 from dogma_bench.cli.app import app
 from dogma_bench.cli import dogma as _dogma  # noqa: F401  (registers the command)
 from dogma_bench.cli import evaluate as _evaluate  # noqa: F401  (registers the commands)
+from dogma_bench.cli import labels as _labels  # noqa: F401  (registers the command)
 from dogma_bench.cli import scene as _scene  # noqa: F401  (registers the command)
 from dogma_bench.cli import store as _store  # noqa: F401  (registers the commands)
 from dogma_bench.errors import DogmaBenchError

@@ -1,6 +1,10 @@
-"""Automatic label generation from whole DOGMa sequences (work in progress: the cell labels)."""
+"""Automatic label generation from whole DOGMa sequences (DESIGN.md §3.3)."""
 
+from dogma_bench.labels.boxes import BoxRule, frame_boxes
 from dogma_bench.labels.cells import CellRule, label_cells, naive_cells, occupancy_probability
-from dogma_bench.labels.quality import cell_scores
+from dogma_bench.labels.generate import LabelParams, generate_labels
+from dogma_bench.labels.quality import box_scores, cell_scores
+from dogma_bench.labels.tracks import TrackRule, track_boxes
 
-__all__ = ["CellRule", "cell_scores", "label_cells", "naive_cells", "occupancy_probability"]
+__all__ = ["BoxRule", "CellRule", "LabelParams", "TrackRule", "box_scores", "cell_scores", "frame_boxes", "generate_labels",
+           "label_cells", "naive_cells", "occupancy_probability", "track_boxes"]

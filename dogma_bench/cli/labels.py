@@ -1,0 +1,41 @@
+"""``dogma-bench label-quality``: how good the automatic labels are, against the simulator's truth."""
+
+from __future__ import annotations
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from dogma_bench.cli.app import app
+
+
+@app.command("label-quality")
+def label_quality_cmd(
+    path: str = typer.Argument(..., help="A store built by dogma-bench build (simulated, so it has truth)."),
+    split: str = typer.Option("test", "--split", help="Split to measure."),
+) -> None:
+    """Labels (made from the store's DOGMa) against truth, beside the naive speed-threshold alternative."""
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.labels.quality import label_quality
+    from dogma_bench.store import open_store
+
+    store = open_store(path)
+    if store.attrs.get("source", "simulation") != "simulation":
+        raise DogmaBenchError(f"{path!r} holds recorded data without truth; label quality needs a simulated store")
+    q = label_quality(store, split)
+    table = Table(title=f"label quality on the {split} split of {path} ({q['frames']} frames, {q['label_frames_per_s']:.0f} frames/s)")
+    for col in ("", "cell P", "cell R", "cell F1", "box P", "box R", "width", "length", "position", "orient. [deg]"):
+        table.add_column(col)
+
+    def f(v, d=3):
+        return "-" if v is None else f"{v:.{d}f}"
+
+    for name in ("labels", "naive"):
+        c, b = q[name]["cells"], q[name]["boxes"]
+        r = b["rmse"]
+        table.add_row("labels" if name == "labels" else "naive", f(c["precision"]), f(c["recall"]),
+                      f(c["f1"]), f(b["precision"]), f(b["recall"]), f(r["width"]), f(r["length"]), f(r["position"]),
+                      f(r["orientation_deg"], 1))
+    Console().print(table)
+    typer.echo("labels: rise-and-fall cells, tracked rectangles; naive: filter speed > 1 m/s. Boxes: rotated IoU 0.5 against truth\n"
+               "with visibility >= 0.3; cells: a dynamic label within one cell of a road user counts as right")
