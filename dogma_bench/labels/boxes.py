@@ -31,11 +31,15 @@ class BoxRule:
         min_cells: smallest region (2 cells).
         pad_cells: added to the spread of the cell centres along each axis, in cells (a region's
             outer cells hold its edges somewhere inside them).
+        join_cells: regions closer than this many cells are one object (0; joining by one cell
+            measured: box sizes and heading better, 0.17 / 0.14 m and 8.5 deg RMSE, but recall 0.45
+            instead of 0.49 as neighbouring pedestrians merge).
     """
 
     min_occupancy: float = 0.8
     min_cells: int = 2
     pad_cells: float = 0.0
+    join_cells: int = 0
 
 
 def _orientation(px: np.ndarray, py: np.ndarray) -> float:
@@ -59,7 +63,9 @@ def frame_boxes(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: Box
     """
     rule = rule or BoxRule()
     mask = (labels == 2) & (p_occ > rule.min_occupancy)
-    regions, n = ndimage.label(mask, structure=_EIGHT)
+    joined = ndimage.binary_dilation(mask, structure=_EIGHT, iterations=rule.join_cells) if rule.join_cells else mask
+    regions, n = ndimage.label(joined, structure=_EIGHT)
+    regions[~mask] = 0
     if n == 0:
         return np.zeros((0, 6))
     xs, ys = grid.cell_centers()

@@ -119,7 +119,7 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule) -> 
     v = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
     out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
     out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
-    pos = centre + out_along[:, None] * u + out_across[:, None] * v
+    pos = smooth + out_along[:, None] * u + out_across[:, None] * v
     yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
     return pd.DataFrame({"frame": all_frames, "x": pos[:, 0], "y": pos[:, 1], "width": width, "length": length,
                          "yaw": yaw, "vx": vel[:, 0], "vy": vel[:, 1]})
