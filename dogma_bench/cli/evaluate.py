@@ -99,3 +99,35 @@ def leaderboard_show(board: Path = typer.Option(Path("leaderboard"), "--board", 
         typer.echo(f"the leaderboard in {board}/ has no entries yet")
         return
     typer.echo(render_markdown(entries))
+
+
+@leaderboard_app.command("site")
+def leaderboard_site(
+    out: Path = typer.Option(..., "--out", help="Folder to write the static site into."),
+    board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
+    data: str = typer.Option(None, "--data",
+                             help="The benchmark store: adds split sizes, class counts and a frame picture."),
+) -> None:
+    """Render the leaderboard as a static web site (index, one page per entry, compare, data set)."""
+    import tempfile
+
+    from dogma_bench.leaderboard.site import build_site
+    from dogma_bench.leaderboard.site_data import dataset_info
+    from dogma_bench.leaderboard.site_serve import check_board
+
+    check_board(board)
+    with tempfile.TemporaryDirectory() as scratch:
+        data_info = dataset_info(data, Path(scratch) / "frame.png") if data else None
+        build_site(board, out, data_info=data_info)
+    typer.echo(f"site written to {out}/ (open {out}/index.html)")
+
+
+@leaderboard_app.command("serve")
+def leaderboard_serve(
+    port: int = typer.Option(8000, "--port", help="Port on 127.0.0.1 (0: any free one)."),
+    board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
+) -> None:
+    """Build the site into a temporary folder and serve it on 127.0.0.1 until Ctrl-C."""
+    from dogma_bench.leaderboard.site_serve import serve_site
+
+    serve_site(board, port=port, announce=typer.echo)

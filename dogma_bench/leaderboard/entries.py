@@ -1,8 +1,8 @@
 """Leaderboard entries: recomputed from the predictions (never from reported numbers).
 
-``leaderboard/entries/<slug>.json`` holds one entry; ``leaderboard/README.md`` is generated from
-all of them. An entry is accepted only for the benchmark data set (its published fingerprint)
-and its test split, and only once per model and team and per prediction content.
+``leaderboard/entries/<slug>.json`` holds one entry; ``leaderboard/README.md`` and the static site
+``leaderboard/site/`` are generated from all of them. An entry is accepted only for the benchmark
+data set (its published fingerprint) and its test split, and only once per model and team and per prediction content.
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
               date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
-    """Score ``predictions`` on the benchmark's test split and add the entry; regenerate the table."""
+    """Score ``predictions`` on the benchmark's test split and add the entry; regenerate the table and the site."""
     store = open_store(data)
     if store.fingerprint != required_fingerprint:
         raise LeaderboardError(
@@ -148,4 +148,7 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
     path = folder / f"{_slug(entry['team'])}--{_slug(entry['model'])}.json"
     _write_atomic(path, json.dumps(entry, indent=2, sort_keys=True) + "\n")
     _write_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
+    from dogma_bench.leaderboard.site import build_site  # here: the site module imports this one
+
+    build_site(Path(board), Path(board) / "site")
     return entry

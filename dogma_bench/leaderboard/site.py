@@ -1,0 +1,402 @@
+"""The leaderboard as a static web site: ``index.html``, one page per entry, ``compare.html``, ``dataset.html``.
+
+The site needs no server and nothing from the network (styles, scripts and plots are inline). The same
+entries give byte-identical files. Every text that comes from a submission is HTML-escaped, and a link
+is only a link when it starts with ``http://`` or ``https://``.
+
+``data_info`` (optional, see :func:`dogma_bench.leaderboard.site_data.dataset_info`) describes the data set:
+
+- ``name``: recipe name; ``fingerprint``: the store's fingerprint;
+- ``splits``: ``{split: number of sequences}``; ``frames``: number of frames (optional);
+- ``classes``: ``{class: {"tracks": n, "boxes": n}}``;
+- ``picture_png``: path of a PNG picture of one frame (copied into the site); ``picture_caption``: its caption.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from html import escape
+from pathlib import Path
+
+from dogma_bench.evaluate.report import paper_curves
+from dogma_bench.leaderboard.entries import _slug, load_entries
+from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
+from dogma_bench.leaderboard.site_svg import Series, svg_plot
+
+__all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
+
+# key, header, how to read it from an entry, digits, which value is best ("high", "low" or None: text)
+TABLE_COLUMNS = [
+    ("model", "Model", lambda e: e.get("model"), None, None),
+    ("team", "Team", lambda e: e.get("team"), None, None),
+    ("date", "Date", lambda e: e.get("date"), None, None),
+    ("ap", "AP", lambda e: _metric(e, "ap"), 4, "high"),
+    ("auc", "AUC", lambda e: _metric(e, "auc"), 4, "high"),
+    ("width", "Width RMSE [m]", lambda e: _rmse(e, "width"), 3, "low"),
+    ("length", "Length RMSE [m]", lambda e: _rmse(e, "length"), 3, "low"),
+    ("position", "Position RMSE [m]", lambda e: _rmse(e, "position"), 3, "low"),
+    ("orientation_deg", "Orientation RMSE [deg]", lambda e: _rmse(e, "orientation_deg"), 1, "low"),
+    ("occluded_recall", "Occluded recall", lambda e: _metric(e, "occluded_recall"), 3, "high"),
+    ("ms_per_frame", "ms/frame", lambda e: e.get("ms_per_frame"), 1, "low"),
+    ("hardware", "Hardware", lambda e: e.get("hardware"), None, None),
+    ("data_fingerprint", "Data set", lambda e: e.get("data_fingerprint"), None, None),
+]
+METRIC_COLUMNS = [c for c in TABLE_COLUMNS if c[4] is not None]
+
+PAPER_LABELS = {"precision_recall_convlstm": "paper: ConvLSTM (real Ulm data)",
+                "precision_recall_cnn": "paper: CNN (real Ulm data)",
+                "roc_convlstm": "paper: ConvLSTM (real Ulm data)"}
+PAPER_COLORS = {"precision_recall_convlstm": "#555555", "precision_recall_cnn": "#999999", "roc_convlstm": "#555555"}
+
+REPRODUCE = """\
+# 1. build the benchmark data set (deterministic: check its fingerprint)
+dogma-bench build datasets/benchmark-small.toml --out benchmark-small.zarr
+# 2. score the prediction set PRED (the model's predictions on the test split)
+dogma-bench evaluate PRED --data benchmark-small.zarr --split test --out report/
+# 3. add it to the leaderboard (recomputes every number; regenerates README.md and the site)
+dogma-bench leaderboard add PRED --data benchmark-small.zarr{baseline}"""
+
+
+# ---------------------------------------------------------------- small helpers
+
+def _metric(entry: dict, key: str):
+    return (entry.get("metrics") or {}).get(key)
+
+
+def _rmse(entry: dict, key: str):
+    return ((entry.get("metrics") or {}).get("rmse") or {}).get(key)
+
+
+def _text(value) -> str:
+    """Any value as escaped text (quotes too, so it is safe inside attributes)."""
+    return escape("" if value is None else str(value), quote=True)
+
+
+def _link(url, label=None) -> str:
+    """``<a href>`` for an http(s) address; anything else is shown as plain escaped text."""
+    text = _text(label if label is not None else url)
+    if isinstance(url, str) and url.strip().lower().startswith(("http://", "https://")):
+        return f'<a href="{_text(url.strip())}">{text}</a>'
+    return text
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _num(value, digits: int) -> str:
+    return f"{value:.{digits}f}" if _is_number(value) else "\u2013"
+
+
+def _rank_key(entry: dict):
+    """Best AP first, then AUC, then name (the README's order)."""
+    ap, auc = _metric(entry, "ap"), _metric(entry, "auc")
+    return (-(ap if _is_number(ap) else -math.inf), -(auc if _is_number(auc) else -math.inf),
+            str(entry.get("model", "")), str(entry.get("team", "")))
+
+
+def entry_slugs(entries: list[dict]) -> list[str]:
+    """A unique file name (without ``.html``) per entry, ``<team>--<model>`` like the entry's JSON."""
+    seen: dict[str, int] = {}
+    slugs = []
+    for e in entries:
+        base = f"{_slug(str(e.get('team', '')))}--{_slug(str(e.get('model', '')))}"
+        seen[base] = seen.get(base, 0) + 1
+        slugs.append(base if seen[base] == 1 else f"{base}-{seen[base]}")
+    return slugs
+
+
+def _best_values(entries: list[dict]) -> dict[str, float]:
+    best = {}
+    for key, _, read, _, better in METRIC_COLUMNS:
+        values = [read(e) for e in entries if _is_number(read(e))]
+        if values:
+            best[key] = max(values) if better == "high" else min(values)
+    return best
+
+
+def _page(title: str, body: str, root: str = "", script: str = "") -> str:
+    """A whole HTML page; ``root`` is the way back to the site's top folder (``""`` or ``"../"``)."""
+    nav = (f'<a class="home" href="{root}index.html">dogma-bench leaderboard</a>'
+           f'<a href="{root}compare.html">Compare</a><a href="{root}dataset.html">Data set</a>')
+    tail = f"<script>{script}</script>\n" if script else ""
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>{_text(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+            f"<header>{nav}</header>\n<main>\n{body}\n</main>\n{tail}</body>\n</html>\n")
+
+
+def _table(headers: list[str], rows: list[list[str]], numeric: set[int] = frozenset()) -> str:
+    """A plain table; the cells are already escaped markup."""
+    head = "".join(f"<th>{h}</th>" for h in headers)
+    body = "\n".join("<tr>" + "".join(f'<td class="num">{c}</td>' if i in numeric else f"<td>{c}</td>"
+                                      for i, c in enumerate(r)) + "</tr>" for r in rows)
+    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>"
+
+
+# ---------------------------------------------------------------- index.html
+
+def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
+    key, _, read, digits, better = column
+    value = read(entry)
+    if key == "model":
+        tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
+        return f'<td data-value="{_text(value)}"><a href="entries/{slug}.html">{_text(value)}</a>{tag}</td>'
+    if key == "data_fingerprint":
+        short = _text(str(value or "")[:12]) + ("\u2026" if value and len(str(value)) > 12 else "")
+        return f'<td data-value="{_text(value)}"><code title="{_text(value)}">{short}</code></td>'
+    if better is None:
+        return f'<td data-value="{_text(value)}">{_text(value)}</td>'
+    if not _is_number(value):
+        return '<td class="num" data-value="">\u2013</td>'
+    shown = _num(value, digits)
+    if key in best and value == best[key]:
+        return f'<td class="num best" data-value="{value!r}"><strong>{shown}</strong></td>'
+    return f'<td class="num" data-value="{value!r}">{shown}</td>'
+
+
+def _index_page(entries: list[dict], slugs: list[str]) -> str:
+    best = _best_values(entries)
+    heads = []
+    for key, title, _, _, better in TABLE_COLUMNS:
+        kind = "text" if better is None else "num"
+        first = {"high": "desc", "low": "asc"}.get(better, "asc")
+        heads.append(f'<th data-key="{key}" data-type="{kind}" data-first="{first}" title="click to sort">{title}</th>')
+    rows = ["<tr>" + "".join(_index_cell(e, s, c, best) for c in TABLE_COLUMNS) + "</tr>"
+            for e, s in zip(entries, slugs)]
+    table = (f'<table class="sortable" id="leaderboard">\n<thead><tr>{"".join(heads)}</tr></thead>\n'
+             f"<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
+    if not entries:
+        table = ("<p>No entries yet: add one with "
+                 "<code>dogma-bench leaderboard add PRED --data benchmark-small.zarr</code>.</p>")
+    body = f"""<h1>dogma-bench leaderboard</h1>
+<p class="note">Object tracking on Dynamic Occupancy Grid Maps, benchmark-small data set, test split. Every number is
+recomputed from the submitted predictions by <code>dogma-bench leaderboard add</code>. Click a column header to sort
+(click again to reverse); the best value of each column is <strong>bold</strong> (highest AP, AUC and recall; lowest
+errors and time). <span class="tag">baseline</span> marks the baselines shipped with the toolkit.</p>
+{table}"""
+    return _page("dogma-bench leaderboard", body, script=SORT_JS if entries else "")
+
+
+# ---------------------------------------------------------------- entries/<slug>.html
+
+def _paper_series(paper: dict, names: tuple[str, ...]) -> list[Series]:
+    out = []
+    for name in names:
+        if name in paper and len(paper[name]):
+            xy = paper[name]
+            out.append(Series(PAPER_LABELS[name], xy[:, 0].tolist(), xy[:, 1].tolist(), PAPER_COLORS[name], faint=True))
+    return out
+
+
+def _curve_plots(curves_by_label: list[tuple[str, dict, str]], paper: dict, ids: tuple[str, str] = ("", "")) -> str:
+    """The PR and ROC plots: the given curves over the paper's, drawn faintly."""
+    pr = [Series(label, (c.get("pr") or {}).get("x", []), (c.get("pr") or {}).get("y", []), color)
+          for label, c, color in curves_by_label]
+    roc = [Series(label, (c.get("roc") or {}).get("x", []), (c.get("roc") or {}).get("y", []), color)
+           for label, c, color in curves_by_label]
+    pr_svg = svg_plot("Precision-recall (boxes)", "recall", "precision",
+                      pr + _paper_series(paper, ("precision_recall_convlstm", "precision_recall_cnn")))
+    roc_svg = svg_plot("ROC (dynamic cells)", "false positive rate", "true positive rate",
+                       roc + _paper_series(paper, ("roc_convlstm",)), diagonal=True)
+    if ids[0]:
+        pr_svg = pr_svg.replace('<svg class="plot"', f'<svg id="{ids[0]}" class="plot"', 1)
+        roc_svg = roc_svg.replace('<svg class="plot"', f'<svg id="{ids[1]}" class="plot"', 1)
+    note = ("<p class=\"note\">Dashed, pale curves: the paper's published curves (Engel et al., ITSC 2018) on the "
+            "real Ulm data, for reference only (a different data set).</p>") if paper else ""
+    return f'<div class="plots">\n{pr_svg}\n{roc_svg}\n</div>\n{note}'
+
+
+_BREAKDOWN_ORDER = ["ap", "recall", "truth_boxes", "rmse.width", "rmse.length", "rmse.position", "rmse.orientation_deg"]
+_BREAKDOWN_TITLES = {"ap": "AP", "recall": "Recall", "truth_boxes": "Truth boxes", "rmse.width": "Width RMSE [m]",
+                     "rmse.length": "Length RMSE [m]", "rmse.position": "Position RMSE [m]",
+                     "rmse.orientation_deg": "Orientation RMSE [deg]"}
+
+
+def _flatten(row: dict, prefix: str = "") -> dict:
+    flat = {}
+    for k, v in row.items():
+        if isinstance(v, dict):
+            flat.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            flat[f"{prefix}{k}"] = v
+    return flat
+
+
+def _cell(key: str, value) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return _text(value) if value is not None else "\u2013"
+    if isinstance(value, int):
+        return str(value)
+    return _num(value, 1 if key.endswith("orientation_deg") else 3 if "rmse" in key else 4)
+
+
+def _breakdown(title: str, groups) -> str:
+    """One breakdown (by class, range or visibility) as a table: a row per group, a column per number."""
+    if not isinstance(groups, dict) or not groups:
+        return f"<h2>{_text(title)}</h2>\n<p>not reported</p>"
+    flat = {name: _flatten(row) if isinstance(row, dict) else {"value": row} for name, row in groups.items()}
+    keys = sorted({k for row in flat.values() for k in row},
+                  key=lambda k: (_BREAKDOWN_ORDER.index(k) if k in _BREAKDOWN_ORDER else len(_BREAKDOWN_ORDER), k))
+    headers = [""] + [_text(_BREAKDOWN_TITLES.get(k, k)) for k in keys]
+    rows = [[_text(name)] + [_cell(k, row.get(k)) for k in keys] for name, row in flat.items()]
+    return f"<h2>{_text(title)}</h2>\n" + _table(headers, rows, numeric=set(range(1, len(headers))))
+
+
+def _model_card(entry: dict) -> str:
+    items = [("Model", _text(entry.get("model"))), ("Team", _text(entry.get("team"))),
+             ("Date", _text(entry.get("date"))), ("Code", _link(entry.get("code"))),
+             ("Hardware", _text(entry.get("hardware"))),
+             ("ms per frame", _num(entry.get("ms_per_frame"), 1)),
+             ("Baseline", "yes (shipped with the toolkit)" if entry.get("baseline") else "no"),
+             ("Data set fingerprint", f"<code>{_text(entry.get('data_fingerprint'))}</code>"),
+             ("Split", _text(entry.get("split"))), ("Scored against", _text(entry.get("against"))),
+             ("Checkpoint sha256", f"<code>{_text(entry.get('checkpoint_sha256'))}</code>"),
+             ("Predictions sha256", f"<code>{_text(entry.get('predictions_sha256'))}</code>")]
+    return '<dl class="card">\n' + "\n".join(f"<dt>{k}</dt><dd>{v}</dd>" for k, v in items) + "\n</dl>"
+
+
+def _entry_page(entry: dict, paper: dict) -> str:
+    m = entry.get("metrics") or {}
+    summary = _table([_text(t) for _, t, _, _, _ in METRIC_COLUMNS],
+                     [[_num(read(entry), digits) for _, _, read, digits, _ in METRIC_COLUMNS]],
+                     numeric=set(range(len(METRIC_COLUMNS))))
+    counts = _table(["Truth boxes", "Predicted boxes"],
+                    [[_cell("n", m.get("truth_boxes")), _cell("n", m.get("predicted_boxes"))]], numeric={0, 1})
+    tracks = m.get("tracks")
+    tracks_html = (_table(["", "value"], [[_text(k), _cell(k, v)] for k, v in sorted(tracks.items())], numeric={1})
+                   if isinstance(tracks, dict) and tracks else "<p>not reported</p>")
+    baseline = " --baseline" if entry.get("baseline") else ""
+    tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
+    body = f"""<h1>{_text(entry.get("model"))}{tag}</h1>
+<p class="note">by {_text(entry.get("team"))}, {_text(entry.get("date"))}; scored on the
+{_text(entry.get("split"))} split against the <strong>{_text(entry.get("against"))}</strong>
+(<code>labels</code>: the data set's labels; <code>truth</code>: the simulator's ground truth).</p>
+{summary}
+{counts}
+<h2>Curves</h2>
+{_curve_plots([(str(entry.get("model", "")), entry.get("curves") or {}, "#1f77b4")], paper)}
+{_breakdown("By class", m.get("by_class"))}
+{_breakdown("By range", m.get("by_range"))}
+{_breakdown("By visibility", m.get("by_visibility"))}
+<h2>Tracks</h2>
+{tracks_html}
+<h2>Model card</h2>
+{_model_card(entry)}
+<h2>Reproduce</h2>
+<pre>{_text(REPRODUCE.format(baseline=baseline))}</pre>
+<p class="note">PRED is this entry's prediction set: its content has sha256
+<code>{_text(entry.get("predictions_sha256"))}</code>; the model's checkpoint has sha256
+<code>{_text(entry.get("checkpoint_sha256"))}</code>.</p>"""
+    return _page(f"{entry.get('model', '')} - dogma-bench leaderboard", body, root="../")
+
+
+# ---------------------------------------------------------------- compare.html
+
+def _embedded_json(value) -> str:
+    """JSON that is safe inside ``<script>``: no ``<``, ``>`` or ``&`` can close the element."""
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def _finite_curve(curve) -> dict | None:
+    """A curve's points with every missing or non-finite number as null (JSON has no NaN)."""
+    if not isinstance(curve, dict):
+        return None
+    return {axis: [v if _is_number(v) else None for v in curve.get(axis) or []] for axis in ("x", "y")}
+
+
+def _compare_page(entries: list[dict], paper: dict) -> str:
+    if len(entries) < 1:
+        return _page("Compare - dogma-bench leaderboard", "<h1>Compare</h1>\n<p>No entries yet.</p>")
+    data = {
+        "entries": [{"model": str(e.get("model", "")), "team": str(e.get("team", "")),
+                     "metrics": {key: read(e) if _is_number(read(e)) else None
+                                 for key, _, read, _, _ in METRIC_COLUMNS},
+                     "curves": {k: _finite_curve((e.get("curves") or {}).get(k)) for k in ("pr", "roc")}}
+                    for e in entries],
+        "metrics": [{"key": key, "title": title, "digits": digits, "higher": better == "high"}
+                    for key, title, _, digits, better in METRIC_COLUMNS],
+    }
+    body = f"""<h1>Compare two entries</h1>
+<p><label>A <select id="pick-a"></select></label> <label>B <select id="pick-b"></select></label></p>
+<p><span class="swatch" style="background:#1f77b4"></span>A: <span id="name-0"></span>
+&nbsp; <span class="swatch" style="background:#e6550d"></span>B: <span id="name-1"></span></p>
+{_curve_plots([], paper, ids=("plot-pr", "plot-roc"))}
+<h2>Metrics (difference B &minus; A; green: B is better)</h2>
+<table id="deltas">
+<thead><tr><th>Metric</th><th>A</th><th>B</th><th>B &minus; A</th></tr></thead>
+<tbody></tbody>
+</table>
+<script type="application/json" id="entries-data">{_embedded_json(data)}</script>"""
+    return _page("Compare - dogma-bench leaderboard", body, script=COMPARE_JS)
+
+
+# ---------------------------------------------------------------- dataset.html
+
+def _dataset_page(entries: list[dict], data_info: dict | None, picture: str | None) -> str:
+    if data_info is None:
+        fingerprints = sorted({str(e.get("data_fingerprint")) for e in entries if e.get("data_fingerprint")})
+        splits = sorted({str(e.get("split")) for e in entries if e.get("split")})
+        body = f"""<h1>Data set</h1>
+<p>The entries were scored on the data set with fingerprint{"s" if len(fingerprints) > 1 else ""}
+{", ".join(f"<code>{_text(f)}</code>" for f in fingerprints) or "(none yet)"},
+split {", ".join(_text(s) for s in splits) or "(none yet)"}.</p>
+<p class="note">Split sizes, class counts and a picture of a frame need the store: build the site with
+<code>dogma-bench leaderboard site --out SITE/ --data benchmark-small.zarr</code>.</p>"""
+        return _page("Data set - dogma-bench leaderboard", body)
+    splits = data_info.get("splits") or {}
+    classes = data_info.get("classes") or {}
+    split_table = _table(["Split", "Sequences"], [[_text(k), _cell("n", v)] for k, v in splits.items()], numeric={1})
+    class_rows = [[_text(k)] + ([_cell("n", v.get("tracks")), _cell("n", v.get("boxes"))] if isinstance(v, dict)
+                                else ["\u2013", _cell("n", v)]) for k, v in classes.items()]
+    class_table = _table(["Class", "Tracks", "Boxes"], class_rows, numeric={1, 2})
+    frames = f"<p>{_cell('n', data_info['frames'])} frames in all.</p>" if data_info.get("frames") is not None else ""
+    figure = ""
+    if picture:
+        caption = _text(data_info.get("picture_caption") or "one frame of the data set")
+        figure = (f'<h2>A frame</h2>\n<figure><img class="frame" src="{picture}" alt="{caption}">'
+                  f"<figcaption>{caption}</figcaption></figure>")
+    body = f"""<h1>Data set: {_text(data_info.get("name"))}</h1>
+<p>Fingerprint <code>{_text(data_info.get("fingerprint"))}</code></p>
+{frames}
+<h2>Splits</h2>
+{split_table}
+<h2>Objects per class</h2>
+{class_table}
+{figure}"""
+    return _page("Data set - dogma-bench leaderboard", body)
+
+
+# ---------------------------------------------------------------- the site
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(text.encode("utf-8"))
+
+
+def build_site(board: Path, out: Path, data_info: dict | None = None) -> Path:
+    """Render the leaderboard in ``board`` (its ``entries/*.json``) as a static site in ``out``; returns ``out``."""
+    board, out = Path(board), Path(out)
+    entries = sorted(load_entries(board), key=_rank_key)
+    slugs = entry_slugs(entries)
+    paper = paper_curves()
+    out.mkdir(parents=True, exist_ok=True)
+    _write(out / "index.html", _index_page(entries, slugs))
+    pages = out / "entries"
+    pages.mkdir(exist_ok=True)
+    for stale in pages.glob("*.html"):
+        if stale.stem not in slugs:
+            stale.unlink()
+    for entry, slug in zip(entries, slugs):
+        _write(pages / f"{slug}.html", _entry_page(entry, paper))
+    _write(out / "compare.html", _compare_page(entries, paper))
+    picture = None
+    if data_info and data_info.get("picture_png") and Path(data_info["picture_png"]).is_file():
+        picture = "dataset-frame.png"
+        if Path(data_info["picture_png"]).resolve() != (out / picture).resolve():
+            shutil.copyfile(data_info["picture_png"], out / picture)
+    _write(out / "dataset.html", _dataset_page(entries, data_info, picture))
+    return out
