@@ -34,19 +34,22 @@ def setup(tmp_path_factory):
 def test_evaluate_two_prediction_sets_side_by_side(setup):
     work, store_path, first, second = setup
     results, against = evaluate([first, second], store_path, split="test", out=work / "report")
-    assert against == "truth"  # the store has no labels yet
+    assert against == "labels"  # the build labelled the store
     assert set(results) == {"naive", "naive shifted"}
     for r in results.values():
         det = r["detection"]
         assert 0 <= det["ap"] <= 1 and 0 <= r["segmentation"]["auc"] <= 1
         assert set(det["rmse"]) == {"width", "length", "position", "orientation_deg"}
-        assert set(det["by_class"]) == {"pedestrian", "cyclist", "car"} and det["by_range"] and det["by_visibility"]
+        assert det["by_range"] and "by_class" not in det  # label boxes carry no class or visibility
     assert results["naive"]["segmentation"]["auc"] > 0.6  # filter speed says something about motion
     for name in ("metrics.json", "table.md", "table.csv", "table.tex", "pr.png", "roc.png"):
         assert (work / "report" / name).stat().st_size > 100
     table = (work / "report" / "table.md").read_text()
     assert "naive shifted" in table and "Orientation [deg]" in table
-    assert json.loads((work / "report" / "metrics.json").read_text())["against"] == "truth"
+    assert json.loads((work / "report" / "metrics.json").read_text())["against"] == "labels"
+    truth, used = evaluate([first], store_path, split="test", against="truth")
+    det = truth["naive"]["detection"]
+    assert used == "truth" and det["by_visibility"] and set(det["by_class"]) == {"pedestrian", "cyclist", "car"}
 
 
 def test_evaluate_cli_and_its_refusals(setup, capsys):
@@ -56,7 +59,15 @@ def test_evaluate_cli_and_its_refusals(setup, capsys):
     code = main(["evaluate", str(first), "--data", str(store_path), "--split", "train"])
     err = capsys.readouterr().err
     assert code == 2 and "split" in err and "Traceback" not in err
-    code = main(["evaluate", str(first), "--data", str(store_path), "--against", "labels"])
+    unlabelled = work / "unlabelled.zarr"
+    import shutil
+
+    import zarr
+
+    shutil.copytree(store_path, unlabelled)
+    seq = open_store(unlabelled).split("test")[0]
+    zarr.open_group(str(unlabelled / "sequences" / seq / "labels"), mode="r+").attrs["status"] = "none"
+    code = main(["evaluate", str(first), "--data", str(unlabelled), "--against", "labels"])
     assert code == 2 and "no labels yet" in capsys.readouterr().err
 
 

@@ -13,6 +13,7 @@ import zarr
 
 from dogma_bench.cli import main
 from dogma_bench.dogma import run_sequence
+from dogma_bench.labels import generate_labels
 from dogma_bench.sim import load_recipe, simulate
 from dogma_bench.store import StoreError, build_store, check_sequence_id, open_store, sequence_seed
 from dogma_bench.store.check import check_store, store_info
@@ -44,8 +45,10 @@ def test_round_trip_of_every_array_and_table(serial_store):
     expected = seq.truth.assign(sequence=sid)[["sequence", *seq.truth.columns]]
     pd.testing.assert_frame_equal(truth, expected, check_dtype=False, check_categorical=False)
     assert list(truth["cls"].cat.categories) == ["pedestrian", "cyclist", "car"]
-    assert store.label_cells(sid).shape == (recipe.frames, 64, 64) and store.label_cells(sid).max() == 0
-    assert len(store.label_boxes(sid)) == 0 and store.labels_status(sid) == "none"
+    # the labels are those of the written DOGMa (float16, as stored)
+    cells, boxes = generate_labels(states.astype(np.float16), store.grid, recipe.dt)
+    assert np.array_equal(store.label_cells(sid), cells) and store.labels_status(sid) == "generated"
+    pd.testing.assert_frame_equal(store.label_boxes(sid).drop(columns="sequence"), boxes, check_dtype=False)
     assert store.grid.to_dict() == {"rows": 64, "cols": 64, "resolution": 0.3}
     assert store.channels[0] == "m_occ" and store.dt == 0.1
 
@@ -225,3 +228,23 @@ def test_torch_windows_with_worker_processes(serial_store):
         DogmaWindows(str(out), channels=["speed"])
     with pytest.raises(StoreError, match="unknown split"):
         DogmaWindows(str(out), split="holdout")
+
+
+def test_label_in_place_is_resumable(serial_store, tmp_path):
+    from dogma_bench.labels import CellRule, LabelParams
+    from dogma_bench.store.label import label_store
+
+    src, serial = serial_store
+    out = tmp_path / "relabel.zarr"
+    shutil.copytree(src, out)
+    again = label_store(str(out))
+    assert again["labelled"] == [] and again["fingerprint"] == serial.fingerprint  # the build labelled it already
+    other = LabelParams(cells=CellRule(min_free_frames=2))
+    changed = label_store(str(out), other)
+    assert len(changed["labelled"]) == N and check_store(open_store(out)) == []
+    zarr.open_group(str(out / "sequences" / "seq-00001" / "labels"), mode="r+").attrs["status"] = "writing"  # killed
+    resumed = label_store(str(out), other)
+    assert resumed["labelled"] == ["seq-00001"] and resumed["fingerprint"] == changed["fingerprint"]
+    back = label_store(str(out))
+    assert back["fingerprint"] == serial.fingerprint  # the same labels give the same content again
+    assert main(["label", str(out)]) == 0

@@ -39,3 +39,18 @@ def label_quality_cmd(
     Console().print(table)
     typer.echo("labels: rise-and-fall cells, tracked rectangles; naive: filter speed > 1 m/s. Boxes: rotated IoU 0.5 against truth\n"
                "with visibility >= 0.3; cells: a dynamic label within one cell of a road user counts as right")
+
+
+@app.command("label")
+def label_cmd(path: str = typer.Argument(..., help="A store built by dogma-bench build.")) -> None:
+    """(Re)label a store in place: rise-and-fall cells and tracked boxes, sequence by sequence (resumable)."""
+    from rich.progress import Progress
+
+    from dogma_bench.store import open_store
+    from dogma_bench.store.label import label_store
+
+    n = len(open_store(path).sequences)
+    with Progress() as bar:
+        task = bar.add_task("label", total=n)
+        result = label_store(path, progress=lambda seq: bar.advance(task))
+    typer.echo(f"labelled {len(result['labelled'])} sequence(s), kept {len(result['kept'])}; fingerprint {result['fingerprint']}")

@@ -20,7 +20,7 @@ _BLOCK = 25  # frames per streamed block
 
 
 def _labelled(store: Store, seqs: list[str]) -> bool:
-    return all(store.labels_status(s) != "none" for s in seqs)
+    return all(store.labels_status(s) == "generated" for s in seqs)
 
 
 def resolve_against(store: Store, split: str, against: str) -> str:

@@ -60,7 +60,7 @@ class CellRule:
 
 
 def occupancy_probability(dogma: np.ndarray) -> np.ndarray:
-    """``P_O = 0.5 m_occ + 0.5 (1 - m_free)`` of a DOGMa ``[T, 7, rows, cols]`` → ``[T, rows, cols]``."""
+    """``P_O = 0.5 m_occ + 0.5 (1 - m_free)`` of a DOGMa ``[T, C >= 2, rows, cols]`` → ``[T, rows, cols]``."""
     dogma = np.asarray(dogma)
     return (0.5 * dogma[:, 0].astype(np.float32) + 0.5 * (1.0 - dogma[:, 1].astype(np.float32))).astype(np.float32)
 

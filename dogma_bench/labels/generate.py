@@ -12,7 +12,7 @@ from dogma_bench.labels.boxes import BoxRule, frame_boxes
 from dogma_bench.labels.cells import CellRule, label_cells, occupancy_probability
 from dogma_bench.labels.tracks import TrackRule, track_boxes
 
-__all__ = ["LabelParams", "generate_labels"]
+__all__ = ["LabelParams", "generate_labels", "labels_from_occupancy"]
 
 
 @dataclass(frozen=True)
@@ -42,8 +42,14 @@ def generate_labels(dogma: np.ndarray, grid: GridSpec, dt: float, ego_poses=None
             raise ValueError(f"ego_poses must be [T, 3] = [{dogma.shape[0]}, 3], got {poses.shape}")
         if np.abs(poses[:, :2] - poses[0, :2]).max() > grid.resolution / 2:
             raise ValueError("label generation for a moving ego is not implemented yet: the ego moved more than half a cell")
-    p_occ = occupancy_probability(dogma)
+    return labels_from_occupancy(occupancy_probability(dogma), grid, dt, params)
+
+
+def labels_from_occupancy(p_occ: np.ndarray, grid: GridSpec, dt: float, params: LabelParams | None = None):
+    """:func:`generate_labels` from the occupancy probabilities ``[T, rows, cols]`` alone (all the
+    rule needs: reading two of the seven channels keeps memory low at paper scale)."""
+    params = params or LabelParams()
     cells = label_cells(p_occ, params.cells)
-    dets = [frame_boxes(cells[t], p_occ[t], grid, params.boxes) for t in range(dogma.shape[0])]
+    dets = [frame_boxes(cells[t], p_occ[t], grid, params.boxes) for t in range(p_occ.shape[0])]
     boxes = track_boxes(dets, dt, params.tracks)
     return cells, boxes

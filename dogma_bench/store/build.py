@@ -111,9 +111,11 @@ def finalize_store(root: zarr.Group, ids: list[str]) -> str:
 
 
 def _complete(root: zarr.Group, seq: str) -> bool:
+    """Complete and labelled (a build labels every sequence before marking it complete)."""
     parent = root[SEQUENCES]
     try:
-        return seq in parent and bool(parent[seq].attrs.get("complete", False))
+        return (seq in parent and bool(parent[seq].attrs.get("complete", False))
+                and parent[seq]["labels"].attrs.get("status") in ("generated", "unavailable (moving ego)"))
     except Exception:  # noqa: BLE001 - a half-written group may not even parse: rebuild it
         return False
 

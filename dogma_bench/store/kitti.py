@@ -23,6 +23,7 @@ import zarr
 from dogma_bench.dogma import SensorModel, params_for_preset
 from dogma_bench.dogma.sequence import iter_states
 from dogma_bench.grid import preset
+from dogma_bench.labels import LabelParams
 from dogma_bench.sim.sensors import ScanFrame, Sensor
 from dogma_bench.sim.world import TRUTH_COLUMNS
 from dogma_bench.store.build import finalize_store, make_splits, prepare_store
@@ -104,6 +105,7 @@ class _Recording:
     frames: int
     ego_poses: np.ndarray
     truth: pd.DataFrame
+    dt: float
 
 
 def import_kitti(folder: str | Path, out: str, poses: str | Path | None = None, grid: str = "small",
@@ -127,6 +129,6 @@ def import_kitti(folder: str | Path, out: str, poses: str | Path | None = None, 
     prepare_store(out, header)
     scans = ([points_to_scan(read_velodyne(f), config, ego_poses[t])] for t, f in enumerate(files))
     states = iter_states(scans, ego_poses, config.dt, g, params, SensorModel(), seed)
-    recording = _Recording(len(files), ego_poses, pd.DataFrame({c: [] for c in TRUTH_COLUMNS}))
-    write_sequence(zarr.open_group(out, mode="r+"), seq_id, recording, g, states, seed=seed)
+    recording = _Recording(len(files), ego_poses, pd.DataFrame({c: [] for c in TRUTH_COLUMNS}), config.dt)
+    write_sequence(zarr.open_group(out, mode="r+"), seq_id, recording, g, states, seed=seed, label_params=LabelParams())
     return finalize_store(zarr.open_group(out, mode="r+"), [seq_id])

@@ -18,6 +18,7 @@ from zarr.codecs import ZstdCodec
 from dogma_bench import __version__
 from dogma_bench.dogma import CHANNELS, SensorModel, iter_sequence, params_for_preset
 from dogma_bench.grid import GridSpec, preset
+from dogma_bench.labels import LabelParams
 from dogma_bench.sim import Recipe, SimSequence, simulate
 from dogma_bench.sim.world import rasterize_box
 from dogma_bench.store.fingerprint import ArrayHasher, array_digest, sequence_digest
@@ -131,11 +132,13 @@ def object_counts(truth: pd.DataFrame) -> dict:
 
 
 def write_sequence(root: zarr.Group, seq_id: str, sim: SimSequence, grid: GridSpec, states, seconds: dict | None = None,
-                   seed: int | None = None) -> SequenceResult:
+                   seed: int | None = None, label_params=None) -> SequenceResult:
     """Write one sequence group from a simulation (or recording) and its DOGMa states.
 
-    ``states`` yields ``(frame, state)`` with state float32 ``[7, rows, cols]``. A group of the
-    same id is replaced. The completion marker is written last.
+    ``states`` yields ``(frame, state)`` with state float32 ``[7, rows, cols]``. With
+    ``label_params`` (a :class:`~dogma_bench.labels.LabelParams`) the labels are generated from
+    the written DOGMa before the sequence is marked complete. A group of the same id is
+    replaced. The completion marker is written last.
     """
     check_sequence_id(seq_id)
     seconds = dict(seconds or {})
@@ -180,8 +183,17 @@ def write_sequence(root: zarr.Group, seq_id: str, sim: SimSequence, grid: GridSp
     digest = sequence_digest(entries)
     seconds["dogma"] = seconds.get("dogma", 0.0) + filter_s  # sensor model and filter
     seconds["write"] = write_s + time.perf_counter() - t1
+    if label_params is not None:
+        from dogma_bench.store.label import label_sequence
+
+        t2 = time.perf_counter()
+        label_sequence(group, grid, sim.dt, label_params)  # restamps the digest
+        digest = group.attrs["digest"]
+        seconds["labels"] = time.perf_counter() - t2
     objects = object_counts(sim.truth)
     group.attrs.update({"digest": digest, "objects": objects, "seconds": {k: round(v, 3) for k, v in seconds.items()}})
+    if label_params is None:
+        group["labels"].attrs["status"] = "none"
     group.attrs["complete"] = True  # the completion marker, last
     return SequenceResult(seq_id, T, digest, objects, seconds)
 
@@ -199,7 +211,7 @@ def build_sequence(out: str, seq_id: str, recipe_dict: dict, seed: int, threads:
     grid = preset(recipe.grid)
     root = zarr.open_group(out, mode="r+")
     states = iter_sequence(sim, grid, params_for_preset(recipe.grid), SensorModel(), seed=seed)
-    return write_sequence(root, seq_id, sim, grid, states, seconds={"simulate": simulate_s}, seed=seed)
+    return write_sequence(root, seq_id, sim, grid, states, seconds={"simulate": simulate_s}, seed=seed, label_params=LabelParams())
 
 
 def ensure_writable(out: str) -> None:

@@ -1,0 +1,98 @@
+"""Labelling a store in place: ``label_store(path)``, sequence by sequence, resumable.
+
+Per sequence: read its DOGMa, run :func:`dogma_bench.labels.generate_labels`, rewrite
+``labels/cells`` and ``labels/boxes``, recompute the sequence digest from what is stored; then
+the store fingerprint. The ``labels`` group's ``status`` is ``"writing"`` while a sequence is
+being labelled and ``"generated"`` (with the parameters used) when it is done, so a killed run
+picks up where it stopped and a finished sequence is not labelled twice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import numpy as np
+import zarr
+
+from dogma_bench.labels import LabelParams
+from dogma_bench.labels.cells import occupancy_probability
+from dogma_bench.labels.generate import labels_from_occupancy
+from dogma_bench.store.fingerprint import sequence_digest, stored_array_digest
+from dogma_bench.store.format import LABEL_BOX_COLUMNS, SEQUENCES, StoreError
+from dogma_bench.store.tables import write_table
+
+__all__ = ["label_sequence", "label_store", "params_dict", "restamp_digest", "LABELLED", "UNAVAILABLE"]
+
+LABELLED = "generated"
+UNAVAILABLE = "unavailable (moving ego)"
+
+
+def restamp_digest(group: zarr.Group) -> str:
+    """Recompute a sequence's digest from every array and table column stored in it."""
+    entries = {}
+
+    def walk(g: zarr.Group, prefix: str) -> None:
+        for name, arr in g.arrays():
+            entries[prefix + name] = (str(arr.dtype), tuple(arr.shape), stored_array_digest(arr))
+        for name, sub in g.groups():
+            walk(sub, f"{prefix}{name}/")
+
+    walk(group, "")
+    digest = sequence_digest(entries)
+    group.attrs["digest"] = digest
+    return digest
+
+
+def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> dict:
+    """Label one (complete) sequence group in place; returns counts."""
+    labels = group["labels"]
+    labels.attrs["status"] = "writing"
+    poses = group["ego_pose"][...]
+    if np.abs(poses[:, :2] - poses[0, :2]).max() > grid.resolution / 2:
+        # the rule reads each cell's series in a fixed world frame: not implemented for a moving ego
+        labels.attrs.update({"status": UNAVAILABLE, "params": params_dict(params)})
+        restamp_digest(group)
+        return {"boxes": 0, "tracks": 0}
+    masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
+    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params)
+    arr = labels["cells"]
+    for t in range(cells.shape[0]):
+        arr[t] = cells[t]
+    write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS)
+    restamp_digest(group)
+    labels.attrs.update({"status": "generated", "params": params_dict(params)})
+    return {"boxes": int(len(boxes)), "tracks": int(boxes["track_id"].nunique()) if len(boxes) else 0}
+
+
+def params_dict(params: LabelParams) -> dict:
+    """The label parameters as plain JSON (stored beside the labels, compared on resume)."""
+    return {k: {kk: float(vv) if isinstance(vv, float) else vv for kk, vv in v.items()} for k, v in asdict(params).items()}
+
+
+def label_store(path: str, params: LabelParams | None = None, progress=None) -> dict:
+    """Label every sequence of a store that is not labelled with ``params`` yet; returns a summary."""
+    from dogma_bench.store.build import finalize_store
+    from dogma_bench.store.read import open_store
+
+    params = params or LabelParams()
+    store = open_store(path)
+    if store.attrs.get("source", "simulation") not in ("simulation", "kitti"):
+        raise StoreError(f"{path!r}: unknown source {store.attrs.get('source')!r}")
+    root = zarr.open_group(str(path), mode="r+")
+    parent = root[SEQUENCES]
+    wanted = params_dict(params)
+    done, kept = [], []
+    for seq in store.sequences:
+        if not store.is_complete(seq):
+            raise StoreError(f"sequence {seq} of {path!r} is incomplete; finish the build first")
+        group = parent[seq]
+        attrs = dict(group["labels"].attrs)
+        if attrs.get("status") in (LABELLED, UNAVAILABLE) and attrs.get("params") == wanted:
+            kept.append(seq)
+        else:
+            label_sequence(group, store.grid, store.dt, params)
+            done.append(seq)
+        if progress:
+            progress(seq)
+    fingerprint = finalize_store(root, store.sequences)
+    return {"labelled": done, "kept": kept, "fingerprint": fingerprint}
