@@ -7,6 +7,7 @@ data set (120 sequences) rebuilt and updated with it.
 
 History:
 - 7ce05a0e...: first release of the store (simulator, DOGMa; labels still empty).
+- fc75ac3a...: every build now writes the automatic labels (labels/cells, labels/boxes).
 """
 
 import pytest
@@ -16,8 +17,8 @@ from dogma_bench.sim import load_recipe
 from dogma_bench.store import build_store
 from tests.conftest import DATASETS, ROOT
 
-SEQ_00000_DIGEST = "7ce05a0ea243d7b22597775c708491218c475432fad28bae2688df1879464914"
-FULL_FINGERPRINT = "344df97e54ad3aaf4b0c54ae9a48c21a73c4a30b420511785d2ca05423009fe3"
+SEQ_00000_DIGEST = "fc75ac3ad9d7f1762c4e752bc03cc9d1397d9050b7a03110325be5aea71d061a"
+FULL_FINGERPRINT = "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
 
 
 def test_benchmark_small_recipe():

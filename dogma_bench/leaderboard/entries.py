@@ -24,7 +24,7 @@ from dogma_bench.store.read import open_store
 __all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "load_entries", "render_markdown", "predictions_digest"]
 
 # benchmark-small (datasets/benchmark-small.toml, seed 0), as published in the README
-BENCHMARK_SMALL_FINGERPRINT = "344df97e54ad3aaf4b0c54ae9a48c21a73c4a30b420511785d2ca05423009fe3"
+BENCHMARK_SMALL_FINGERPRINT = "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
 SPLIT = "test"
 
 

@@ -212,7 +212,7 @@ def _run_on_dask(out, todo, recipe_dict, seeds, workers, client, done) -> None:
     if client is not None:
         threads = None
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0",
                                silence_logs=logging.ERROR)
         client = Client(cluster)
         threads = max(1, (os.cpu_count() or 1) // workers)
