@@ -54,3 +54,45 @@ def label_cmd(path: str = typer.Argument(..., help="A store built by dogma-bench
         task = bar.add_task("label", total=n)
         result = label_store(path, progress=lambda seq: bar.advance(task))
     typer.echo(f"labelled {len(result['labelled'])} sequence(s), kept {len(result['kept'])}; fingerprint {result['fingerprint']}")
+
+
+@app.command("anchors")
+def anchors_cmd(
+    path: str = typer.Argument(..., help="A labelled store."),
+    split: str = typer.Option("train", "--split", help="Split whose label boxes the shapes are fitted to."),
+    picture: str = typer.Option("", "--picture", help="Also draw the shapes over the box sizes (.png)."),
+) -> None:
+    """Fit the 10 anchor shapes (k-means, 1 - IoU) to the label boxes; store them with the data set."""
+    import numpy as np
+    import pandas as pd
+    import zarr
+
+    from dogma_bench.anchors import Anchors, fit_anchor_shapes
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.store import open_store
+
+    store = open_store(path)
+    seqs = store.split(split)
+    boxes = pd.concat([store.label_boxes(s) for s in seqs], ignore_index=True) if seqs else pd.DataFrame()
+    if len(boxes) < 10:
+        raise DogmaBenchError(f"the {split} split of {path!r} has {len(boxes)} label boxes; fitting 10 shapes needs more (run dogma-bench label?)")
+    sizes = boxes[["width", "length"]].to_numpy()
+    anchors = Anchors(fit_anchor_shapes(sizes))
+    zarr.open_group(path, mode="r+").attrs["anchors"] = {**anchors.to_dict(), "fitted_on": split, "boxes": int(len(boxes))}
+    for w, length in anchors.shapes:
+        typer.echo(f"  {w:5.2f} m x {length:5.2f} m")
+    if picture:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 5))
+        ax.scatter(sizes[:, 0], sizes[:, 1], s=2, alpha=0.2, color="gray", label=f"{len(sizes)} label boxes ({split})")
+        ax.scatter(anchors.shapes[:, 0], anchors.shapes[:, 1], s=60, color="#d62728", marker="x", label="anchor shapes")
+        ax.set(xlabel="width [m]", ylabel="length [m]", title="Anchor shapes: k-means with 1 - IoU")
+        ax.legend(fontsize=8)
+        fig.savefig(picture, dpi=140, bbox_inches="tight")
+        plt.close(fig)
+    typer.echo(f"fitted {anchors.count} anchors ({len(anchors.shapes)} shapes x {len(anchors.orientations)} orientations) "
+               f"to {len(boxes)} boxes; stored in {path}" + (f"; picture {picture}" if picture else ""))

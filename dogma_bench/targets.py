@@ -1,0 +1,103 @@
+"""Training targets from label boxes (``encode``) and boxes from network outputs (``decode``).
+
+Per cell (DESIGN.md §3.4): ``iou`` ``[120, rows, cols]``, the IoU between the label box whose
+footprint contains the cell centre and each anchor placed at that cell centre; ``dw``, ``dl``
+``[10, ...]``, the relative width and length offsets of that box from each anchor shape
+(``w = w_s (1 + dw_s)``); ``dori`` ``[12, ...]``, its heading minus each anchor orientation, modulo
+π in [−π/2, π/2); ``a_max`` ``[rows, cols]``, the largest of the ``iou`` values (``A(c)`` of the
+loss). Cells outside every box are all zeros. ``decode`` takes the best anchor of each cell,
+applies its offsets at the cell centre and merges by rotated-box NMS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dogma_bench.anchors import Anchors
+from dogma_bench.grid import GridSpec
+from dogma_bench.metrics import rotated_iou
+from dogma_bench.sim.world import rasterize_box
+
+__all__ = ["encode", "decode", "wrap_half_turn"]
+
+
+def wrap_half_turn(angle):
+    """Radians modulo π, in [−π/2, π/2)."""
+    return (np.asarray(angle) + np.pi / 2) % np.pi - np.pi / 2
+
+
+def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors) -> dict[str, np.ndarray]:
+    """Targets of one frame from its label boxes ``[K, 5]`` ``(x, y, width, length, yaw)``.
+
+    A cell inside several boxes takes the one whose centre is nearest to the cell centre.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+    S, O = len(anchors.shapes), len(anchors.orientations)
+    shape = (grid.rows, grid.cols)
+    out = {"iou": np.zeros((S * O, *shape), np.float32), "dw": np.zeros((S, *shape), np.float32),
+           "dl": np.zeros((S, *shape), np.float32), "dori": np.zeros((O, *shape), np.float32),
+           "a_max": np.zeros(shape, np.float32)}
+    if len(boxes) == 0:
+        return out
+    xs, ys = grid.cell_centers()
+    owner = np.full(shape, -1)
+    best = np.full(shape, np.inf)
+    for k, (x, y, w, length, yaw) in enumerate(boxes):
+        mask = np.zeros(shape, bool)
+        rasterize_box(mask, grid, x, y, w, length, yaw)
+        d = np.hypot(xs - x, ys - y)
+        take = mask & (d < best)
+        owner[take] = k
+        best[take] = d[take]
+    table = anchors.table()  # [A, 3]: width, length, yaw
+    for k in np.unique(owner[owner >= 0]):
+        r, c = np.nonzero(owner == k)
+        x, y, w, length, yaw = boxes[k]
+        n = len(r)
+        placed = np.column_stack([np.repeat(xs[r, c], len(table)), np.repeat(ys[r, c], len(table)),
+                                  np.tile(table[:, 0], n), np.tile(table[:, 1], n), np.tile(table[:, 2], n)])
+        iou = rotated_iou(placed, boxes[k : k + 1])[:, 0].reshape(n, len(table))
+        out["iou"][:, r, c] = iou.T
+        out["a_max"][r, c] = iou.max(axis=1)
+        out["dw"][:, r, c] = ((w - anchors.shapes[:, 0]) / anchors.shapes[:, 0])[:, None]
+        out["dl"][:, r, c] = ((length - anchors.shapes[:, 1]) / anchors.shapes[:, 1])[:, None]
+        out["dori"][:, r, c] = wrap_half_turn(yaw - anchors.orientations)[:, None]
+    return out
+
+
+def _nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+    order = np.argsort(-scores, kind="stable")
+    keep = []
+    suppressed = np.zeros(len(boxes), bool)
+    iou = rotated_iou(boxes, boxes) if len(boxes) else np.zeros((0, 0))
+    for i in order:
+        if suppressed[i]:
+            continue
+        keep.append(i)
+        suppressed |= iou[i] > iou_threshold
+    return np.asarray(keep, dtype=np.int64)
+
+
+def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, score_threshold: float = 0.3,
+           nms_iou: float = 0.3) -> np.ndarray:
+    """Boxes ``[M, 6]`` ``(x, y, width, length, yaw, score)`` of one frame's outputs.
+
+    ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``.
+    The score of a cell is its best anchor's predicted IoU.
+    """
+    iou = np.asarray(outputs["iou"])
+    O = len(anchors.orientations)
+    best = iou.argmax(axis=0)
+    score = iou.max(axis=0)
+    r, c = np.nonzero(score >= score_threshold)
+    if len(r) == 0:
+        return np.zeros((0, 6))
+    a = best[r, c]
+    s, o = a // O, a % O
+    xs, ys = grid.cell_centers()
+    w = anchors.shapes[s, 0] * (1.0 + np.asarray(outputs["dw"])[s, r, c])
+    length = anchors.shapes[s, 1] * (1.0 + np.asarray(outputs["dl"])[s, r, c])
+    yaw = wrap_half_turn(anchors.orientations[o] + np.asarray(outputs["dori"])[o, r, c])
+    boxes = np.column_stack([xs[r, c], ys[r, c], np.maximum(w, 0.0), np.maximum(length, 0.0), yaw])
+    keep = _nms(boxes, score[r, c], nms_iou)
+    return np.column_stack([boxes[keep], score[r, c][keep]])
