@@ -95,3 +95,16 @@ def test_generate_labels_on_a_synthetic_sequence():
         generate_labels(dogma, GRID, 0.1, ego_poses=np.column_stack([np.arange(T) * 0.3, np.zeros(T), np.zeros(T)]))
     with pytest.raises(ValueError, match="dogma must be"):
         generate_labels(dogma[:, :3], GRID, 0.1)
+
+
+def test_track_scores_count_switches_and_fragments():
+    from dogma_bench.labels.quality import track_scores
+
+    frames = np.arange(10)
+    truth = pd.DataFrame({"sequence": "s", "frame": frames, "track_id": 7, "x": 1.0 + 0.1 * frames, "y": 0.0,
+                          "width": 1.0, "length": 2.0, "yaw": 0.0, "visibility": 1.0})
+    labels = truth.drop(columns=["visibility"]).assign(track_id=np.where(frames < 5, 1, 2))
+    labels = labels[labels["frame"] != 7]  # lost for a frame: a fragmentation
+    s = track_scores(labels, truth, 20.0)
+    assert (s["truth_tracks"], s["id_switches"], s["fragmentations"]) == (1, 1, 1)
+    assert s["mostly_tracked"] == 1.0

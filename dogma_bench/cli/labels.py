@@ -37,6 +37,10 @@ def label_quality_cmd(
                       f(c["f1"]), f(b["precision"]), f(b["recall"]), f(r["width"]), f(r["length"]), f(r["position"]),
                       f(r["orientation_deg"], 1))
     Console().print(table)
+    tr = q["labels"].get("tracks")
+    if tr:
+        typer.echo(f"label tracks against {tr['truth_tracks']} visible truth tracks: {tr['id_switches']} id switches, "
+                   f"{tr['fragmentations']} fragmentations, {tr['mostly_tracked']:.0%} mostly tracked (>= 80 % of visible frames)")
     typer.echo("labels: rise-and-fall cells, tracked rectangles; naive: filter speed > 1 m/s. Boxes: rotated IoU 0.5 against truth\n"
                "with visibility >= 0.3; cells: a dynamic label within one cell of a road user counts as right")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["cell_scores", "box_scores", "label_quality"]
+__all__ = ["cell_scores", "box_scores", "label_quality", "track_scores"]
 
 
 def cell_scores(labels: np.ndarray, truth_cells: np.ndarray, tolerance_cells: int = 1) -> dict:
@@ -65,6 +65,38 @@ def box_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.
     }
 
 
+def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
+    """How the label tracks follow the truth tracks (CLEAR-MOT style counts).
+
+    Over the frames where a truth track is visible (``visibility >= min_visibility``, inside the
+    grid): an *id switch* is a change of the matched label track id between two consecutive
+    matched frames; a *fragmentation* is a run of matched frames resuming after unmatched ones.
+    ``boxes`` needs ``track_id``; ``truth`` needs ``track_id`` and ``visibility``.
+    """
+    from dogma_bench.metrics import match
+
+    truth = truth[(truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)
+                  & (truth["visibility"] >= min_visibility)].reset_index(drop=True)
+    pred = boxes.assign(score=1.0).reset_index(drop=True)
+    m = match(pred, truth, iou_threshold)
+    label_id = np.full(len(truth), -1, dtype=np.int64)
+    hit = m[m["matched"]]
+    label_id[hit["truth_index"].to_numpy(dtype=np.int64)] = pred.loc[hit.index, "track_id"].to_numpy()
+    t = truth.assign(label_id=label_id).sort_values(["sequence", "track_id", "frame"], kind="stable")
+    switches = fragments = tracks = mostly = 0
+    for _, g in t.groupby(["sequence", "track_id"], sort=False):
+        tracks += 1
+        ids = g["label_id"].to_numpy()
+        matched = ids >= 0
+        mostly += int(matched.mean() >= 0.8)
+        seen = ids[matched]
+        switches += int(np.count_nonzero(seen[1:] != seen[:-1]))
+        starts = np.flatnonzero(matched & ~np.concatenate([[False], matched[:-1]]))
+        fragments += max(len(starts) - 1, 0)
+    return {"truth_tracks": tracks, "id_switches": switches, "fragmentations": fragments,
+            "mostly_tracked": mostly / tracks if tracks else 0.0}
+
+
 def label_quality(store, split: str = "test", params=None, progress=None) -> dict:
     """Labels made from the store's DOGMa (in memory) against its simulator truth, with the naive
     alternative beside them: cell precision/recall/F1, box precision/recall and RMSE, frames/s."""
@@ -105,4 +137,6 @@ def label_quality(store, split: str = "test", params=None, progress=None) -> dic
         r = tp / (tp + fn) if tp + fn else 0.0
         out[name] = {"cells": {"precision": p, "recall": r, "f1": 2 * p * r / (p + r) if p + r else 0.0},
                      "boxes": box_scores(b, truth_df, grid.width / 2)}
+        if "track_id" in b.columns:
+            out[name]["tracks"] = track_scores(b, truth_df, grid.width / 2)
     return out
