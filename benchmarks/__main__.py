@@ -13,7 +13,7 @@ import os
 import platform
 from pathlib import Path
 
-BENCHMARKS = ["raycast", "dogma", "dogma_accuracy", "store", "labels", "targets", "metrics", "scoring"]
+BENCHMARKS = ["raycast", "dogma", "dogma_accuracy", "store", "labels", "targets", "metrics", "scoring", "tracking"]
 RESULTS = Path(__file__).resolve().parent / "results"
 
 

@@ -79,17 +79,21 @@ def _nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndar
 
 
 def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, score_threshold: float = 0.3,
-           nms_iou: float = 0.3) -> np.ndarray:
+           nms_iou: float = 0.3, max_candidates: int | None = None) -> np.ndarray:
     """Boxes ``[M, 6]`` ``(x, y, width, length, yaw, score)`` of one frame's outputs.
 
     ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``.
-    The score of a cell is its best anchor's predicted IoU.
+    The score of a cell is its best anchor's predicted IoU; with ``max_candidates`` only that many
+    best-scoring cells enter the NMS (its cost grows with the square of the candidates).
     """
     iou = np.asarray(outputs["iou"])
     O = len(anchors.orientations)
     best = iou.argmax(axis=0)
     score = iou.max(axis=0)
     r, c = np.nonzero(score >= score_threshold)
+    if max_candidates is not None and len(r) > max_candidates:
+        top = np.argsort(-score[r, c], kind="stable")[:max_candidates]
+        r, c = r[top], c[top]
     if len(r) == 0:
         return np.zeros((0, 6))
     a = best[r, c]

@@ -12,8 +12,10 @@ from dogma_bench.cli.app import app
 from dogma_bench.cli import dogma as _dogma  # noqa: F401  (registers the command)
 from dogma_bench.cli import evaluate as _evaluate  # noqa: F401  (registers the commands)
 from dogma_bench.cli import labels as _labels  # noqa: F401  (registers the command)
+from dogma_bench.cli import models as _models  # noqa: F401  (registers the commands)
 from dogma_bench.cli import scene as _scene  # noqa: F401  (registers the command)
 from dogma_bench.cli import store as _store  # noqa: F401  (registers the commands)
+from dogma_bench.cli import view as _view  # noqa: F401  (registers the command)
 from dogma_bench.errors import DogmaBenchError
 
 __all__ = ["app", "main"]

@@ -1,4 +1,4 @@
-"""Reports: metrics.json, the side-by-side table (Markdown, CSV, LaTeX), ROC and PR plots."""
+"""Reports: metrics.json, the side-by-side table (Markdown, CSV, LaTeX), ROC, PR and HOTA plots."""
 
 from __future__ import annotations
 
@@ -14,10 +14,12 @@ import numpy as np  # noqa: E402
 
 __all__ = ["TABLE_COLUMNS", "table_rows", "write_report", "paper_curves"]
 
-# the paper's Table I (width, length, position, orientation RMSE, AP), then AUC and occlusion
+# the paper's Table I (width, length, position, orientation RMSE, AP), then AUC and occlusion, then tracking
 TABLE_COLUMNS = [
     ("model", "Model"), ("width", "Width [m]"), ("length", "Length [m]"), ("position", "Position [m]"),
     ("orientation_deg", "Orientation [deg]"), ("ap", "AP"), ("auc", "AUC"), ("occluded_recall", "Occluded recall"),
+    ("mota", "MOTA"), ("idf1", "IDF1"), ("hota", "HOTA"), ("id_switches", "ID switches"),
+    ("occlusion_survival", "Occlusion survival"),
 ]
 
 
@@ -40,7 +42,11 @@ def table_rows(results: dict[str, dict]) -> list[dict]:
     rows = []
     for name, r in results.items():
         det, seg = r["detection"], r["segmentation"]
-        rows.append({"model": name, **det["rmse"], "ap": det["ap"], "auc": seg["auc"], "occluded_recall": det.get("occluded_recall")})
+        trk = r.get("tracking") or {}
+        mot, hota = trk.get("clear_mot") or {}, trk.get("hota") or {}
+        rows.append({"model": name, **det["rmse"], "ap": det["ap"], "auc": seg["auc"], "occluded_recall": det.get("occluded_recall"),
+                     "mota": mot.get("mota"), "idf1": mot.get("idf1"), "hota": hota.get("hota"), "id_switches": mot.get("id_switches"),
+                     "occlusion_survival": (trk.get("occlusion") or {}).get("survival")})
     return rows
 
 
@@ -49,6 +55,8 @@ def _fmt(key: str, value) -> str:
         return "-"
     if isinstance(value, str):
         return value
+    if isinstance(value, int):
+        return str(value)
     return f"{value:.1f}" if key == "orientation_deg" else f"{value:.3f}" if key not in ("ap", "auc") else f"{value:.4f}"
 
 
@@ -108,5 +116,16 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
     ax.legend(fontsize=7)
     paths["roc"] = out / "roc.png"
     fig.savefig(paths["roc"], dpi=140, bbox_inches="tight")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for name, r in results.items():
+        h = (r.get("tracking") or {}).get("hota")
+        if h:
+            ax.plot(h["alpha"], h["HOTA_alpha"], lw=1.5, marker=".", label=f"{name} (HOTA {h['hota']:.3f})")
+    ax.set(xlabel="localisation threshold alpha (rotated IoU)", ylabel="HOTA", xlim=(0, 1), ylim=(0, 1.02),
+           title=f"Tracking (TrackEval HOTA), against the {against}")
+    ax.legend(fontsize=7)
+    paths["hota"] = out / "hota.png"
+    fig.savefig(paths["hota"], dpi=140, bbox_inches="tight")
     plt.close(fig)
     return paths

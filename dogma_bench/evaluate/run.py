@@ -12,6 +12,7 @@ from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, va
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
 from dogma_bench.store.read import Store, open_store
+from dogma_bench.tracking import tracking_scores
 
 __all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST"]
 
@@ -55,7 +56,10 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
                 yield pred.dynamic(seq, sl), labels
 
-    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks())}
+    # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
+    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
+    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks()),
+            "tracking": tracking}
 
 
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,

@@ -1,0 +1,123 @@
+"""``dogma-bench train``, ``predict`` and ``models``: train a model, run it into a prediction set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from dogma_bench.cli.app import app
+
+
+@app.command("models")
+def models_cmd() -> None:
+    """List the models that can be named (built-in, installed plugins); any package.module:Class works too."""
+    from dogma_bench.models import available_models, model_class
+
+    for name in available_models():
+        cls = model_class(name)
+        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        typer.echo(f"{name:12s} {cls.__module__}:{cls.__name__}  {doc}")
+
+
+@app.command("train")
+def train_cmd(
+    model: str = typer.Option("convlstm", "--model", help="Model name (see `dogma-bench models`) or package.module:Class."),
+    data: str = typer.Option(..., "--data", help="A labelled data set store; trains on its train split."),
+    out: Path = typer.Option(..., "--out", help="Run folder: model.pt, config.json, last.pt, history.jsonl."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in --out where it stopped."),
+    preset: Optional[str] = typer.Option(None, "--preset", help="Network preset tiny/small/paper (default: from the grid)."),
+    channels: str = typer.Option("all", "--channels", help="'all' seven DOGMa channels or 'masses' (m_occ, m_free)."),
+    window: int = typer.Option(8, "--window", help="Frames per window (T, the BPTT truncation)."),
+    stride: int = typer.Option(4, "--stride", help="Frames between window starts."),
+    crop: Optional[int] = typer.Option(None, "--crop", help="Train on random crop x crop cells of the grid."),
+    batch_size: int = typer.Option(1, "--batch-size", help="Windows per step and process."),
+    epochs: int = typer.Option(1, "--epochs", help="Passes over the training windows."),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="Stop after this many steps."),
+    max_minutes: Optional[float] = typer.Option(None, "--max-minutes", help="Stop after this wall time (minutes)."),
+    lr: float = typer.Option(1e-4, "--lr", help="Adam learning rate (paper: 1e-4)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of weights, window order, crops and dropout."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
+    workers: int = typer.Option(0, "--workers", help="DataLoader worker processes."),
+    checkpoint_every: int = typer.Option(200, "--checkpoint-every", help="Steps between checkpoints."),
+) -> None:
+    """Train a model on a data set's train split (truncated BPTT, Adam); under torchrun, with DDP."""
+    import torch
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from dogma_bench.train import TrainConfig, train
+    from dogma_bench.train.distributed import world_size
+
+    if threads is not None:
+        if threads < 1:
+            raise typer.BadParameter("--threads must be at least 1")
+        torch.set_num_threads(threads)
+    try:
+        config = TrainConfig(model=model, preset=preset, channels=channels, window=window, stride=stride, crop=crop,
+                             batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
+                             seed=seed, workers=workers, checkpoint_every=checkpoint_every)
+    except ValueError as err:
+        from dogma_bench.train import TrainError
+
+        raise TrainError(str(err)) from None
+    quiet = world_size() > 1 and int(__import__("os").environ.get("RANK", "0")) != 0
+    with Progress(TextColumn("[bold]train {task.fields[model]}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("loss {task.fields[loss]:.4g}  {task.fields[fps]:.1f} frames/s  epoch {task.fields[epoch]}"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), disable=quiet) as bar:
+        task = bar.add_task("train", total=None, model=model, loss=float("nan"), fps=0.0, epoch=0)
+
+        def show(p: dict) -> None:
+            bar.update(task, completed=p["step"], total=p["total"], loss=p["loss"], fps=p["frames_per_s"], epoch=p["epoch"])
+
+        summary = train(config, data, out, resume=resume, progress=show)
+    if not quiet:
+        val = summary["validation"]
+        vtext = f", validation loss {val['loss']:.4g}" if val else ""
+        typer.echo(f"trained {summary['steps']} steps ({summary['frames']} frames) in {summary['wall_s'] / 60:.1f} min; "
+                   f"last loss {summary['loss']:.4g}{vtext}; checkpoint {summary['model']}")
+
+
+@app.command("predict")
+def predict_cmd(
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="A model.pt written by dogma-bench train."),
+    data: str = typer.Option(..., "--data", help="The data set store."),
+    out: Path = typer.Option(..., "--out", help="Prediction set to write (a new path)."),
+    split: str = typer.Option("test", "--split", help="Split to predict."),
+    model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's (default: the checkpoint's)."),
+    name: Optional[str] = typer.Option(None, "--name", help="Model name in the meta block (default: the model's)."),
+    team: str = typer.Option("dogma-bench", "--team", help="Team in the meta block."),
+    code: str = typer.Option("https://pypi.org/project/dogma-bench/", "--code", help="Link to the code."),
+    score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
+    nms_iou: float = typer.Option(0.3, "--nms-iou", help="Rotated IoU above which NMS suppresses a box."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
+) -> None:
+    """Run a trained model over a split, online, and write a prediction set the harness scores."""
+    import torch
+
+    from dogma_bench.evaluate.predictions import PredictionError, write_predictions
+    from dogma_bench.models import ModelError, load_checkpoint
+    from dogma_bench.models.checkpoint import file_sha256
+    from dogma_bench.models.decode import DecodeParams
+    from dogma_bench.models.predict import prediction_meta, predict_split
+    from dogma_bench.store import open_store
+
+    if threads is not None:
+        torch.set_num_threads(max(1, threads))
+    if out.exists():
+        raise PredictionError(f"{str(out)!r} already exists; write predictions to a new path")
+    store = open_store(data)
+    if split not in store.splits:
+        raise ModelError(f"the data set has no split {split!r}; splits: {', '.join(store.splits)}")
+    net, config = load_checkpoint(checkpoint)
+    if model is not None and model != config["model"]:
+        raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
+    try:
+        params = DecodeParams(score_threshold=score_threshold, nms_iou=nms_iou)
+    except ValueError as err:
+        raise ModelError(str(err)) from None
+    boxes, dynamic, ms = predict_split(net, config, store, split, params=params)
+    meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, team=team, code=code)
+    write_predictions(out, meta, boxes, dynamic)
+    frames = sum(v.shape[0] for v in dynamic.values())
+    typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({ms:.1f} ms per frame)")

@@ -1,0 +1,95 @@
+"""Checkpoints: the weights and everything needed to rebuild and use the model.
+
+``model.pt`` is a plain dict (loadable with ``torch.load(path, weights_only=True)``)::
+
+    format "dogma-bench-checkpoint", format_version 1,
+    model (registry name or package.module:Class), config {preset, in_channels, options},
+    channels [store channel names fed to the model], anchors {shapes, orientations_deg},
+    grid {rows, cols, resolution}, data_fingerprint, train {...}, state_dict {...}
+
+A ``config.json`` with the same fields less the weights is written beside it for people.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pickle
+import zipfile
+from pathlib import Path
+
+import torch
+
+from dogma_bench.anchors import Anchors
+from dogma_bench.models.interface import GridModel, ModelError, create_model
+
+__all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "load_checkpoint", "checkpoint_config", "file_sha256"]
+
+CHECKPOINT_FORMAT = "dogma-bench-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], anchors: Anchors, grid: dict,
+                    data_fingerprint: str | None, train: dict | None = None) -> Path:
+    """Write ``model.pt``-style weights + config to ``path`` (atomically) and ``config.json`` beside it."""
+    model = getattr(model, "module", model)  # unwrap DistributedDataParallel
+    path = Path(path)
+    meta = {
+        "format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, "model": model.name,
+        "config": model.config(), "channels": list(channels), "anchors": anchors.to_dict(), "grid": dict(grid),
+        "data_fingerprint": data_fingerprint, "train": dict(train or {}),
+    }
+    _atomic_save({**meta, "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, path)
+    (path.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return path
+
+
+def checkpoint_config(path: str | Path) -> dict:
+    """The checkpoint's dict (weights included), validated; bad files raise :class:`ModelError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"checkpoint {str(path)!r} does not exist; give the model.pt of a training run")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, RuntimeError, EOFError, OSError, ValueError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ModelError(f"checkpoint {str(path)!r} is not a readable torch checkpoint ({first[:200]})") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise ModelError(f"checkpoint {str(path)!r} is not a dogma-bench checkpoint (no format field "
+                         f"{CHECKPOINT_FORMAT!r}); save it with dogma_bench.models.save_checkpoint")
+    if data.get("format_version", 0) > CHECKPOINT_VERSION:
+        raise ModelError(f"checkpoint {str(path)!r} has format version {data['format_version']}; upgrade dogma-bench")
+    missing = [k for k in ("model", "config", "channels", "anchors", "grid", "state_dict") if k not in data]
+    if missing:
+        raise ModelError(f"checkpoint {str(path)!r} is missing {', '.join(missing)}")
+    return data
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[GridModel, dict]:
+    """The trained model (in eval mode) and its config (the checkpoint less the weights)."""
+    data = checkpoint_config(path)
+    cfg = data["config"]
+    model = create_model(data["model"], preset=cfg.get("preset", "small"), in_channels=cfg.get("in_channels", 7),
+                         **cfg.get("options", {}))
+    try:
+        model.load_state_dict(data["state_dict"])
+    except RuntimeError as err:
+        lines = [l.strip() for l in str(err).splitlines() if l.strip()]
+        raise ModelError(f"checkpoint {str(path)!r} does not fit model {data['model']!r}: {' '.join(lines[1:3])[:300]}") from None
+    model.to(map_location).eval()
+    return model, {k: v for k, v in data.items() if k != "state_dict"}

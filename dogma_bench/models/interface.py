@@ -1,0 +1,205 @@
+"""The one interface every model sits behind: :class:`GridModel`, :class:`ModelOutput`, the registry.
+
+A model maps a window of DOGMa frames ``x`` ``[B, T, C, rows, cols]`` (channels in the store's
+order, DESIGN.md §2) to per-cell outputs for every frame, and carries a recurrent state across
+calls so that running a sequence frame by frame gives the same output as one long window::
+
+    out, state = model(x[:, :4])
+    out2, state = model(x[:, 4:], state)   # == model(x)[0] sliced at frames 4..
+
+Heads (DESIGN.md §3.4), all ``[B, T, K, rows, cols]``:
+
+- ``static`` (K = 1): probability that the cell is *static occupied* (the paper's occupancy
+  probability of static regions), in [0, 1];
+- ``iou`` (K = 120): expected IoU between the object at the cell and each anchor, in [0, 1];
+- ``dw``, ``dl`` (K = 10): relative width / length offsets per anchor shape;
+- ``dori`` (K = 12): heading offset per anchor orientation, radians.
+
+Models are found by name: built-ins register with :func:`register_model`, installed plugins
+through the entry-point group ``dogma_bench.models``, and ``package.module:Class`` works wherever
+a model name is accepted.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, fields
+from importlib import metadata
+from typing import Any, Callable
+
+import torch
+from torch import nn
+
+from dogma_bench.errors import DogmaBenchError
+
+__all__ = ["HEADS", "ModelError", "ModelOutput", "GridModel", "register_model", "model_class", "available_models",
+           "create_model", "check_output", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "dogma_bench.models"
+#: head name -> channels, for 10 anchor shapes x 12 orientations
+HEADS = {"static": 1, "iou": 120, "dw": 10, "dl": 10, "dori": 12}
+
+
+class ModelError(DogmaBenchError, ValueError):
+    """A model name, plugin, checkpoint or output is unusable; the message says what to change."""
+
+
+@dataclass
+class ModelOutput:
+    """Per-cell outputs of a window, each ``[B, T, K, rows, cols]`` (see the module docstring)."""
+
+    static: torch.Tensor
+    iou: torch.Tensor
+    dw: torch.Tensor
+    dl: torch.Tensor
+    dori: torch.Tensor
+
+    def heads(self) -> dict[str, torch.Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def frames(self, start: int, stop: int) -> "ModelOutput":
+        """The outputs of frames ``start:stop`` of the window."""
+        return ModelOutput(**{k: v[:, start:stop] for k, v in self.heads().items()})
+
+    def frame(self, b: int, t: int) -> dict[str, Any]:
+        """One frame as NumPy arrays ``[K, rows, cols]`` (``static`` as ``[rows, cols]``)."""
+        out = {k: v[b, t].detach().float().cpu().numpy() for k, v in self.heads().items()}
+        out["static"] = out["static"][0]
+        return out
+
+
+class GridModel(nn.Module):
+    """Base class of every model. Subclasses implement :meth:`forward`.
+
+    Constructor contract (what :func:`create_model` calls): ``cls(preset=..., in_channels=...,
+    **options)`` where ``preset`` is ``tiny``, ``small`` or ``paper`` and ``in_channels`` the number
+    of input channels (7, or 2 for the masses-only variant). ``config()`` returns those arguments
+    (JSON-serialisable), so that a checkpoint can rebuild the model.
+    """
+
+    name: str = "unnamed"
+
+    def __init__(self, preset: str = "small", in_channels: int = 7, **options: Any):
+        super().__init__()
+        self.preset = preset
+        self.in_channels = in_channels
+        self.options = dict(options)
+
+    def config(self) -> dict:
+        return {"preset": self.preset, "in_channels": self.in_channels, "options": dict(self.options)}
+
+    def forward(self, x: torch.Tensor, state: Any = None) -> tuple[ModelOutput, Any]:  # pragma: no cover
+        raise NotImplementedError
+
+
+_REGISTRY: dict[str, type] = {}
+
+
+def register_model(name: str) -> Callable[[type], type]:
+    """Class decorator: make a :class:`GridModel` subclass available as ``name``."""
+
+    def wrap(cls: type) -> type:
+        if not (isinstance(cls, type) and issubclass(cls, GridModel)):
+            raise TypeError(f"@register_model({name!r}) needs a GridModel subclass, got {cls!r}")
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"model name {name!r} is already registered by {_REGISTRY[name].__module__}")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return wrap
+
+
+def _builtins() -> None:
+    # imported for their @register_model side effect
+    from dogma_bench.models import cnn, convlstm  # noqa: F401
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_models() -> list[str]:
+    """Registered and installed (entry point) model names."""
+    _builtins()
+    return sorted(set(_REGISTRY) | set(_entry_points()))
+
+
+def _import_class(spec: str) -> type:
+    module_name, _, attr = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ModelError(f"model {spec!r}: cannot import module {module_name!r} ({err}); "
+                         "check the spelling and that the package is installed") from None
+    try:
+        obj = module
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except AttributeError:
+        raise ModelError(f"model {spec!r}: module {module_name!r} has no attribute {attr!r}") from None
+    return obj
+
+
+def model_class(name: str) -> type:
+    """The class behind a model name, an entry point, or ``package.module:Class``."""
+    if not isinstance(name, str) or not name.strip():
+        raise ModelError("a model name must be a non-empty string such as 'convlstm' or 'package.module:Class'")
+    _builtins()
+    if ":" in name:
+        cls = _import_class(name)
+    elif name in _REGISTRY:
+        cls = _REGISTRY[name]
+    elif name in _entry_points():
+        try:
+            cls = _entry_points()[name].load()
+        except Exception as err:  # a broken plugin must not take the CLI down with a traceback
+            raise ModelError(f"model {name!r}: its entry point failed to load ({type(err).__name__}: {err})") from None
+    else:
+        raise ModelError(f"unknown model {name!r}; available: {', '.join(available_models())}, "
+                         "or give package.module:Class")
+    if not (isinstance(cls, type) and issubclass(cls, GridModel)):
+        raise ModelError(f"model {name!r} is {cls!r}, not a dogma_bench.models.GridModel subclass")
+    return cls
+
+
+def create_model(name: str, preset: str = "small", in_channels: int = 7, **options: Any) -> GridModel:
+    """Build an (untrained) model by name for a grid preset."""
+    cls = model_class(name)
+    try:
+        model = cls(preset=preset, in_channels=in_channels, **options)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"model {name!r} cannot be built with preset={preset!r}, in_channels={in_channels}, "
+                         f"options={options}: {err}") from None
+    if not getattr(model, "name", None) or model.name == "unnamed":
+        model.name = name
+    return model
+
+
+def check_output(output: Any, x: torch.Tensor, model_name: str = "model") -> ModelOutput:
+    """Check a model's output against its input ``[B, T, C, rows, cols]``; returns it.
+
+    A wrong type or shape raises :class:`ModelError` naming the head, the expected and the actual
+    shape.
+    """
+    if not isinstance(output, ModelOutput):
+        raise ModelError(f"model {model_name!r} returned {type(output).__name__}, expected a ModelOutput "
+                         "(forward must return (ModelOutput, state))")
+    B, T, _, rows, cols = x.shape
+    for head, k in HEADS.items():
+        value = getattr(output, head)
+        expected = (B, T, k, rows, cols)
+        if not isinstance(value, torch.Tensor):
+            raise ModelError(f"model {model_name!r}: head {head!r} is {type(value).__name__}, expected a tensor of shape {expected}")
+        if tuple(value.shape) != expected:
+            raise ModelError(f"model {model_name!r}: head {head!r} has shape {tuple(value.shape)}, expected {expected}")
+    return output
+
+
+def run_model(model: GridModel, x: torch.Tensor, state: Any = None) -> tuple[ModelOutput, Any]:
+    """Call a model and check its output (what the trainer and the predictor use)."""
+    result = model(x, state)
+    if not (isinstance(result, tuple) and len(result) == 2):
+        raise ModelError(f"model {getattr(model, 'name', type(model).__name__)!r}: forward must return "
+                         f"(ModelOutput, state), got {type(result).__name__}")
+    return check_output(result[0], x, getattr(model, "name", type(model).__name__)), result[1]

@@ -1,0 +1,90 @@
+"""The encoder–decoder both baselines share (Hoermann et al. 2018; Engel et al. 2018).
+
+Full-resolution stem, four strided encoder stages (factors and widths per preset, see
+:data:`~dogma_bench.models.blocks.ARCHITECTURES`), an optional ConvLSTM at the coarsest
+resolution, deconvolutions mirroring the encoder with skip connections, dropout, five heads.
+Frames of a window go through the convolutions together (``B * T`` images); only the ConvLSTM
+steps through time, so a CNN-only model treats every frame alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from dogma_bench.models.blocks import ConvLSTMCell, DecoderStage, EncoderStage, Heads, architecture, scale_input
+from dogma_bench.models.interface import GridModel, ModelOutput
+
+__all__ = ["EncoderDecoder"]
+
+
+class EncoderDecoder(GridModel):
+    """``recurrent=False``: the CNN-only baseline; ``True``: CNN + ConvLSTM.
+
+    Options: ``dropout`` (0.1, the paper's rate), ``lstm_channels`` (default: the deepest encoder
+    width, 512 at paper scale), ``lstm_kernel`` (per preset; 5 at paper scale).
+    """
+
+    recurrent = False
+
+    def __init__(self, preset: str = "small", in_channels: int = 7, dropout: float = 0.1,
+                 lstm_channels: int | None = None, lstm_kernel: int | None = None):
+        arch = architecture(preset)
+        if isinstance(in_channels, bool) or not isinstance(in_channels, int) or in_channels < 1:
+            raise ValueError(f"in_channels must be a positive integer, got {in_channels!r}")
+        if not 0.0 <= float(dropout) < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
+        options: dict[str, Any] = {"dropout": float(dropout)}
+        if self.recurrent:
+            lstm_channels = int(lstm_channels or arch["widths"][-1])
+            lstm_kernel = int(lstm_kernel or arch["lstm_kernel"])
+            options.update(lstm_channels=lstm_channels, lstm_kernel=lstm_kernel)
+        super().__init__(preset=preset, in_channels=in_channels, **options)
+        stem, widths, strides = arch["stem"], arch["widths"], arch["strides"]
+        self.stem = nn.Sequential(nn.Conv2d(in_channels, stem, 3, padding=1), nn.ReLU(inplace=True))
+        chans = [stem, *widths]
+        self.encoder = nn.ModuleList(EncoderStage(chans[i], chans[i + 1], strides[i]) for i in range(len(widths)))
+        deepest = widths[-1]
+        if self.recurrent:
+            self.lstm = ConvLSTMCell(deepest, lstm_channels, lstm_kernel)
+            deepest = lstm_channels
+        self.bottleneck_drop = nn.Dropout2d(dropout)
+        dec_in = [deepest, *widths[::-1][1:]]
+        self.decoder = nn.ModuleList(
+            DecoderStage(dec_in[i], chans[len(widths) - 1 - i], chans[len(widths) - 1 - i], strides[len(widths) - 1 - i])
+            for i in range(len(widths)))
+        self.heads = Heads(stem, dropout)
+        self._init_weights()
+
+    def _init_weights(self) -> None:
+        # He initialisation for the ReLU convolutions: PyTorch's default shrinks the signal layer
+        # by layer, so that at the start the deep (and recurrent) path barely reaches the heads
+        for module in self.modules():
+            if isinstance(module, (nn.Conv2d, nn.ConvTranspose2d)) and module is not getattr(self, "lstm", None) \
+                    and module is not self.heads.out and not (self.recurrent and module is self.lstm.gates):
+                nn.init.kaiming_normal_(module.weight, nonlinearity="relu")
+                nn.init.zeros_(module.bias)
+
+    def forward(self, x: torch.Tensor, state: Any = None) -> tuple[ModelOutput, Any]:
+        """``x`` ``[B, T, C, rows, cols]`` -> (outputs per frame, state after the last frame)."""
+        if x.dim() != 5:
+            raise ValueError(f"x must be [B, T, C, rows, cols], got shape {tuple(x.shape)}")
+        B, T = x.shape[:2]
+        h = self.stem(scale_input(x).flatten(0, 1))
+        skips = [h]
+        for stage in self.encoder:
+            h = stage(h)
+            skips.append(h)
+        if self.recurrent:
+            h = h.reshape(B, T, *h.shape[1:])
+            steps = []
+            for t in range(T):
+                y, state = self.lstm(h[:, t], state)
+                steps.append(y)
+            h = torch.stack(steps, dim=1).flatten(0, 1)
+        h = self.bottleneck_drop(h)
+        for stage, skip in zip(self.decoder, skips[-2::-1]):
+            h = stage(h, skip)
+        return self.heads(h, B, T), (state if self.recurrent else None)

@@ -1,0 +1,171 @@
+"""Tracking metrics computed by the field's libraries: CLEAR MOT and IDF1 by py-motmetrics, HOTA by
+TrackEval. This module only builds their inputs (rotated-IoU similarities per frame) and reads
+their outputs.
+
+Both take tables ``sequence, frame, track_id, x, y, width, length, yaw`` (predictions may carry
+``score``; truth may carry ``visibility``). Hardly visible truth (``visibility < 0.3``, simulator
+truth only) is handled as detection scoring handles it (``dogma_bench.evaluate.scoring``): such
+truth rows are *dropped* from the truth, and so is every prediction that the greedy per-frame
+matching (:func:`dogma_bench.metrics.match`, IoU >= 0.5, descending score) pairs with one of them
+in that frame: neither a miss nor a false positive. See :func:`prepare_tracks`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from dogma_bench.metrics import match
+from dogma_bench.metrics.iou import BOX_COLUMNS, rotated_iou
+
+__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS"]
+
+IGNORE_VISIBILITY = 0.3
+MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
+               "mostly_lost", "num_frames", "num_objects", "num_predictions", "num_misses", "num_false_positives",
+               "num_unique_objects"]
+_TRACK_COLUMNS = ("sequence", "frame", "track_id", *BOX_COLUMNS)
+
+
+def _check(table: pd.DataFrame, name: str) -> pd.DataFrame:
+    if not isinstance(table, pd.DataFrame):
+        raise ValueError(f"{name} must be a DataFrame, got {type(table).__name__}")
+    missing = [c for c in _TRACK_COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(f"{name} lacks column(s) {', '.join(missing)}")
+    dup = table.duplicated(["sequence", "frame", "track_id"])
+    if dup.any():
+        raise ValueError(f"{name} has a track_id twice in one frame in {int(dup.sum())} rows")
+    return table.reset_index(drop=True)
+
+
+def prepare_tracks(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, ignore_visibility: float = IGNORE_VISIBILITY,
+                   iou_threshold: float = 0.5, grid_half_extent: float | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The predictions and truth that the tracking metrics count.
+
+    Truth whose centre lies outside ``|x|, |y| <= grid_half_extent`` (when given) is dropped,
+    as in detection scoring. Truth with ``visibility < ignore_visibility`` (when the column
+    exists) is dropped together with the predictions matched to it at ``iou_threshold``.
+    """
+    pred = _check(pred_tracks, "pred_tracks")
+    truth = _check(truth_tracks, "truth_tracks")
+    if grid_half_extent is not None:
+        truth = truth[(truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)].reset_index(drop=True)
+    if "visibility" not in truth.columns:
+        return pred, truth
+    hidden = truth["visibility"].to_numpy() < ignore_visibility
+    if hidden.any() and len(pred):
+        scored = pred if "score" in pred.columns else pred.assign(score=1.0)
+        m = match(scored, truth, iou_threshold)
+        drop = m["truth_index"].isin(set(np.flatnonzero(hidden))).to_numpy()
+        pred = pred[~drop].reset_index(drop=True)
+    return pred, truth[~hidden].reset_index(drop=True)
+
+
+def _frames(pred: pd.DataFrame, truth: pd.DataFrame):
+    """Per sequence: ``(name, [(frame, truth rows, pred rows), ...])`` over every frame in range."""
+    seqs = sorted(set(truth["sequence"].astype(str)) | set(pred["sequence"].astype(str)))
+    t_groups = {k: v for k, v in truth.groupby(truth["sequence"].astype(str), sort=False)}
+    p_groups = {k: v for k, v in pred.groupby(pred["sequence"].astype(str), sort=False)}
+    empty_t, empty_p = truth.iloc[:0], pred.iloc[:0]
+    for seq in seqs:
+        t, p = t_groups.get(seq, empty_t), p_groups.get(seq, empty_p)
+        tf = {k: v for k, v in t.groupby("frame")}
+        pf = {k: v for k, v in p.groupby("frame")}
+        last = int(max(t["frame"].max() if len(t) else 0, p["frame"].max() if len(p) else 0))
+        yield seq, [(f, tf.get(f, empty_t), pf.get(f, empty_p)) for f in range(0, last + 1)]
+
+
+def _iou(t: pd.DataFrame, p: pd.DataFrame) -> np.ndarray:
+    return rotated_iou(t[list(BOX_COLUMNS)].to_numpy(np.float64), p[list(BOX_COLUMNS)].to_numpy(np.float64))
+
+
+def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_threshold: float = 0.5, **prepare) -> dict:
+    """CLEAR MOT (MOTA, MOTP), IDF1 and track counts, computed by py-motmetrics.
+
+    One ``motmetrics.MOTAccumulator`` per sequence; in each frame the distance of a truth box and a
+    predicted box is ``1 − rotated IoU``, and ``NaN`` (no match possible) where the IoU is below
+    ``iou_threshold``; the sequences are combined by ``metrics.compute_many(...,
+    generate_overall=True)`` (the "OVERALL" row: accumulators merged, ids kept apart).
+
+    Returns ``mota, motp, idf1, id_switches, fragmentations, mostly_tracked, partially_tracked,
+    mostly_lost, num_frames, num_objects, num_predictions, misses, false_positives,
+    truth_tracks`` and ``per_sequence`` (mota, idf1, id_switches). ``motp`` is reported as the
+    **mean IoU of the matched pairs**, i.e. ``1 −`` motmetrics' ``motp`` (a mean distance);
+    ``motp_distance`` is motmetrics' own figure. Keyword arguments go to :func:`prepare_tracks`.
+    """
+    import motmetrics as mm
+
+    pred, truth = prepare_tracks(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
+    accs, names = [], []
+    for seq, frames in _frames(pred, truth):
+        acc = mm.MOTAccumulator(auto_id=False)
+        for f, t, p in frames:
+            dist = 1.0 - _iou(t, p)
+            dist[dist > 1.0 - iou_threshold] = np.nan
+            acc.update(t["track_id"].to_numpy(np.int64), p["track_id"].to_numpy(np.int64), dist, frameid=int(f))
+        accs.append(acc)
+        names.append(seq)
+    if not accs:
+        raise ValueError("no truth and no predictions to score")
+    summary = mm.metrics.create().compute_many(accs, metrics=MOT_METRICS, names=names, generate_overall=True)
+    o = summary.loc["OVERALL"]
+    motp_distance = float(o["motp"])
+    return {
+        "mota": float(o["mota"]), "motp": 1.0 - motp_distance if np.isfinite(motp_distance) else None,
+        "motp_distance": motp_distance if np.isfinite(motp_distance) else None,
+        "idf1": float(o["idf1"]), "id_switches": int(o["num_switches"]), "fragmentations": int(o["num_fragmentations"]),
+        "mostly_tracked": int(o["mostly_tracked"]), "partially_tracked": int(o["partially_tracked"]),
+        "mostly_lost": int(o["mostly_lost"]), "num_frames": int(o["num_frames"]), "num_objects": int(o["num_objects"]),
+        "num_predictions": int(o["num_predictions"]), "misses": int(o["num_misses"]),
+        "false_positives": int(o["num_false_positives"]), "truth_tracks": int(o["num_unique_objects"]),
+        "iou_threshold": iou_threshold, "library": f"motmetrics {getattr(mm, '__version__', '?')}",
+        "per_sequence": {n: {"mota": float(summary.loc[n, "mota"]), "idf1": float(summary.loc[n, "idf1"]),
+                             "id_switches": int(summary.loc[n, "num_switches"])} for n in names},
+    }
+
+
+def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
+    """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence)."""
+    out = {}
+    for seq, frames in _frames(pred, truth):
+        t_all = np.concatenate([t["track_id"].to_numpy(np.int64) for _, t, _ in frames]) if frames else np.zeros(0, np.int64)
+        p_all = np.concatenate([p["track_id"].to_numpy(np.int64) for _, _, p in frames]) if frames else np.zeros(0, np.int64)
+        t_ids, p_ids = np.unique(t_all), np.unique(p_all)
+        data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(frames),
+                "num_gt_dets": int(len(t_all)), "num_tracker_dets": int(len(p_all)),
+                "num_gt_ids": int(len(t_ids)), "num_tracker_ids": int(len(p_ids)), "seq": seq}
+        for _, t, p in frames:
+            data["gt_ids"].append(np.searchsorted(t_ids, t["track_id"].to_numpy(np.int64)))
+            data["tracker_ids"].append(np.searchsorted(p_ids, p["track_id"].to_numpy(np.int64)))
+            data["similarity_scores"].append(_iou(t, p))
+        out[seq] = data
+    return out
+
+
+def hota(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, **prepare) -> dict:
+    """HOTA, DetA, AssA, LocA (means over the 19 localisation thresholds alpha = 0.05 … 0.95) and
+    their curves over alpha, computed by TrackEval's ``HOTA`` metric.
+
+    Similarity is the rotated IoU. Each sequence is evaluated by ``HOTA().eval_sequence`` on a
+    data dict built here, and the sequences combined by ``HOTA().combine_sequences``. Keyword
+    arguments go to :func:`prepare_tracks`.
+    """
+    import trackeval
+    from trackeval.metrics import HOTA
+
+    pred, truth = prepare_tracks(pred_tracks, truth_tracks, **prepare)
+    metric = HOTA()
+    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(pred, truth).items()}
+    if not per_seq:
+        raise ValueError("no truth and no predictions to score")
+    res = metric.combine_sequences(per_seq)
+    return {
+        "hota": float(np.mean(res["HOTA"])), "deta": float(np.mean(res["DetA"])), "assa": float(np.mean(res["AssA"])),
+        "loca": float(np.mean(res["LocA"])), "hota_0": float(res["HOTA(0)"]),
+        "alpha": [float(a) for a in metric.array_labels],
+        "HOTA_alpha": [float(v) for v in res["HOTA"]], "DetA_alpha": [float(v) for v in res["DetA"]],
+        "AssA_alpha": [float(v) for v in res["AssA"]], "LocA_alpha": [float(v) for v in res["LocA"]],
+        "library": f"trackeval {getattr(trackeval, '__version__', '1.3.0')}",
+        "per_sequence": {s: float(np.mean(r["HOTA"])) for s, r in per_seq.items()},
+    }

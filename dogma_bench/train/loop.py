@@ -1,0 +1,265 @@
+"""Training: windows of ``T`` frames, truncated back-propagation through time, Adam, checkpoints.
+
+Truncated BPTT: each window starts from a zero state and gradients flow through its ``T``
+frames only. The item order of epoch ``e`` is a permutation drawn from ``(seed, e)``, so a run
+is fixed by its config; ``resume`` restores weights, optimiser, the torch RNG (dropout) and the
+position in the epoch, and continues the same run. Under ``torchrun`` (``WORLD_SIZE > 1``) each
+of the ``W`` processes takes its ``batch_size`` items of a global batch of ``W · batch_size``
+and DistributedDataParallel averages the gradients, so ``W`` processes at batch ``b`` follow the
+same path as one process at batch ``W · b`` (without dropout, whose masks each process draws).
+
+A run folder holds ``model.pt`` (weights + config, :mod:`dogma_bench.models.checkpoint`),
+``config.json``, ``last.pt`` (training state for ``--resume``), ``history.jsonl`` (one line per
+step and per validation) and ``train_config.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from dogma_bench.errors import DogmaBenchError
+from dogma_bench.models.checkpoint import save_checkpoint
+from dogma_bench.models.interface import create_model, run_model
+from dogma_bench.models.loss import LossWeights, grid_loss
+from dogma_bench.store import open_store
+from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
+from dogma_bench.train import distributed
+from dogma_bench.train.data import TargetWindows, collate_targets, store_anchors
+
+__all__ = ["TrainConfig", "TrainError", "train", "preset_for_grid"]
+
+
+class TrainError(DogmaBenchError, ValueError):
+    """A training run cannot start or resume as asked."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a run. Defaults are the paper's (DESIGN.md §3.4) where it gives one."""
+
+    model: str = "convlstm"
+    preset: str | None = None          # network preset; None: from the grid (tiny / small / paper)
+    channels: str = "all"               # "all" seven channels or "masses" (m_occ, m_free)
+    window: int = 8                     # T, frames per window (the BPTT truncation length)
+    stride: int = 4                     # frames between window starts
+    crop: int | None = None             # train on crop x crop cells (None: the whole grid)
+    batch_size: int = 1                 # per process
+    epochs: int = 1                     # passes over the windows, unless max_steps is given
+    max_steps: int | None = None        # stop after this many optimiser steps (epochs then run on)
+    max_minutes: float | None = None    # or after this wall time (the step count is recorded)
+    lr: float = 1e-4
+    beta1: float = 0.9
+    beta2: float = 0.999
+    dropout: float = 0.1
+    seed: int = 0
+    val_windows: int = 16               # validation windows per epoch (whole grid, no dropout)
+    checkpoint_every: int = 200         # steps between checkpoints
+    workers: int = 0                    # DataLoader worker processes
+    loss: LossWeights = field(default_factory=LossWeights)
+
+    def __post_init__(self):
+        if isinstance(self.loss, dict):
+            self.loss = LossWeights(**self.loss)
+        positive = ("window", "stride", "batch_size", "epochs", "val_windows", "checkpoint_every")
+        for key in positive:
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "val_windows" else 1):
+                raise TrainError(f"{key} must be a positive integer, got {value!r}")
+        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
+            raise TrainError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        if self.max_minutes is not None and not (self.max_minutes > 0):
+            raise TrainError(f"max_minutes must be positive, got {self.max_minutes!r}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise TrainError(f"lr must be a positive number, got {self.lr!r}")
+        if not (0 <= self.beta1 < 1 and 0 <= self.beta2 < 1):
+            raise TrainError(f"Adam betas must be in [0, 1), got ({self.beta1}, {self.beta2})")
+        if self.channels not in CHANNEL_SETS:
+            raise TrainError(f"channels must be one of {', '.join(CHANNEL_SETS)}, got {self.channels!r}")
+        if self.workers < 0:
+            raise TrainError(f"workers must be >= 0, got {self.workers!r}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["loss"] = self.loss.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def preset_for_grid(rows: int, cols: int) -> str:
+    """The network preset that fits a grid: tiny up to 96 cells, small up to 400, else paper."""
+    n = max(rows, cols)
+    return "tiny" if n <= 96 else "small" if n <= 400 else "paper"
+
+
+def _append(path: Path, row: dict) -> None:
+    with path.open("a") as f:
+        f.write(json.dumps(row) + "\n")
+
+
+def _targets(batch: dict) -> dict:
+    return {k: batch[k] for k in ("static", "iou", "dw", "dl", "dori", "a_max")}
+
+
+@torch.no_grad()
+def _validate(model, val: TargetWindows | None, weights: LossWeights, count: int) -> dict | None:
+    if val is None or len(val) == 0 or count == 0:
+        return None
+    was_training = model.training
+    model.eval()
+    totals: dict[str, float] = {}
+    n = min(count, len(val))
+    # evenly spread windows over the split, the same ones every epoch
+    for i in np.linspace(0, len(val) - 1, n).round().astype(int):
+        batch = collate_targets([val[int(i)]])
+        out, _ = run_model(model, batch["x"])
+        loss, parts = grid_loss(out, _targets(batch), weights)
+        for k, v in {"loss": float(loss), **parts}.items():
+            totals[k] = totals.get(k, 0.0) + v / n
+    model.train(was_training)
+    return totals
+
+
+def train(config: TrainConfig, data: str, out: str | Path, resume: bool = False,
+          progress: Callable[[dict], None] | None = None) -> dict:
+    """Train ``config.model`` on the ``train`` split of the store ``data``; write the run to ``out``.
+
+    ``progress`` is called after every step with a dict (step, total, loss, frames_per_s). Returns
+    a summary: steps, frames, wall_s, last training loss, last validation losses.
+    """
+    out = Path(out)
+    rank, world = distributed.setup()
+    try:
+        return _train(config, data, out, resume, progress, rank, world)
+    finally:
+        distributed.teardown()
+
+
+def _train(config, data, out, resume, progress, rank, world) -> dict:
+    store = open_store(data)
+    grid = store.grid
+    last = out / "last.pt"
+    if resume and not last.is_file():
+        raise TrainError(f"nothing to resume in {str(out)!r} (no last.pt); start a run without --resume")
+    if not resume and last.exists():
+        raise TrainError(f"{str(out)!r} already holds a run; pass --resume to continue it or choose a new --out")
+    if resume:
+        saved = json.loads((out / "train_config.json").read_text())
+        if saved["data_fingerprint"] != store.fingerprint:
+            raise TrainError(f"the run in {str(out)!r} was trained on data {saved['data_fingerprint'][:12]}…, "
+                             f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…)")
+        config = TrainConfig.from_dict({**saved["config"], **{k: v for k, v in (("max_steps", config.max_steps),
+                                        ("epochs", config.epochs), ("max_minutes", config.max_minutes)) if v is not None}})
+    preset = config.preset or preset_for_grid(grid.rows, grid.cols)
+    channels = list(CHANNEL_SETS[config.channels])
+    try:
+        windows = DogmaWindows(data, "train", window=config.window, stride=config.stride, channels=channels)
+    except ValueError as err:
+        raise TrainError(str(err)) from None
+    if len(windows) == 0:
+        raise TrainError(f"the train split of {str(data)!r} has no window of {config.window} frames")
+    if store.labels_status(windows.items[0][0]) != "generated":
+        raise TrainError(f"{str(data)!r} has no labels; run `dogma-bench label {data}` first")
+    anchors = store_anchors(store)
+    train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed)
+    val_set = None
+    if store.split("val") and config.val_windows:
+        val_set = TargetWindows(DogmaWindows(data, "val", window=config.window, stride=config.window, channels=channels),
+                                grid, anchors)
+
+    torch.manual_seed(config.seed)
+    model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2),
+                                 weight_decay=config.loss.weight_decay)
+    step, frames_seen, wall_before = 0, 0, 0.0
+    if resume:
+        state = torch.load(last, map_location="cpu", weights_only=True)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        step, frames_seen, wall_before = int(state["step"]), int(state["frames"]), float(state["wall_s"])
+    net = distributed.wrap(model)
+    net.train()
+
+    global_batch = config.batch_size * world
+    steps_per_epoch = len(train_set) // global_batch
+    if steps_per_epoch == 0:
+        raise TrainError(f"{len(train_set)} training windows are fewer than one global batch of {global_batch}")
+    total = steps_per_epoch * config.epochs if config.max_steps is None else config.max_steps
+    meta = {"data": str(data), "data_fingerprint": store.fingerprint, "preset": preset, "channels": channels,
+            "config": config.to_dict(), "world_size": world, "torch": torch.__version__}
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "train_config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    history = out / "history.jsonl"
+    grid_dict = {"rows": grid.rows, "cols": grid.cols, "resolution": grid.resolution}
+
+    def save(kind: str) -> None:
+        if rank != 0:
+            return
+        summary = {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+                   "world_size": world, "config": config.to_dict()}
+        save_checkpoint(out / "model.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
+                        data_fingerprint=store.fingerprint, train=summary)
+        tmp = out / "last.pt.tmp"
+        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
+                    "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
+        tmp.replace(last)
+
+    t0 = time.perf_counter()
+    last_loss, val = None, None
+    frames_per_step = config.window * config.batch_size * world
+    while step < total:
+        epoch, in_epoch = divmod(step, steps_per_epoch)
+        train_set.epoch = epoch
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(train_set))
+        order = order[: steps_per_epoch * global_batch].reshape(steps_per_epoch, world, config.batch_size)
+        mine = order[in_epoch:, rank].reshape(-1).tolist()
+        # its own generator: a loader otherwise draws its worker seed from the global RNG, which
+        # would shift the dropout masks of a resumed run
+        loader = DataLoader(train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
+                            collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
+        for batch in loader:
+            tick = time.perf_counter()
+            output, _ = run_model(net, batch["x"])
+            loss, parts = grid_loss(output, _targets(batch), config.loss)
+            if not torch.isfinite(loss):
+                raise TrainError(f"the loss became {float(loss)} at step {step}; lower --lr")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            frames_seen += frames_per_step
+            last_loss = float(loss.detach())
+            rate = frames_per_step / max(time.perf_counter() - tick, 1e-9)
+            if rank == 0:
+                _append(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2)})
+                if progress:
+                    progress({"step": step, "total": total, "epoch": epoch, "loss": last_loss, "frames_per_s": rate})
+            out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
+            if step % config.checkpoint_every == 0 or step == total or out_of_time:
+                save("periodic")
+            if out_of_time:
+                total = step
+            if step >= total or step % steps_per_epoch == 0:
+                break
+        if step % steps_per_epoch == 0 or step >= total:
+            val = _validate(model, val_set, config.loss, config.val_windows) if rank == 0 else None
+            if rank == 0 and val is not None:
+                _append(history, {"step": step, "epoch": epoch, "validation": val})
+            save("epoch")
+    wall = wall_before + time.perf_counter() - t0
+    return {"steps": step, "frames": frames_seen, "wall_s": wall, "loss": last_loss, "validation": val,
+            "model": str(out / "model.pt")}

@@ -1,0 +1,428 @@
+"""Rerun recordings of one store sequence: DOGMa, labels, truth, scans and predictions.
+
+Everything spatial is logged in the **pixel coordinates of the north-up P_O image** under
+``grid/``: ``u = x / resolution + cols / 2`` (column, grows east) and
+``v = rows / 2 - y / resolution`` (image row, grows south). Cell ``(r, c)`` has its centre at
+``(c + 0.5, rows - r - 0.5)``, which is the centre of image pixel ``(rows - 1 - r, c)``, so boxes,
+arrows, points and images line up in one 2D view. A direction ``(dx, dy)`` in metres becomes
+``(dx, -dy) / resolution`` pixels. The full list of entity paths is in ``docs/viewer.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from dogma_bench.errors import DogmaBenchError
+from dogma_bench.grid import GridSpec
+from dogma_bench.store.format import CLASS_NAMES
+
+__all__ = [
+    "ViewError", "LogSummary", "log_sequence", "write_recording", "write_recording_with_summary", "spawn_recording", "parse_frames",
+    "to_pixels", "box_strips", "blueprint", "ARROW_STRIDE", "ARROW_SECONDS", "SCAN_LAYER",
+]
+
+ARROW_STRIDE = 2  # velocity arrows at every k-th row and column of the grid
+ARROW_SECONDS = 0.5  # an arrow is the distance travelled in this many seconds
+SCAN_LAYER = 0  # the one layer of each scanner that is logged (2D ray casting: layers differ by noise only)
+NAIVE_SPEED = 1.0  # without labels, arrows where speed > this (m/s) and m_occ > 0.5
+
+CLASS_COLORS = {"pedestrian": (214, 39, 40), "cyclist": (255, 127, 14), "car": (31, 119, 180)}
+LABEL_COLOR = (44, 160, 44)
+PREDICTION_COLOR = (227, 119, 194)
+EGO_COLOR = (230, 230, 230)
+SENSOR_COLORS = [(148, 103, 189), (23, 190, 207), (188, 189, 34), (227, 119, 194), (140, 86, 75), (44, 160, 44), (127, 127, 127)]
+SEGMENTATION = [(0, "free/unknown", (0, 0, 0, 0)), (1, "static", (120, 120, 255, 255)), (2, "dynamic", (255, 60, 0, 255))]
+DYNAMIC_RGB = (255, 0, 160)  # predicted dynamic overlay: this colour, alpha = 220 * probability
+
+
+class ViewError(DogmaBenchError):
+    """Bad input to ``dogma-bench view``: store, sequence, predictions, frames or output path."""
+
+
+@dataclass
+class LogSummary:
+    """What :func:`log_sequence` logged."""
+
+    sequence: str
+    frames: range
+    entities: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def to_pixels(xy, grid: GridSpec) -> np.ndarray:
+    """Grid-frame metres ``[..., 2]`` (east, north) to north-up image pixels ``[..., 2]`` (u, v)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    u = xy[..., 0] / grid.resolution + grid.cols / 2.0
+    v = grid.rows / 2.0 - xy[..., 1] / grid.resolution
+    return np.stack([u, v], axis=-1)
+
+
+def box_strips(boxes, grid: GridSpec) -> np.ndarray:
+    """Closed outlines ``[n, 5, 2]`` in image pixels of boxes ``[n, 5]`` = ``(x, y, width, length, yaw)``.
+
+    Corners in the order front-right, front-left, rear-left, rear-right (counter-clockwise in
+    metres, as :func:`dogma_bench.sim.geometry.box_corners`), then the first again.
+    """
+    from dogma_bench.sim.geometry import box_corners
+
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
+    corners = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])  # [n, 4, 2] metres
+    closed = np.concatenate([corners, corners[:, :1]], axis=1)
+    return to_pixels(closed, grid)
+
+
+def _speed_colors(speed: np.ndarray) -> np.ndarray:
+    from matplotlib import colormaps
+
+    return (colormaps["plasma"](np.clip(speed / 8.0, 0, 1))[:, :3] * 255).astype(np.uint8)
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def parse_frames(frames, total: int) -> range:
+    """``None``, ``"A:B"`` (either end may be left out; B exclusive), a slice, ``(a, b)`` or a range."""
+    if frames is None:
+        return range(total)
+    if isinstance(frames, range):
+        start, stop = frames.start, frames.stop
+    elif isinstance(frames, slice):
+        start, stop = frames.start, frames.stop
+    elif isinstance(frames, str):
+        text = frames.strip()
+        if text.count(":") != 1:
+            raise ViewError(f"--frames {frames!r} is not A:B (first frame, one past the last; e.g. 0:50)")
+        a, b = text.split(":")
+        try:
+            start = int(a) if a.strip() else None
+            stop = int(b) if b.strip() else None
+        except ValueError:
+            raise ViewError(f"--frames {frames!r} is not A:B with whole numbers (e.g. 10:40)") from None
+    else:
+        start, stop = frames
+    start = 0 if start is None else int(start)
+    stop = total if stop is None else int(stop)
+    if not (0 <= start < stop <= total):
+        raise ViewError(f"frames {start}:{stop} are outside the sequence, which has frames 0:{total} (0..{total - 1})")
+    return range(start, stop)
+
+
+def _open_store(store):
+    from dogma_bench.store import open_store
+    from dogma_bench.store.read import Store
+
+    return store if isinstance(store, Store) else open_store(store)
+
+
+def _check_sequence(store, sequence: str) -> None:
+    ids = store.sequences
+    if sequence not in ids:
+        shown = ", ".join(ids[:5]) + (f", ... ({len(ids)} in all)" if len(ids) > 5 else "")
+        raise ViewError(f"sequence {sequence!r} is not in store {store.path!r}; it has {shown or 'no sequences'}")
+    if not store.is_complete(sequence):
+        raise ViewError(f"sequence {sequence!r} of {store.path!r} is half-written (no completion marker); finish the build first")
+
+
+def _open_predictions(predictions, store, sequence: str):
+    from dogma_bench.evaluate.predictions import PredictionSet, read_predictions
+
+    if predictions is None:
+        return None
+    pred = predictions if isinstance(predictions, PredictionSet) else read_predictions(predictions)
+    theirs, ours = pred.meta["data_fingerprint"], store.fingerprint
+    if ours is None or theirs != ours:
+        raise ViewError(
+            f"predictions {pred.path!r} were made on another data set (data_fingerprint {theirs[:12]}…, "
+            f"store {store.path!r} has {(ours or 'none')[:12]}…); refusing to draw them over it"
+        )
+    if sequence not in pred.sequences:
+        shown = ", ".join(pred.sequences[:5]) + (", ..." if len(pred.sequences) > 5 else "")
+        raise ViewError(f"predictions {pred.path!r} ({pred.meta['split']} split) hold no sequence {sequence!r}; they cover {shown or 'none'}")
+    shape = tuple(pred.group["dynamic"][sequence].shape)
+    if shape != (store.frames(sequence), *store.grid.shape):
+        raise ViewError(f"predictions dynamic/{sequence} has shape {shape}; the store's sequence is {(store.frames(sequence), *store.grid.shape)}")
+    return pred
+
+
+def _table(read, seq):
+    try:
+        return read(seq)
+    except KeyError:
+        return None
+
+
+def _resimulated_scans(store, sequence: str, truth: pd.DataFrame | None, summary: LogSummary):
+    """The store holds no scans; a simulated store is rebuilt bit for bit from its recipe and the
+    sequence seed. Returns the SimSequence, or None (with a note) where that is not possible."""
+    if store.attrs.get("source", "simulation") != "simulation":
+        summary.notes.append(f"no scans: the store holds none and its source is {store.attrs.get('source')!r}")
+        return None
+    try:
+        from dogma_bench.sim import simulate
+        from dogma_bench.sim.recipe import Recipe
+
+        seed = int(store.group(sequence).attrs["seed"])
+        sim = simulate(Recipe.from_dict(store.attrs["recipe"]), seed)
+    except Exception as err:  # noqa: BLE001 - scans are optional; say why they are missing
+        summary.notes.append(f"no scans: re-simulating the sequence failed ({type(err).__name__}: {err})")
+        return None
+    ok = sim.frames == store.frames(sequence)
+    if ok and truth is not None:
+        ours = sim.truth[["frame", "x", "y"]].to_numpy()
+        ok = ours.shape == (len(truth), 3) and np.allclose(ours, truth[["frame", "x", "y"]].to_numpy())
+    if not ok:
+        summary.notes.append("no scans: re-simulating the sequence did not reproduce its stored truth (another toolkit version?)")
+        return None
+    summary.notes.append(f"scans re-simulated from the store's recipe and sequence seed (layer {SCAN_LAYER} of each sensor)")
+    return sim
+
+
+# ----------------------------------------------------------------------------- logging
+
+def blueprint():
+    """The default layout: the grid (north up), the scalars, one DOGMa channel tensor."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/grid", name="grid (north up)"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/stats", name="per-frame counts"),
+                rrb.TensorView(origin="/dogma/channels/v_east", name="v_east [m/s]"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+def _log_static(rec, grid: GridSpec) -> None:
+    import rerun as rr
+
+    rec.log("grid/truth", rr.AnnotationContext(
+        [rr.AnnotationInfo(id=i, label=name, color=CLASS_COLORS[name]) for i, name in enumerate(CLASS_NAMES)]), static=True)
+    rec.log("grid/segmentation", rr.AnnotationContext(
+        [rr.AnnotationInfo(id=i, label=label, color=color) for i, label, color in SEGMENTATION]), static=True)
+    rec.log("grid/extent", rr.LineStrips2D([[[0, 0], [grid.cols, 0], [grid.cols, grid.rows], [0, grid.rows], [0, 0]]],
+                                           colors=[(80, 80, 80)], radii=rr.Radius.ui_points(1.0), draw_order=0.5), static=True)
+
+
+def log_sequence(store, sequence: str, predictions=None, frames=None, recording=None, *, arrow_stride: int = ARROW_STRIDE,
+                 scans: bool = True, channels: bool = True, min_score: float = 0.0) -> LogSummary:
+    """Log one sequence of ``store`` (a Store or a path) to ``recording`` (a RecordingStream; the
+    global one if None). ``predictions``: a PredictionSet or a path (its fingerprint must be the
+    store's); ``frames``: see :func:`parse_frames`. Returns what was logged."""
+    import rerun as rr
+
+    t0 = time.perf_counter()
+    store = _open_store(store)
+    _check_sequence(store, sequence)
+    rng = parse_frames(frames, store.frames(sequence))
+    pred = _open_predictions(predictions, store, sequence)
+    if arrow_stride < 1:
+        raise ViewError(f"arrow stride must be at least 1, got {arrow_stride}")
+    rec = recording if recording is not None else rr.get_global_data_recording()
+    if rec is None:
+        raise ViewError("no Rerun recording to log to: pass recording= or call rr.init first")
+    grid, dt = store.grid, store.dt
+    summary = LogSummary(sequence, rng)
+
+    truth = _table(store.truth_boxes, sequence)
+    labelled = store.labels_status(sequence) == "generated"
+    labels = _table(store.label_boxes, sequence) if labelled else None
+    pboxes = None
+    if pred is not None:
+        pboxes = pred.boxes[(pred.boxes["sequence"] == sequence) & (pred.boxes["score"] >= min_score)].reset_index(drop=True)
+    sim = _resimulated_scans(store, sequence, truth, summary) if scans else None
+    if not labelled:
+        summary.notes.append(f"labels {store.labels_status(sequence)!r}: arrows where speed > {NAIVE_SPEED} m/s and m_occ > 0.5")
+
+    matched = {}
+    reference = truth if truth is not None else labels
+    if reference is not None:
+        from dogma_bench.metrics import match
+
+        ref = reference[reference["frame"].isin(rng)].reset_index(drop=True)
+        if pboxes is not None:
+            m = match(pboxes[pboxes["frame"].isin(rng)].reset_index(drop=True), ref, 0.5)
+            matched["predictions"] = m[m["matched"]].groupby("frame").size()
+        if labels is not None and truth is not None:
+            lab = labels[labels["frame"].isin(rng)].reset_index(drop=True).assign(score=1.0)
+            m = match(lab, ref, 0.5)
+            matched["labels"] = m[m["matched"]].groupby("frame").size()
+
+    _log_static(rec, grid)
+    ego = store.attrs.get("recipe", {}).get("ego", {})
+    ego_len, ego_wid = float(ego.get("length", 4.6)), float(ego.get("width", 1.9))
+    poses = store.ego_pose(sequence)
+    rows_ix, cols_ix = np.meshgrid(np.arange(0, grid.rows, arrow_stride), np.arange(0, grid.cols, arrow_stride), indexing="ij")
+    rows_ix, cols_ix = rows_ix.ravel(), cols_ix.ravel()
+    origins_all = np.stack([cols_ix + 0.5, grid.rows - rows_ix - 0.5], axis=-1).astype(np.float32)
+    pix = ARROW_SECONDS / grid.resolution
+    by_frame = {name: (df.groupby("frame").indices if df is not None else {}) for name, df in
+                (("truth", truth), ("labels", labels), ("predictions", pboxes))}
+    radius = rr.Radius.ui_points(1.5)
+
+    for t in rng:
+        rec.set_time("frame", sequence=t)
+        rec.set_time("time", duration=t * dt)
+        state = store.dogma(sequence, t)  # [7, rows, cols] float32
+        up = state[:, ::-1, :]  # north up
+        p_o = 0.5 * up[0] + 0.5 * (1.0 - up[1])
+        rec.log("grid/p_o", rr.Image(np.round(p_o * 255).astype(np.uint8), color_model="L", draw_order=0.0))
+        if channels:
+            for k, name in enumerate(store.channels):
+                rec.log(f"dogma/channels/{name}", rr.Tensor(up[k].astype(np.float16), dim_names=("row (north up)", "col")))
+
+        cells = store.label_cells(sequence, t) if labelled else None
+        if cells is not None:
+            rec.log("grid/segmentation", rr.SegmentationImage(np.ascontiguousarray(cells[::-1, :]).astype(np.uint8),
+                                                              opacity=0.45, draw_order=1.0))
+            moving = cells[rows_ix, cols_ix] == 2
+        else:
+            moving = (np.hypot(state[2], state[3]) > NAIVE_SPEED)[rows_ix, cols_ix] & (state[0][rows_ix, cols_ix] > 0.5)
+        ve, vn = state[2][rows_ix, cols_ix][moving], state[3][rows_ix, cols_ix][moving]
+        rec.log("grid/velocity", rr.Arrows2D(origins=origins_all[moving], vectors=np.stack([ve * pix, -vn * pix], axis=-1),
+                                             colors=_speed_colors(np.hypot(ve, vn)), radii=0.15, draw_order=3.0))
+
+        yaw = float(poses[t, 2]) if poses.shape[0] > t else 0.0
+        rec.log("grid/ego", rr.LineStrips2D(box_strips([[0.0, 0.0, ego_wid, ego_len, yaw]], grid), colors=[EGO_COLOR],
+                                            radii=radius, labels=["ego"], draw_order=4.0))
+
+        def strips(df, idx):
+            if df is None:
+                return None, np.zeros(0, dtype=np.int64)
+            rows = df.iloc[idx.get(t, [])]
+            return rows, box_strips(rows[["x", "y", "width", "length", "yaw"]].to_numpy(), grid)
+
+        if truth is not None:
+            rows, s = strips(truth, by_frame["truth"])
+            codes = rows["cls"].cat.codes.to_numpy() if hasattr(rows["cls"], "cat") else rows["cls"].to_numpy()
+            names = [f"{CLASS_NAMES[c][:3]} {i}" for c, i in zip(codes, rows["track_id"])]
+            rec.log("grid/truth", rr.LineStrips2D(s, class_ids=codes.astype(np.uint16), labels=names, radii=radius, draw_order=5.0))
+            rec.log("stats/boxes/truth", rr.Scalars(float(len(rows))))
+        if labels is not None:
+            rows, s = strips(labels, by_frame["labels"])
+            rec.log("grid/labels", rr.LineStrips2D(s, colors=[LABEL_COLOR], labels=[f"L{i}" for i in rows["track_id"]],
+                                                   radii=radius, draw_order=6.0))
+            rec.log("stats/boxes/labels", rr.Scalars(float(len(rows))))
+            if "labels" in matched:
+                rec.log("stats/matched/labels_iou50", rr.Scalars(float(matched["labels"].get(t, 0))))
+        if pred is not None:
+            rows, s = strips(pboxes, by_frame["predictions"])
+            tid = rows["track_id"].to_numpy() if "track_id" in rows else None
+            names = [(f"P{tid[j]} " if tid is not None else "") + f"{sc:.2f}" for j, sc in enumerate(rows["score"])]
+            rec.log("grid/predictions", rr.LineStrips2D(s, colors=[PREDICTION_COLOR], labels=names, radii=radius, draw_order=7.0))
+            rec.log("stats/boxes/predictions", rr.Scalars(float(len(rows))))
+            dyn = pred.dynamic(sequence, t)[::-1, :]
+            rgba = np.empty((*dyn.shape, 4), dtype=np.uint8)
+            rgba[..., :3] = DYNAMIC_RGB
+            rgba[..., 3] = np.round(np.clip(dyn, 0, 1) * 220).astype(np.uint8)
+            rec.log("grid/predicted_dynamic", rr.Image(rgba, color_model="RGBA", draw_order=2.0))
+            rec.log("dogma/predicted_dynamic", rr.Tensor(dyn.astype(np.float16), dim_names=("row (north up)", "col")))
+            rec.log("stats/predicted_dynamic_mean", rr.Scalars(float(dyn.mean())))
+            if "predictions" in matched:
+                rec.log("stats/matched/predictions_iou50", rr.Scalars(float(matched["predictions"].get(t, 0))))
+
+        if sim is not None:
+            for k, sensor in enumerate(sim.rig.sensors):
+                pose = sim.sensor_poses[sensor.name][t]
+                ranges = sim.ranges[sensor.name][t, min(SCAN_LAYER, sim.ranges[sensor.name].shape[1] - 1)]
+                hit = np.isfinite(ranges)
+                a = pose[2] + sensor.beam_angles()[hit]
+                r = ranges[hit].astype(np.float64)
+                xy = np.stack([pose[0] + r * np.cos(a), pose[1] + r * np.sin(a)], axis=-1) - sim.ego_poses[t, :2]
+                half = np.array([grid.cols, grid.rows]) * grid.resolution / 2
+                inside = (np.abs(xy) < half).all(axis=1)
+                rec.log(f"grid/scans/{sensor.name}", rr.Points2D(to_pixels(xy[inside], grid).astype(np.float32),
+                                                                 colors=[SENSOR_COLORS[k % len(SENSOR_COLORS)]], radii=0.35, draw_order=8.0))
+
+    summary.entities = ["grid/p_o", "grid/velocity", "grid/ego", "grid/extent"]
+    summary.entities += [f"dogma/channels/{n}" for n in store.channels] if channels else []
+    summary.entities += ["grid/segmentation", "grid/labels", "stats/boxes/labels"] if labels is not None else []
+    summary.entities += ["grid/truth", "stats/boxes/truth"] if truth is not None else []
+    summary.entities += [f"stats/matched/{k}_iou50" for k in matched]
+    summary.entities += ["grid/predictions", "grid/predicted_dynamic", "dogma/predicted_dynamic", "stats/boxes/predictions",
+                         "stats/predicted_dynamic_mean"] if pred is not None else []
+    summary.entities += [f"grid/scans/{s.name}" for s in sim.rig.sensors] if sim is not None else []
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _new_recording(sequence: str):
+    import rerun as rr
+
+    return rr.RecordingStream("dogma-bench", recording_id=f"dogma-bench-{sequence}")
+
+
+def _check_out(out) -> Path:
+    out = Path(out)
+    if out.suffix != ".rrd":
+        raise ViewError(f"--out {str(out)!r} must end in .rrd")
+    if out.is_dir():
+        raise ViewError(f"--out {str(out)!r} is a folder; name a file such as {out / 'view.rrd'}")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise ViewError(f"the folder of --out {str(out)!r} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ViewError(f"the folder {str(parent)!r} of --out is not writable")
+    return out
+
+
+def write_recording(store_path, sequence: str, out, predictions=None, frames=None, **options) -> Path:
+    """Write the recording of ``sequence`` to ``out`` (.rrd) and return its path. Every input is
+    checked before anything is written; the file appears only when complete (temp file + rename).
+    ``options`` go to :func:`log_sequence` (arrow_stride, scans, channels, min_score)."""
+    return write_recording_with_summary(store_path, sequence, out, predictions, frames, **options)[0]
+
+
+def write_recording_with_summary(store_path, sequence: str, out, predictions=None, frames=None, **options) -> tuple[Path, LogSummary]:
+    """:func:`write_recording`, also returning the :class:`LogSummary`."""
+    store = _open_store(store_path)
+    _check_sequence(store, sequence)
+    parse_frames(frames, store.frames(sequence))
+    pred = _open_predictions(predictions, store, sequence)
+    out = _check_out(out)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:  # a probe: root passes os.access everywhere, /proc and read-only mounts still refuse
+        tmp.open("xb").close()
+    except OSError as err:
+        raise ViewError(f"cannot write in the folder of --out {str(out)!r}: {err.strerror or err}") from None
+    rec = _new_recording(sequence)
+    try:
+        try:
+            rec.save(tmp, default_blueprint=blueprint())
+        except RuntimeError as err:
+            raise ViewError(f"cannot write {str(out)!r}: {err}") from None
+        summary = log_sequence(store, sequence, pred, frames, rec, **options)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, out)
+    except BaseException:
+        try:
+            rec.disconnect()
+        finally:
+            tmp.unlink(missing_ok=True)
+        raise
+    return out, summary
+
+
+def spawn_recording(store_path, sequence: str, predictions=None, frames=None, **options) -> LogSummary:
+    """Open a Rerun viewer and stream the recording of ``sequence`` to it."""
+    store = _open_store(store_path)
+    _check_sequence(store, sequence)
+    parse_frames(frames, store.frames(sequence))
+    pred = _open_predictions(predictions, store, sequence)
+    rec = _new_recording(sequence)
+    rec.spawn(default_blueprint=blueprint())
+    summary = log_sequence(store, sequence, pred, frames, rec, **options)
+    rec.flush()
+    return summary

@@ -1,0 +1,180 @@
+"""Training on the tiny data set: real steps, checkpoints, resume, DDP, predict into the harness."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dogma_bench.cli import main
+from dogma_bench.evaluate import read_predictions, validate_predictions
+from dogma_bench.models import ModelError, load_checkpoint, run_model
+from dogma_bench.models.checkpoint import checkpoint_config
+from dogma_bench.store import build_store, open_store
+from dogma_bench.train import TrainConfig, TrainError, train
+from dogma_bench.train.data import TargetWindows, store_anchors
+from dogma_bench.store.torch_dataset import DogmaWindows
+from tests.conftest import DATASETS
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("train") / "tiny.zarr"
+    build_store(DATASETS / "tiny.toml", path, sequences=4, workers=1, progress=False)
+    return str(path)
+
+
+def _weights(path):
+    return torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
+
+
+def _loss_on(model, windows):
+    from dogma_bench.models.loss import grid_loss
+    from dogma_bench.train.data import collate_targets
+
+    model.eval()
+    with torch.no_grad():
+        losses = []
+        for i in range(len(windows)):
+            batch = collate_targets([windows[i]])
+            out, _ = run_model(model, batch["x"])
+            losses.append(float(grid_loss(out, {k: batch[k] for k in ("static", "iou", "dw", "dl", "dori", "a_max")})[0]))
+    return float(np.mean(losses))
+
+
+def test_a_few_steps_lower_the_loss(tiny, tmp_path):
+    from dogma_bench.models import create_model
+
+    store = open_store(tiny)
+    windows = TargetWindows(DogmaWindows(tiny, "train", window=4, stride=4), store.grid, store_anchors(store))
+    torch.manual_seed(0)
+    before = _loss_on(create_model("convlstm", "tiny", dropout=0.0), windows)  # the run's initial weights
+    cfg = TrainConfig(model="convlstm", window=4, stride=2, max_steps=30, lr=1e-3, val_windows=2, dropout=0.0)
+    summary = train(cfg, tiny, tmp_path / "run")
+    rows = [json.loads(l) for l in (tmp_path / "run" / "history.jsonl").read_text().splitlines()]
+    assert sum("loss" in r for r in rows) == 30 and summary["steps"] == 30
+    assert any("validation" in r for r in rows)
+    after = _loss_on(load_checkpoint(tmp_path / "run" / "model.pt")[0], windows)
+    assert after < 0.5 * before, (before, after)
+
+
+def test_checkpoint_round_trip_and_weights_only(tiny, tmp_path):
+    train(TrainConfig(model="cnn", window=2, max_steps=3, val_windows=0), tiny, tmp_path / "run")
+    raw = torch.load(tmp_path / "run" / "model.pt", map_location="cpu", weights_only=True)
+    assert raw["format"] == "dogma-bench-checkpoint" and raw["model"] == "cnn"
+    model, config = load_checkpoint(tmp_path / "run" / "model.pt")
+    assert not model.training and config["train"]["steps"] == 3
+    assert config["data_fingerprint"] == open_store(tiny).fingerprint
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["model"] == "cnn"
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, raw["state_dict"][k])
+    x = torch.rand(1, 2, 7, 64, 64)
+    out, _ = run_model(model, x)
+    assert out.iou.shape == (1, 2, 120, 64, 64)
+
+
+def test_resume_continues_the_same_run(tiny, tmp_path):
+    cfg = dict(model="convlstm", window=3, stride=3, lr=1e-3, val_windows=1, checkpoint_every=2, crop=32)
+    train(TrainConfig(**cfg, max_steps=6), tiny, tmp_path / "straight")
+    train(TrainConfig(**cfg, max_steps=3), tiny, tmp_path / "split")
+    train(TrainConfig(**cfg, max_steps=6), tiny, tmp_path / "split", resume=True)
+    a, b = _weights(tmp_path / "straight" / "model.pt"), _weights(tmp_path / "split" / "model.pt")
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    with pytest.raises(TrainError, match="already holds a run"):
+        train(TrainConfig(**cfg, max_steps=2), tiny, tmp_path / "straight")
+    with pytest.raises(TrainError, match="nothing to resume"):
+        train(TrainConfig(**cfg, max_steps=2), tiny, tmp_path / "empty", resume=True)
+
+
+def test_crops_move_the_targets_with_the_grid(tiny):
+    store = open_store(tiny)
+    windows = DogmaWindows(tiny, "train", window=2)
+    full = TargetWindows(windows, store.grid, store_anchors(store))
+    cut = TargetWindows(windows, store.grid, store_anchors(store), crop=32, seed=3)
+    for i in range(len(windows)):
+        a, b = full[i], cut[i]
+        r0, c0 = b["origin"]
+        sl = (slice(None), slice(r0, r0 + 32), slice(c0, c0 + 32))
+        assert torch.equal(a["x"][:, :, r0 : r0 + 32, c0 : c0 + 32], b["x"])
+        torch.testing.assert_close(a["a_max"][sl], b["a_max"], atol=1e-5, rtol=0)
+        assert torch.equal(a["static"][sl], b["static"])
+
+
+def test_train_config_errors():
+    with pytest.raises(TrainError, match="window must be a positive integer"):
+        TrainConfig(window=0)
+    with pytest.raises(TrainError, match="channels must be one of"):
+        TrainConfig(channels="velocities")
+
+
+def test_cli_train_predict_and_score(tiny, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--model", "cnn", "--data", tiny, "--out", str(run), "--window", "2", "--max-steps", "2"]) == 0
+    pred = tmp_path / "pred.zarr"
+    assert main(["predict", "--checkpoint", str(run / "model.pt"), "--data", tiny, "--out", str(pred)]) == 0
+    p = read_predictions(pred)
+    assert p.meta["model"] == "cnn" and p.meta["data_fingerprint"] == open_store(tiny).fingerprint
+    validate_predictions(p, open_store(tiny), "test")
+    assert main(["evaluate", str(pred), "--data", tiny, "--out", str(tmp_path / "report")]) == 0
+    assert (tmp_path / "report" / "metrics.json").is_file()
+    capsys.readouterr()
+    # bad input: one line, exit 2, nothing written
+    assert main(["predict", "--checkpoint", str(tmp_path / "nope.pt"), "--data", tiny, "--out", str(tmp_path / "p2")]) == 2
+    assert "does not exist" in capsys.readouterr().err and not (tmp_path / "p2").exists()
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    assert main(["predict", "--checkpoint", str(junk), "--data", tiny, "--out", str(tmp_path / "p3")]) == 2
+    assert "not a readable torch checkpoint" in capsys.readouterr().err
+    assert main(["predict", "--checkpoint", str(run / "model.pt"), "--model", "convlstm", "--data", tiny,
+                 "--out", str(tmp_path / "p4")]) == 2
+    assert "does not match the checkpoint" in capsys.readouterr().err
+    assert main(["train", "--model", "nope", "--data", tiny, "--out", str(tmp_path / "r2"), "--max-steps", "1"]) == 2
+    assert "unknown model 'nope'" in capsys.readouterr().err
+    assert main(["train", "--data", tiny, "--out", str(run), "--max-steps", "1"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+
+
+def test_checkpoint_that_does_not_fit_the_model(tiny, tmp_path):
+    train(TrainConfig(model="cnn", window=2, max_steps=1, val_windows=0), tiny, tmp_path / "run")
+    data = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    data["model"] = "convlstm"
+    torch.save(data, tmp_path / "wrong.pt")
+    with pytest.raises(ModelError, match="does not fit model 'convlstm'"):
+        load_checkpoint(tmp_path / "wrong.pt")
+    del data["anchors"]
+    torch.save(data, tmp_path / "incomplete.pt")
+    with pytest.raises(ModelError, match="missing anchors"):
+        checkpoint_config(tmp_path / "incomplete.pt")
+
+
+@pytest.mark.slow
+def test_ddp_two_gloo_processes_match_one_process(tiny, tmp_path):
+    torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
+    assert torchrun, "torchrun comes with torch"
+    common = ["--model", "convlstm", "--data", tiny, "--window", "2", "--stride", "2", "--max-steps", "3",
+              "--lr", "1e-3", "--threads", "1"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    # dropout off: each process draws its own masks, so only then are the two runs the same maths
+    code = ("import sys; from dogma_bench.train import loop; from dogma_bench.cli import main; "
+            "orig = loop.TrainConfig.__post_init__\n"
+            "def no_dropout(self):\n    self.dropout = 0.0; orig(self)\n"
+            "loop.TrainConfig.__post_init__ = no_dropout; sys.exit(main(sys.argv[1:]))")
+    script = tmp_path / "train_no_dropout.py"
+    script.write_text(code)
+    ddp = subprocess.run([torchrun, "--standalone", "--nproc_per_node", "2", str(script), "train", *common,
+                          "--batch-size", "1", "--out", str(tmp_path / "ddp")], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert ddp.returncode == 0, ddp.stderr[-2000:]
+    single = subprocess.run([sys.executable, str(script), "train", *common, "--batch-size", "2", "--out",
+                             str(tmp_path / "one")], env=env, capture_output=True, text=True, timeout=600)
+    assert single.returncode == 0, single.stderr[-2000:]
+    a, b = _weights(tmp_path / "ddp" / "model.pt"), _weights(tmp_path / "one" / "model.pt")
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-6)
+    assert json.loads((tmp_path / "ddp" / "train_config.json").read_text())["world_size"] == 2
