@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 from dogma_bench.cli.app import app
+from dogma_bench.cli import demo as _demo  # noqa: F401  (registers the command)
 from dogma_bench.cli import dogma as _dogma  # noqa: F401  (registers the command)
 from dogma_bench.cli import evaluate as _evaluate  # noqa: F401  (registers the commands)
 from dogma_bench.cli import labels as _labels  # noqa: F401  (registers the command)

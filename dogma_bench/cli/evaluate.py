@@ -19,11 +19,13 @@ app.add_typer(leaderboard_app, name="leaderboard")
 
 
 def _summary(results: dict, against: str) -> None:
+    from rich.markup import escape
+
     from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
 
     table = Table(title=f"scored against the {against}")
     for _, title in TABLE_COLUMNS:
-        table.add_column(title)
+        table.add_column(escape(title))  # "[m]" is a unit, not markup
     for row in table_rows(results):
         table.add_row(*[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS])
     Console().print(table)

@@ -80,8 +80,8 @@ def render_markdown(entries: list[dict]) -> str:
         f"Data set: benchmark-small (`{BENCHMARK_SMALL_FINGERPRINT}`), test split. Every number is recomputed from the",
         "submitted predictions by `dogma-bench leaderboard add`. Baselines shipped with the toolkit are marked *(baseline)*.",
         "",
-        "| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | ms/frame | Hardware | Scored against |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | HOTA | IDF1 | MOTA | ms/frame | Hardware | Scored against |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     def num(value, digits):
         return "-" if value is None else f"{value:.{digits}f}"
@@ -92,9 +92,27 @@ def render_markdown(entries: list[dict]) -> str:
         lines.append(
             f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 4)} | {num(m['auc'], 4)} | "
             f"{num(r['width'], 3)} | {num(r['length'], 3)} | {num(r['position'], 3)} | {num(r['orientation_deg'], 1)} | "
-            f"{num(m.get('occluded_recall'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
+            f"{num(m.get('occluded_recall'), 3)} | {num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | "
+            f"{num(_track(e, 'mota'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _tracking_summary(tracking: dict | None) -> dict | None:
+    """The tracking figures an entry keeps (dogma_bench.tracking): HOTA and its parts, CLEAR-MOT, IDF1."""
+    if not tracking:
+        return None
+    mot, hota = tracking["clear_mot"], tracking["hota"]
+    keep = {"hota": hota.get("hota"), "deta": hota.get("deta"), "assa": hota.get("assa"), "mota": mot.get("mota"),
+            "motp": mot.get("motp"), "idf1": mot.get("idf1"), "id_switches": mot.get("id_switches"),
+            "fragmentations": mot.get("fragmentations")}
+    if tracking.get("occlusion"):
+        keep["occlusion_survival"] = tracking["occlusion"].get("survival")
+    return keep
+
+
+def _track(e: dict, key: str):
+    return (e["metrics"].get("tracking") or {}).get(key)
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -137,6 +155,7 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
             "ap": det["ap"], "auc": seg["auc"], "rmse": det["rmse"], "occluded_recall": det.get("occluded_recall"),
             "by_class": det.get("by_class"), "by_range": det.get("by_range"), "by_visibility": det.get("by_visibility"),
             "tracks": det.get("tracks"), "truth_boxes": det["truth_boxes"], "predicted_boxes": det["predicted_boxes"],
+            "tracking": _tracking_summary(result.get("tracking")),
         },
         "curves": {
             "pr": _thin(det["pr_curve"]["recall"], det["pr_curve"]["precision"]),
