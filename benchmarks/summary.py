@@ -310,8 +310,11 @@ def fmt_ratio(row: dict) -> str:
     r = row.get("ratio")
     if r is None:
         return ""
+    kind = row.get("ratio_kind")
+    if kind in ("faster", "smaller") and 0 < r < 1:  # 0.8x faster reads badly
+        return f"{fmt_number(1 / r)}x {'slower' if kind == 'faster' else 'larger'}"
     text = fmt_number(r)
-    return {"faster": f"{text}x faster", "smaller": f"{text}x smaller"}.get(row.get("ratio_kind"), f"{text}x baseline")
+    return {"faster": f"{text}x faster", "smaller": f"{text}x smaller"}.get(kind, f"{text}x baseline")
 
 
 def _cells(row: dict) -> list[str]:

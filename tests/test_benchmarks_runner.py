@@ -165,3 +165,12 @@ def test_gpu_paper_targets_have_the_loss_shapes():
         "static": (1, 3, 16, 12), "iou": (1, 3, 120, 16, 12), "dw": (1, 3, 10, 16, 12), "dl": (1, 3, 10, 16, 12),
         "dori": (1, 3, 12, 16, 12), "a_max": (1, 3, 16, 12)}
     assert bool((t["iou"] <= t["a_max"].unsqueeze(2) + 1e-6).all())
+
+
+def test_ratio_text_reads_both_ways():
+    row = {"ratio": 0.8, "ratio_kind": "faster"}
+    assert summary.fmt_ratio(row) == "1.25x slower"
+    assert summary.fmt_ratio({"ratio": 631.0, "ratio_kind": "faster"}) == "631x faster"
+    assert summary.fmt_ratio({"ratio": 3.16, "ratio_kind": "smaller"}) == "3.16x smaller"
+    assert summary.fmt_ratio({"ratio": 0.77, "ratio_kind": "of baseline"}) == "0.77x baseline"
+    assert summary.fmt_ratio({"ratio": None, "ratio_kind": ""}) == ""
