@@ -143,3 +143,15 @@ def test_no_predictions_scores_zero_without_crashing():
     pred, truth = _synthetic()
     det = score_detections(pred.iloc[0:0], truth)
     assert det["ap"] == 0.0 and det["matched_pairs"] == 0 and det["rmse"]["width"] is None
+
+
+def test_occlusion_timeline_plot(tmp_path):
+    from dogma_bench.evaluate.report import _occlusion_timeline
+
+    events = {"sequence": ["seq-00000", "seq-00001"], "track_id": [3, 4], "first_hidden_frame": [10, 5],
+              "hidden_frames": [4, 6], "matched_before": [True, False], "last_match_before": [8, None],
+              "first_match_after": [15, None], "survived": [True, False], "frames_lost": [6, None]}
+    results = {"a": {"tracking": {"occlusion_events": events}}, "b": {"tracking": {"occlusion_events": None}}}
+    path = _occlusion_timeline(results, "truth", tmp_path / "occlusion.png")
+    assert path is not None and path.stat().st_size > 1000
+    assert _occlusion_timeline({"b": {"tracking": None}}, "labels", tmp_path / "none.png") is None

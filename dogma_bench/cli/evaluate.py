@@ -44,7 +44,8 @@ def evaluate(
 
     results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against)
     _summary(results, used)
-    typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png)")
+    typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
+               f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
 
 
 @app.command("predict-naive")

@@ -128,4 +128,47 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
     paths["hota"] = out / "hota.png"
     fig.savefig(paths["hota"], dpi=140, bbox_inches="tight")
     plt.close(fig)
+    occlusion = _occlusion_timeline(results, against, out / "occlusion.png")
+    if occlusion:
+        paths["occlusion"] = occlusion
     return paths
+
+
+def _occlusion_timeline(results: dict[str, dict], against: str, path: Path, most: int = 40) -> Path | None:
+    """Per occlusion event (truth only): the hidden frames and the frames each model lost the object."""
+    import matplotlib.pyplot as plt
+
+    sets = {name: (r.get("tracking") or {}).get("occlusion_events") for name, r in results.items()}
+    sets = {k: v for k, v in sets.items() if v and v.get("sequence")}
+    if not sets:
+        return None
+    first = next(iter(sets.values()))
+    # the events some model had found before the occlusion (the others cannot be survived)
+    rows = [i for i in range(len(first["sequence"])) if any(ev["matched_before"][i] for ev in sets.values())]
+    rows = (rows or list(range(len(first["sequence"]))))[:most]
+    n = len(rows)
+    fig, ax = plt.subplots(figsize=(8, 0.22 * n * len(sets) + 1.2))
+    height = 0.8 / len(sets)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, (name, ev) in enumerate(sets.items()):
+        colour = colours[j % len(colours)]
+        for k, i in enumerate(rows):
+            y = k + j * height
+            start, hidden = ev["first_hidden_frame"][i], ev["hidden_frames"][i]
+            ax.barh(y, hidden, left=start, height=height, color="#dddddd", edgecolor="none")
+            before, after = ev["last_match_before"][i], ev["first_match_after"][i]
+            if before is not None:
+                end = after if after is not None else start + hidden  # never found again: lost to the end of the run
+                if end - before > 1:
+                    ax.barh(y, end - before - 1, left=before + 1, height=height * 0.5, color=colour,
+                            hatch=None if after is not None else "//", label=f"{name}: frames lost" if k == 0 else None)
+            if ev["survived"][i]:
+                ax.plot(start + hidden, y, marker="o", ms=3, color=colour)
+    ax.set_yticks(range(n), [f"{first['sequence'][i]} #{first['track_id'][i]}" for i in rows], fontsize=6)
+    ax.invert_yaxis()
+    ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < 0.3), frames lost (hatched: not found again), "
+                                 f"dot: same id after; against the {against}")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.savefig(path, dpi=140, bbox_inches="tight")
+    plt.close(fig)
+    return path

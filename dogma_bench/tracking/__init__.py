@@ -59,6 +59,8 @@ def tracking_scores(pred_boxes: pd.DataFrame, truth: pd.DataFrame, params: Track
         "size_spread": size_spread(tracks, truth, iou_threshold=iou_threshold),
     }
     if "visibility" in truth.columns:
-        out["occlusion"] = occlusion_summary(occlusion_survival(tracks, truth, iou_threshold=iou_threshold,
-                                                                hidden_visibility=IGNORE_VISIBILITY))
+        events = occlusion_survival(tracks, truth, iou_threshold=iou_threshold, hidden_visibility=IGNORE_VISIBILITY)
+        out["occlusion"] = occlusion_summary(events)
+        # one row per event, for the per-track timeline of the report
+        out["occlusion_events"] = events.to_dict(orient="list")
     return _json(out)
