@@ -65,26 +65,43 @@ def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors) -> dict[str, np.
     return out
 
 
-def _nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
+def _nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, vote: bool = False
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy rotated NMS: indices kept (best first) and their boxes.
+
+    With ``vote`` a kept box's centre moves to the score²-weighted mean of the centres of the
+    boxes it suppresses and its own ("box voting", Gidaris & Komodakis 2015). Every cell proposes
+    a box at its own centre and scores it by its expected IoU with the object, so the cells
+    around an object vote for its centre with sub-cell accuracy; size and heading stay the best
+    cell's.
+    """
     order = np.argsort(-scores, kind="stable")
     keep = []
+    out = np.array(boxes, dtype=np.float64, copy=True)
     suppressed = np.zeros(len(boxes), bool)
     iou = rotated_iou(boxes, boxes) if len(boxes) else np.zeros((0, 0))
     for i in order:
         if suppressed[i]:
             continue
         keep.append(i)
-        suppressed |= iou[i] > iou_threshold
-    return np.asarray(keep, dtype=np.int64)
+        group = (iou[i] > iou_threshold) & ~suppressed
+        group[i] = True
+        if vote:
+            w = scores[group] ** 2
+            out[i, :2] = (boxes[group, :2] * w[:, None]).sum(axis=0) / w.sum()
+        suppressed |= group
+    keep = np.asarray(keep, dtype=np.int64)
+    return keep, out[keep]
 
 
 def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, score_threshold: float = 0.3,
-           nms_iou: float = 0.3, max_candidates: int | None = None) -> np.ndarray:
+           nms_iou: float = 0.3, max_candidates: int | None = None, vote: bool = False) -> np.ndarray:
     """Boxes ``[M, 6]`` ``(x, y, width, length, yaw, score)`` of one frame's outputs.
 
     ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``.
     The score of a cell is its best anchor's predicted IoU; with ``max_candidates`` only that many
-    best-scoring cells enter the NMS (its cost grows with the square of the candidates).
+    best-scoring cells enter the NMS (its cost grows with the square of the candidates); ``vote``
+    refines the kept centres by box voting (see ``_nms``).
     """
     iou = np.asarray(outputs["iou"])
     O = len(anchors.orientations)
@@ -103,5 +120,5 @@ def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, sco
     length = anchors.shapes[s, 1] * (1.0 + np.asarray(outputs["dl"])[s, r, c])
     yaw = wrap_half_turn(anchors.orientations[o] + np.asarray(outputs["dori"])[o, r, c])
     boxes = np.column_stack([xs[r, c], ys[r, c], np.maximum(w, 0.0), np.maximum(length, 0.0), yaw])
-    keep = _nms(boxes, score[r, c], nms_iou)
-    return np.column_stack([boxes[keep], score[r, c][keep]])
+    keep, kept = _nms(boxes, score[r, c], nms_iou, vote=vote)
+    return np.column_stack([kept, score[r, c][keep]])

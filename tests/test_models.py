@@ -237,3 +237,16 @@ def test_model_is_a_grid_model():
     model = create_model("convlstm", "tiny", dropout=0.2)
     assert model.config() == {"preset": "tiny", "in_channels": 7,
                               "options": {"dropout": 0.2, "lstm_channels": 48, "lstm_kernel": 3}}
+
+
+def test_box_voting_moves_the_centre_between_cells():
+    grid = GridSpec(64, 64, 0.3)
+    anchors = default_anchors()
+    box = np.array([[1.07, -2.31, 1.8, 4.3, math.radians(5.0)]])  # off the cell centres
+    t = encode(box, grid, anchors)
+    frame = {"static": np.zeros((64, 64), np.float32), **{k: t[k] for k in ("iou", "dw", "dl", "dori")}}
+    errors = {}
+    for vote in (False, True):
+        boxes, _ = decode_frame(frame, grid, anchors, DecodeParams(score_threshold=0.5, vote=vote))
+        errors[vote] = math.hypot(boxes[0, 0] - 1.07, boxes[0, 1] + 2.31)
+    assert errors[True] < 0.5 * errors[False] and errors[True] < 0.06

@@ -178,3 +178,22 @@ def test_ddp_two_gloo_processes_match_one_process(tiny, tmp_path):
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-6)
     assert json.loads((tmp_path / "ddp" / "train_config.json").read_text())["world_size"] == 2
+
+
+def test_average_checkpoints(tiny, tmp_path, capsys):
+    cfg = dict(model="cnn", window=2, val_windows=0, checkpoint_every=1)
+    train(TrainConfig(**cfg, max_steps=1), tiny, tmp_path / "run")
+    shutil.copy(tmp_path / "run" / "model.pt", tmp_path / "step1.pt")
+    train(TrainConfig(**cfg, max_steps=3), tiny, tmp_path / "run", resume=True)
+    a, b = _weights(tmp_path / "step1.pt"), _weights(tmp_path / "run" / "model.pt")
+    assert main(["average-checkpoints", str(tmp_path / "step1.pt"), str(tmp_path / "run" / "model.pt"),
+                 "--out", str(tmp_path / "avg" / "model.pt")]) == 0
+    model, config = load_checkpoint(tmp_path / "avg" / "model.pt")
+    assert config["train"]["averaged_steps"] == [1, 3]
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(v, (a[k] + b[k]) / 2)
+    other = tmp_path / "other"
+    train(TrainConfig(**{**cfg, "model": "convlstm"}, max_steps=1), tiny, other)
+    capsys.readouterr()
+    assert main(["average-checkpoints", str(tmp_path / "step1.pt"), str(other / "model.pt"), "--out", str(tmp_path / "x.pt")]) == 2
+    assert "differs" in capsys.readouterr().err and not (tmp_path / "x.pt").exists()

@@ -121,3 +121,20 @@ def predict_cmd(
     write_predictions(out, meta, boxes, dynamic)
     frames = sum(v.shape[0] for v in dynamic.values())
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({ms:.1f} ms per frame)")
+
+
+@app.command("average-checkpoints")
+def average_cmd(
+    checkpoints: list[Path] = typer.Argument(..., help="model.pt files of one run (e.g. saved at different steps)."),
+    out: Path = typer.Option(..., "--out", help="The averaged model.pt to write (config.json beside it)."),
+) -> None:
+    """Average the weights of several checkpoints of one run (smooths the last steps' noise)."""
+    from dogma_bench.models.checkpoint import average_checkpoints
+
+    if out.exists():
+        from dogma_bench.models import ModelError
+
+        raise ModelError(f"{str(out)!r} already exists; choose a new --out")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    path = average_checkpoints(checkpoints, out)
+    typer.echo(f"wrote {path}: the average of {len(checkpoints)} checkpoints")

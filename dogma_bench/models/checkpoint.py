@@ -24,7 +24,7 @@ import torch
 from dogma_bench.anchors import Anchors
 from dogma_bench.models.interface import GridModel, ModelError, create_model
 
-__all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "load_checkpoint", "checkpoint_config", "file_sha256"]
+__all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "load_checkpoint", "checkpoint_config", "file_sha256", "average_checkpoints"]
 
 CHECKPOINT_FORMAT = "dogma-bench-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -93,3 +93,36 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raise ModelError(f"checkpoint {str(path)!r} does not fit model {data['model']!r}: {' '.join(lines[1:3])[:300]}") from None
     model.to(map_location).eval()
     return model, {k: v for k, v in data.items() if k != "state_dict"}
+
+
+def average_checkpoints(paths: list[str | Path], out: str | Path) -> Path:
+    """Write the uniform average of the weights of several checkpoints of one run to ``out``.
+
+    Averaging the checkpoints along the end of a training run ("checkpoint averaging", as in
+    Vaswani et al. 2017; Izmailov et al. 2018 for the SGD view) smooths the noise of the last
+    steps. The checkpoints must hold the same model, config, channels, anchors and data; the
+    result records the steps that were averaged.
+    """
+    if len(paths) < 1:
+        raise ModelError("give at least one checkpoint to average")
+    datas = [checkpoint_config(p) for p in paths]
+    first = datas[0]
+    for p, d in zip(paths[1:], datas[1:]):
+        for key in ("model", "config", "channels", "anchors", "grid", "data_fingerprint"):
+            if d.get(key) != first.get(key):
+                raise ModelError(f"checkpoint {str(p)!r} differs from {str(paths[0])!r} in {key}; average checkpoints of one run")
+    state = {}
+    for name, value in first["state_dict"].items():
+        if value.is_floating_point():
+            state[name] = sum(d["state_dict"][name].double() for d in datas).div(len(datas)).to(value.dtype)
+        else:
+            state[name] = value
+    steps = [d.get("train", {}).get("steps") for d in datas]
+    train = {**first.get("train", {}), "averaged_steps": steps, "steps": max(s for s in steps if s is not None) if any(
+        s is not None for s in steps) else None}
+    out = Path(out)
+    meta = {k: v for k, v in first.items() if k != "state_dict"}
+    meta["train"] = train
+    _atomic_save({**meta, "state_dict": state}, out)
+    (out.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return out
