@@ -224,7 +224,7 @@ def test_decode_recovers_a_box_from_perfect_outputs():
     assert w == pytest.approx(1.8, abs=1e-5) and length == pytest.approx(4.3, abs=1e-5)
     assert math.degrees(yaw) == pytest.approx(20.0, abs=1e-3)
     assert math.hypot(x - 2.0, y + 1.5) <= 0.3  # the best cell's centre, within a cell
-    assert dyn.shape == (64, 64) and np.all(dyn == 1.0)
+    assert dyn.shape == (64, 64) and np.array_equal(dyn, t["a_max"])  # the best IoU per cell
 
 
 def test_decode_params_validated():

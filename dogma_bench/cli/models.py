@@ -89,7 +89,7 @@ def predict_cmd(
     team: str = typer.Option("dogma-bench", "--team", help="Team in the meta block."),
     code: str = typer.Option("https://pypi.org/project/dogma-bench/", "--code", help="Link to the code."),
     score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
-    nms_iou: float = typer.Option(0.3, "--nms-iou", help="Rotated IoU above which NMS suppresses a box."),
+    nms_iou: float = typer.Option(0.1, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (0.1: best of 0.1 and 0.3 on the val split)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
 ) -> None:
     """Run a trained model over a split, online, and write a prediction set the harness scores."""

@@ -26,13 +26,14 @@ def hardware_name() -> str:
 
 
 def predict_split(model: GridModel, config: dict, store: Store, split: str = "test", chunk: int = 10,
-                  params: DecodeParams | None = None, progress: Callable[[str, int], None] | None = None
-                  ) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
+                  params: DecodeParams | None = None, progress: Callable[[str, int], None] | None = None,
+                  frames: int | None = None) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
     """Boxes (``sequence, frame, x, y, width, length, yaw, score``), dynamic probabilities per
     sequence ``[T, rows, cols]``, and the model's milliseconds per frame (forward + decode).
 
     Each sequence runs from its first frame in chunks of ``chunk`` frames, the recurrent state
-    carried from chunk to chunk, as a car would run it.
+    carried from chunk to chunk, as a car would run it; ``frames`` limits each sequence to its
+    first frames.
     """
     grid = store.grid
     if abs(config["grid"]["resolution"] - grid.resolution) > 1e-9:
@@ -49,7 +50,7 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     rows, dynamic, elapsed, frames_done = [], {}, 0.0, 0
     model.eval()
     for seq in seqs:
-        states = store.dogma(seq)[:, index]
+        states = store.dogma(seq, slice(0, frames))[:, index]
         probs = np.empty((states.shape[0], grid.rows, grid.cols), np.float32)
         state = None
         for start in range(0, states.shape[0], chunk):

@@ -1,0 +1,66 @@
+"""Regression: the shipped baselines on the first sequence of benchmark-small, to many digits.
+
+The sequence is rebuilt bit for bit (its digest is pinned in test_benchmark_recipe.py); both
+checkpoints run over its first 30 frames online. The pinned figures change whenever a
+checkpoint, the network code, the decoding or torch's CPU kernels change; each change must be
+explained here (and the model cards' scores remeasured).
+
+History:
+- first release of the shipped checkpoints (baselines/*/MODEL_CARD.md).
+"""
+
+import pytest
+
+from dogma_bench.baselines import BASELINES, baseline_checkpoint
+from dogma_bench.evaluate.scoring import score_detections
+from dogma_bench.models import load_checkpoint
+from dogma_bench.models.checkpoint import checkpoint_config, file_sha256
+from dogma_bench.models.predict import predict_split
+from dogma_bench.store import build_store, open_store
+from tests.conftest import DATASETS
+
+FRAMES = 30
+# per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
+PINNED = {
+    "cnn": None,
+    "convlstm": None,
+}
+
+
+@pytest.fixture(scope="module")
+def first_sequence(tmp_path_factory):
+    path = tmp_path_factory.mktemp("baselines") / "b.zarr"
+    build_store(DATASETS / "benchmark-small.toml", path, sequences=1, workers=1, progress=False)
+    return open_store(path)
+
+
+def _run(store, name):
+    model, config = load_checkpoint(baseline_checkpoint(name))
+    seq = store.sequences[0]
+    split = [s for s, members in store.splits.items() if seq in members][0]
+    boxes, dynamic, _ = predict_split(model, config, store, split, frames=FRAMES)
+    labels = store.label_boxes(seq)
+    labels = labels[labels["frame"] < FRAMES].assign(sequence=seq)
+    ap = score_detections(boxes, labels, grid_half_extent=store.grid.width / 2)["ap"]
+    return len(boxes), float(boxes["score"].sum()), float(dynamic[seq].mean()), float(ap)
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_shipped_checkpoint_is_complete(name):
+    data = checkpoint_config(baseline_checkpoint(name))
+    assert data["model"] == name and data["grid"] == {"rows": 192, "cols": 192, "resolution": 0.2}
+    assert data["data_fingerprint"] == "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
+    assert len(file_sha256(baseline_checkpoint(name))) == 64
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BASELINES)
+def test_shipped_baseline_scores_are_reproduced(first_sequence, name):
+    count, score_sum, dyn_mean, ap = _run(first_sequence, name)
+    want = PINNED[name]
+    assert want is not None, f"pin {name}: {(count, score_sum, dyn_mean, ap)!r}"
+    # CPU float kernels may differ in the last bits across processors: tolerances, not equality
+    assert count == pytest.approx(want[0], rel=0.01)
+    assert score_sum == pytest.approx(want[1], rel=1e-3)
+    assert dyn_mean == pytest.approx(want[2], rel=1e-5)
+    assert ap == pytest.approx(want[3], abs=0.01)
