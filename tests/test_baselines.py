@@ -6,7 +6,8 @@ checkpoint, the network code, the decoding or torch's CPU kernels change; each c
 explained here (and the model cards' scores remeasured).
 
 History:
-- first release of the shipped checkpoints (baselines/*/MODEL_CARD.md).
+- first release of the shipped checkpoints (baselines/*/MODEL_CARD.md); NMS at IoU 0.1 with box
+  voting; the dynamic score is the iou head's best value.
 """
 
 import pytest
@@ -22,8 +23,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": None,
-    "convlstm": None,
+    "cnn": (971, 392.2816887497902, 0.012806521728634834, 0.07044530212341928),
+    "convlstm": (929, 368.82656940817833, 0.00813172198832035, 0.2213869506663056),
 }
 
 
