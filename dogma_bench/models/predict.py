@@ -22,7 +22,8 @@ __all__ = ["predict_split", "prediction_meta", "hardware_name"]
 def hardware_name() -> str:
     if torch.cuda.is_available():
         return torch.cuda.get_device_name(0)
-    return f"{platform.machine()} CPU, {torch.get_num_threads()} threads (torch {torch.__version__})"
+    n = torch.get_num_threads()
+    return f"{platform.machine()} CPU, {n} thread{'' if n == 1 else 's'} (torch {torch.__version__})"
 
 
 def predict_split(model: GridModel, config: dict, store: Store, split: str = "test", chunk: int = 10,
