@@ -19,7 +19,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import shutil
 import time
 import tomllib
@@ -198,9 +197,9 @@ def _write_atomic(path: Path, meta: dict, boxes, dynamic) -> None:
 
 
 def _naive_sha() -> str:
-    from dogma_bench.evaluate import naive
+    from dogma_bench.evaluate.naive import naive_sha256
 
-    return hashlib.sha256(Path(naive.__file__).read_bytes()).hexdigest()
+    return naive_sha256()
 
 
 def _predict(name: str, checkpoint: Path | None, store, split: str, advance) -> tuple[dict, object, dict]:
@@ -211,12 +210,7 @@ def _predict(name: str, checkpoint: Path | None, store, split: str, advance) -> 
         t0 = time.perf_counter()
         boxes, dynamic = naive.naive_predict(store, split, progress=lambda seq: advance(store.frames(seq)))
         frames = sum(v.shape[0] for v in dynamic.values())
-        meta = {
-            "model": name, "team": "dogma-bench", "code": "https://pypi.org/project/dogma-bench/",
-            "checkpoint_sha256": _naive_sha(), "data_fingerprint": store.fingerprint or "0" * 64, "split": split,
-            "hardware": f"{platform.machine()} CPU ({platform.python_implementation()} {platform.python_version()})",
-            "ms_per_frame": 1e3 * (time.perf_counter() - t0) / max(frames, 1),
-        }
+        meta = naive.naive_meta(store, split, 1e3 * (time.perf_counter() - t0) / max(frames, 1), model=name)
         return meta, boxes, dynamic
     from dogma_bench.models import load_checkpoint
     from dogma_bench.models.checkpoint import file_sha256

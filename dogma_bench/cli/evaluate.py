@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
-import platform
 import time
 from pathlib import Path
 from typing import List
@@ -66,13 +64,7 @@ def predict_naive(
     t0 = time.perf_counter()
     boxes, dynamic = naive.naive_predict(store, split)
     frames = sum(v.shape[0] for v in dynamic.values())
-    meta = {
-        "model": model, "team": team, "code": code,
-        "checkpoint_sha256": hashlib.sha256(Path(naive.__file__).read_bytes()).hexdigest(),
-        "data_fingerprint": store.fingerprint or "0" * 64, "split": split,
-        "hardware": f"{platform.machine()} CPU ({platform.python_implementation()} {platform.python_version()})",
-        "ms_per_frame": 1e3 * (time.perf_counter() - t0) / max(frames, 1),
-    }
+    meta = naive.naive_meta(store, split, 1e3 * (time.perf_counter() - t0) / max(frames, 1), model=model, team=team, code=code)
     write_predictions(out, meta, boxes, dynamic)
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({meta['ms_per_frame']:.1f} ms per frame)")
 

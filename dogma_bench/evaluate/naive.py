@@ -23,7 +23,7 @@ from scipy import ndimage
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.read import Store
 
-__all__ = ["naive_frame", "naive_predict"]
+__all__ = ["naive_frame", "naive_predict", "naive_sha256", "naive_meta"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -76,3 +76,22 @@ def naive_predict(store: Store, split: str, progress=None) -> tuple[pd.DataFrame
             progress(seq)
     boxes = pd.DataFrame(rows, columns=["sequence", "frame", "x", "y", "width", "length", "yaw", "score"])
     return boxes.astype({"frame": "int32"}), dynamic
+
+
+def naive_sha256() -> str:
+    """The predictor's "checkpoint": the sha256 of this module's source."""
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def naive_meta(store: Store, split: str, ms_per_frame: float, model: str = "naive-velocity", team: str = "dogma-bench",
+               code: str = "https://pypi.org/project/dogma-bench/") -> dict:
+    """The meta block of a naive prediction set."""
+    import platform
+
+    return {"model": model, "team": team, "code": code, "checkpoint_sha256": naive_sha256(),
+            "data_fingerprint": store.fingerprint or "0" * 64, "split": split,
+            "hardware": f"{platform.machine()} CPU ({platform.python_implementation()} {platform.python_version()})",
+            "ms_per_frame": float(ms_per_frame)}
