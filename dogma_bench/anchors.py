@@ -1,6 +1,6 @@
 """Anchors: 10 box shapes fitted to the data set's label boxes × 12 orientations = 120 anchors.
 
-The paper's "optimized anchors" (DESIGN.md §3.4): k-means over the label boxes' (width, length)
+The paper's "optimized anchors" (docs/models.md): k-means over the label boxes' (width, length)
 with the distance ``1 − IoU`` of the two shapes centred and aligned (so big and small boxes weigh
 alike, unlike Euclidean distance on sizes), orientations every 15° over [0°, 180°) (a box is
 symmetric under a half turn). Anchor ``a`` is shape ``a // 12`` at orientation ``a % 12``.

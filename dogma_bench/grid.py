@@ -1,6 +1,6 @@
 """The grid every stage shares: ``GridSpec``, its presets, and cell <-> metre conversions.
 
-Convention (DESIGN.md §2, fixed): the ego vehicle sits at the grid centre; x points east, y
+Convention (docs/conventions.md, fixed): the ego vehicle sits at the grid centre; x points east, y
 north, both in metres. Cell ``(r, c)`` has its centre at
 
     x = (c + 0.5) * resolution - cols * resolution / 2

@@ -1,6 +1,6 @@
 """Training targets from label boxes (``encode``) and boxes from network outputs (``decode``).
 
-Per cell (DESIGN.md §3.4): ``iou`` ``[120, rows, cols]``, the IoU between the label box whose
+Per cell (docs/models.md): ``iou`` ``[120, rows, cols]``, the IoU between the label box whose
 footprint contains the cell centre and each anchor placed at that cell centre; ``dw``, ``dl``
 ``[10, ...]``, the relative width and length offsets of that box from each anchor shape
 (``w = w_s (1 + dw_s)``); ``dori`` ``[12, ...]``, its heading minus each anchor orientation, modulo

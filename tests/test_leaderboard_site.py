@@ -248,3 +248,18 @@ def test_browser_compare_page_draws_two_entries(browser, served_site):
     Select(browser.find_element("id", "pick-b")).select_by_visible_text("naive-velocity (dogma-bench)")
     assert browser.find_element("id", "name-1").text == "naive-velocity (dogma-bench)"
     assert ap_delta() == "-0.5000"  # 0.10 - 0.60
+
+
+def test_committed_site_rebuilds_byte_for_byte(tmp_path):
+    """``leaderboard/site/`` is what ``build_site`` makes of ``leaderboard/entries/`` in any clone.
+
+    Nothing outside the repository is read: the paper's curves come from the package
+    (``dogma_bench/paper``). ``add_entry`` builds the committed site without data set facts, as here.
+    """
+    repo = Path(__file__).resolve().parents[1]
+    committed = repo / "leaderboard" / "site"
+    rebuilt = _files(build_site(repo / "leaderboard", tmp_path / "site"))
+    assert rebuilt, "the rebuilt site is empty"
+    assert sorted(rebuilt) == sorted(_files(committed))
+    for name, data in rebuilt.items():
+        assert data == (committed / name).read_bytes(), f"{name} differs from the committed leaderboard/site/{name}"

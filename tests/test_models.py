@@ -48,7 +48,7 @@ def test_paper_preset_shapes_on_meta_device(name):
     assert tuple(out.dori.shape) == (1, 2, 12, 901, 901)
     if name == "convlstm":
         h, c = state
-        assert tuple(h.shape) == (1, 512, 26, 26)  # DESIGN.md §3.4: 5x5 ConvLSTM, 512 channels at 26 x 26
+        assert tuple(h.shape) == (1, 512, 26, 26)  # docs/models.md: 5x5 ConvLSTM, 512 channels at 26 x 26
         assert model.lstm.gates.kernel_size == (5, 5)
     else:
         assert state is None

@@ -5,7 +5,7 @@ import os
 import numba
 
 # numba's default OpenMP layer costs milliseconds per parallel launch on small VMs; the
-# workqueue layer does not (DESIGN.md §3.2). A user's NUMBA_THREADING_LAYER still wins.
+# workqueue layer does not (docs/dogma.md). A user's NUMBA_THREADING_LAYER still wins.
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 

@@ -1,4 +1,4 @@
-"""The DOGMa particle filter (Nuss et al., IJRR 2018), re-derived from DESIGN.md §3.2.
+"""The DOGMa particle filter (Nuss et al., IJRR 2018), re-derived from docs/dogma.md.
 
 One ``step`` runs the eight stages in order:
 

@@ -1,6 +1,6 @@
 """Inverse sensor model: laser scans to a Dempster–Shafer measurement grid ``(m_occ, m_free)``.
 
-Per beam (DESIGN.md §3.2): free evidence before the hit, occupied evidence at the hit
+Per beam (docs/dogma.md): free evidence before the hit, occupied evidence at the hit
 (Gaussian in range with the sensor's range σ), nothing behind it; a beam without a return gives
 free evidence along its whole length. The published per-range-bin form is followed: free
 evidence weakens with range, ``p_F(ρ) = 0.15 + 0.85·ρ/max_range``; a cell before the hit takes

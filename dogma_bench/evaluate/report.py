@@ -12,6 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dogma_bench.paper import paper_curves  # noqa: E402  (re-exported: the report draws them)
+
 __all__ = ["TABLE_COLUMNS", "table_rows", "write_report", "paper_curves"]
 
 # the paper's Table I (width, length, position, orientation RMSE, AP), then AUC and occlusion, then tracking
@@ -21,21 +23,6 @@ TABLE_COLUMNS = [
     ("mota", "MOTA"), ("idf1", "IDF1"), ("hota", "HOTA"), ("id_switches", "ID switches"),
     ("occlusion_survival", "Occlusion survival"),
 ]
-
-
-def paper_curves() -> dict[str, np.ndarray]:
-    """The paper's published curves (real Ulm data), where the shared folder is beside the project."""
-    here = Path(__file__).resolve()
-    for base in here.parents:
-        folder = base / "shared" / "paper"
-        if folder.is_dir():
-            out = {}
-            for name in ("precision_recall_convlstm", "precision_recall_cnn", "roc_convlstm"):
-                f = folder / f"{name}.csv"
-                if f.is_file():
-                    out[name] = np.loadtxt(f, delimiter=",", skiprows=1)
-            return out
-    return {}
 
 
 def table_rows(results: dict[str, dict]) -> list[dict]:

@@ -1,4 +1,4 @@
-"""Automatic label generation from whole DOGMa sequences (DESIGN.md §3.3)."""
+"""Automatic label generation from whole DOGMa sequences (docs/labels.md)."""
 
 from dogma_bench.labels.boxes import BoxRule, frame_boxes
 from dogma_bench.labels.cells import CellRule, label_cells, naive_cells, occupancy_probability

@@ -1,6 +1,6 @@
 """Static / dynamic cell labels from the whole occupancy sequence: the rise-and-fall rule.
 
-The paper's observation (DESIGN.md §3.3): instead of trusting the filter's velocities, look at
+The paper's observation (docs/labels.md): instead of trusting the filter's velocities, look at
 each cell's occupancy probability over the whole sequence. A moving object makes it *rise and
 then fall* (free, occupied, free again); static structure that is merely uncovered rises from
 *unknown* and stays. So, per cell:

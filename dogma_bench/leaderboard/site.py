@@ -20,10 +20,10 @@ import shutil
 from html import escape
 from pathlib import Path
 
-from dogma_bench.evaluate.report import paper_curves
 from dogma_bench.leaderboard.entries import _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
+from dogma_bench.paper import paper_curves
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
 

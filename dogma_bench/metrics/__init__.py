@@ -1,4 +1,4 @@
-"""Scoring metrics (DESIGN.md §3.5): rotated IoU, matching, AP, segmentation AUC, box errors.
+"""Scoring metrics (docs/scoring.md): rotated IoU, matching, AP, segmentation AUC, box errors.
 
 Boxes are rows ``(x, y, width, length, yaw)`` (metres, radians CCW from east, ``length`` along
 the heading); tables are pandas DataFrames with ``sequence``, ``frame``, the box columns and,

@@ -1,4 +1,4 @@
-"""Precision–recall curve and average precision of box detection (DESIGN.md §3.5).
+"""Precision–recall curve and average precision of box detection (docs/scoring.md).
 
 The curve has one point per prediction, in global descending score order (a stable sort: equal
 scores keep their order in the table), cumulative over all frames; a prediction is a true

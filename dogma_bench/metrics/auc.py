@@ -1,4 +1,4 @@
-"""ROC and AUC of cell segmentation: "dynamic" against "static" (DESIGN.md §3.5).
+"""ROC and AUC of cell segmentation: "dynamic" against "static" (docs/scoring.md).
 
 Labels per cell: 0 free or unknown (ignored), 1 static, 2 dynamic; the score is the predicted
 probability that a cell is dynamic, in [0, 1]. Only cells labelled 1 or 2 (and inside ``mask``

@@ -1,4 +1,4 @@
-"""Box errors at the operating point: RMSE of width, length, centre and orientation (DESIGN.md §3.5).
+"""Box errors at the operating point: RMSE of width, length, centre and orientation (docs/scoring.md).
 
 Over the matched (prediction, truth) pairs among the predictions with ``score >= threshold``.
 Greedy matching takes predictions in descending score, so matching all predictions and then

@@ -1,6 +1,6 @@
 """Rotated-box IoU: the exact area of intersection of two rectangles, compiled with numba.
 
-Boxes follow DESIGN.md §2: rows ``(x, y, width, length, yaw)``, centre in metres, ``length``
+Boxes follow docs/conventions.md: rows ``(x, y, width, length, yaw)``, centre in metres, ``length``
 along the heading ``yaw`` (radians CCW from east), ``width`` across it.
 
 The intersection is Sutherland–Hodgman clipping of one rectangle by the four half-planes of the

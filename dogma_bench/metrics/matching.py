@@ -1,4 +1,4 @@
-"""Greedy per-frame matching of predicted boxes to truth boxes by rotated IoU (DESIGN.md §3.5).
+"""Greedy per-frame matching of predicted boxes to truth boxes by rotated IoU (docs/scoring.md).
 
 In each ``(sequence, frame)``, predictions are taken in descending ``score`` (a stable sort:
 equal scores keep their input order); each takes the still-unmatched truth box of highest IoU

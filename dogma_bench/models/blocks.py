@@ -17,7 +17,7 @@ from dogma_bench.models.interface import HEADS, ModelOutput
 __all__ = ["ARCHITECTURES", "scale_input", "EncoderStage", "DecoderStage", "Heads", "ConvLSTMCell", "architecture"]
 
 #: per preset: stem width (full resolution), per-stage downsampling factors and widths, ConvLSTM
-#: channels and kernel. ``paper`` is DESIGN.md §3.4: 901 -> 301 -> 101 -> 51 -> 26 with a 5x5
+#: channels and kernel. ``paper`` is the paper's network (docs/models.md): 901 -> 301 -> 101 -> 51 -> 26 with a 5x5
 #: ConvLSTM of 512 channels at 26 x 26.
 ARCHITECTURES = {
     "tiny": {"stem": 8, "strides": (2, 2, 2, 2), "widths": (16, 24, 32, 48), "lstm_kernel": 3},

@@ -1,13 +1,13 @@
 """The one interface every model sits behind: :class:`GridModel`, :class:`ModelOutput`, the registry.
 
 A model maps a window of DOGMa frames ``x`` ``[B, T, C, rows, cols]`` (channels in the store's
-order, DESIGN.md §2) to per-cell outputs for every frame, and carries a recurrent state across
+order, docs/conventions.md) to per-cell outputs for every frame, and carries a recurrent state across
 calls so that running a sequence frame by frame gives the same output as one long window::
 
     out, state = model(x[:, :4])
     out2, state = model(x[:, 4:], state)   # == model(x)[0] sliced at frames 4..
 
-Heads (DESIGN.md §3.4), all ``[B, T, K, rows, cols]``:
+Heads (docs/models.md), all ``[B, T, K, rows, cols]``:
 
 - ``static`` (K = 1): probability that the cell is *static occupied* (the paper's occupancy
   probability of static regions), in [0, 1];

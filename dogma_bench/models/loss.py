@@ -1,4 +1,4 @@
-"""The paper's loss (DESIGN.md §3.4): ``L = L_s + L_d``.
+"""The paper's loss (docs/models.md): ``L = L_s + L_d``.
 
 ``L_s = λ_s / 2 · Σ_c (ŷ_s − y_s)²`` with ``y_s = 1`` where the label cell is static (occupied
 static structure) and 0 elsewhere. For each dynamic head ``h`` in (iou, dw, dl, dori)::

@@ -1,6 +1,6 @@
 """Small planar geometry helpers: rotated rectangles, polygon edges, paths.
 
-Boxes follow DESIGN.md §2: ``(x, y, width, length, yaw)`` with ``length`` along the heading
+Boxes follow docs/conventions.md: ``(x, y, width, length, yaw)`` with ``length`` along the heading
 ``yaw`` (radians CCW from east) and ``width`` across it.
 """
 

@@ -100,7 +100,7 @@ class AgentClassRecipe:
 
 @dataclass(frozen=True)
 class AgentsRecipe:
-    """The three classes of DESIGN.md §2, with per-class size and speed defaults."""
+    """The three classes of docs/conventions.md, with per-class size and speed defaults."""
 
     pedestrian: AgentClassRecipe = field(default_factory=lambda: AgentClassRecipe(count=12))
     cyclist: AgentClassRecipe = field(

@@ -1,6 +1,6 @@
 """The sensor rig as data, laser scans with noise and dropout, and object visibility.
 
-Scanner facts (DESIGN.md §3.1): the paper's rig is four Velodyne VLP-16 (360°, 16 layers,
+Scanner facts (docs/simulator.md): the paper's rig is four Velodyne VLP-16 (360°, 16 layers,
 100 m, ~0.2° azimuth step at 10 Hz, ~3 cm range noise) at the vehicle's corners and one IBEO
 LUX (4 layers, 200 m, 100° field of view) facing forward. Layers are repeated 2D beams: each
 sees the same world and draws its own noise and dropout. A lost return reads as no return
@@ -203,7 +203,7 @@ def visibility(
     segment_owner: np.ndarray,
     samples_per_metre: float = 10.0,
 ) -> np.ndarray:
-    """Visible fraction of each object's outline that faces the rig (DESIGN.md §2).
+    """Visible fraction of each object's outline that faces the rig (docs/conventions.md).
 
     An edge faces a sensor when its outward normal points toward it. Of the outline that
     faces at least one sensor, the returned fraction is the part (by length, sampled at

@@ -7,7 +7,7 @@ spawned from the seed, so that, for instance, changing the rig leaves the motion
 
 Frames of reference: the simulator works in a world frame (metres, x east, y north; the
 parked ego at the origin heading east). Truth boxes and the truth cell mask are given in the
-*grid frame* of DESIGN.md §2: centred on the ego's position at that frame, axes east and
+*grid frame* of docs/conventions.md: centred on the ego's position at that frame, axes east and
 north (not turned with the ego's heading). Sensor poses are world poses; ``ego_poses`` gives
 the ego's world pose per frame, so either frame can be had from the other.
 """
@@ -44,7 +44,7 @@ class SimSequence:
         ego_poses: float64 ``[T, 3]`` ego world pose ``(x, y, yaw)`` per frame (m, rad).
         sensor_poses: per sensor name, float64 ``[T, 3]`` world pose per frame.
         ranges: per sensor name, float32 ``[T, layers, beams]`` in metres, ``inf`` = no return.
-        truth: one row per agent and frame, columns ``TRUTH_COLUMNS`` (DESIGN.md §2), boxes in
+        truth: one row per agent and frame, columns ``TRUTH_COLUMNS`` (docs/conventions.md), boxes in
             the grid frame, velocities over ground in m/s, visibility in [0, 1].
     """
 

@@ -8,7 +8,7 @@ The full specification is ``docs/store-format.md``. In short, a Zarr v3 group::
         dogma                      float16 [frame, channel, row, col], one chunk per frame, Zstd
         ego_pose                   float64 [frame, pose]  (x, y, yaw; world frame, m and rad)
         truth/cells                uint8   [frame, row, col] 1 where a road user covers the cell
-        truth/boxes/<column>       1-D columns of the truth table (DESIGN.md §2 names)
+        truth/boxes/<column>       1-D columns of the truth table (docs/conventions.md names)
         labels/cells               uint8   [frame, row, col] 0 free/unknown, 1 static, 2 dynamic
         labels/boxes/<column>      1-D columns of the label boxes
 

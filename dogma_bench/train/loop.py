@@ -44,7 +44,7 @@ class TrainError(DogmaBenchError, ValueError):
 
 @dataclass
 class TrainConfig:
-    """Everything that defines a run. Defaults are the paper's (DESIGN.md §3.4) where it gives one."""
+    """Everything that defines a run. Defaults are the paper's (docs/models.md) where it gives one."""
 
     model: str = "convlstm"
     preset: str | None = None          # network preset; None: from the grid (tiny / small / paper)
