@@ -57,7 +57,7 @@ def benchmark_store():
     if Path(path).exists():
         yield path, True
         return
-    from dogma_bench.store import build_store
+    from dogma_bench.pipeline import build_store
 
     work = Path(tempfile.mkdtemp(prefix="dogma-bench-models-"))
     try:

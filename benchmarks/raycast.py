@@ -15,7 +15,7 @@ import numpy as np
 
 from benchmarks._util import on_one_core
 
-from dogma_bench.sim.geometry import box_corners, polygon_segments
+from dogma_bench.geometry import box_corners, polygon_segments
 from dogma_bench.sim.layout import generate_layout
 from dogma_bench.sim.raycast import cast_rays_reference
 from dogma_bench.sim.recipe import Recipe

@@ -16,9 +16,10 @@ import time
 from pathlib import Path
 
 from dogma_bench.evaluate import evaluate, write_predictions
-from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.naive import naive_predict
 from dogma_bench.sim import load_recipe
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 
 DATASETS = Path(__file__).resolve().parents[1] / "datasets"
 

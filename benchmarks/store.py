@@ -21,7 +21,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from dogma_bench.store.check import store_info
 from dogma_bench.store.torch_dataset import DogmaWindows, collate_windows
 

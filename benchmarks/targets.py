@@ -16,7 +16,7 @@ from shapely.geometry import Polygon
 
 from dogma_bench.anchors import default_anchors
 from dogma_bench.grid import preset
-from dogma_bench.sim.geometry import box_corners
+from dogma_bench.geometry import box_corners
 from dogma_bench.targets import encode
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pandas as pd
 
 from benchmarks._util import on_one_core
-from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.naive import naive_predict
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import reference_tables, resolve_against
 from dogma_bench.evaluate.scoring import score_detections

@@ -12,9 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Anchors", "ORIENTATIONS", "shape_iou", "fit_anchor_shapes", "default_anchors"]
+__all__ = ["Anchors", "ORIENTATIONS", "ANCHORS_ATTR", "shape_iou", "fit_anchor_shapes", "default_anchors", "fit_store_anchors",
+           "save_anchor_picture", "store_anchors"]
 
 ORIENTATIONS = np.deg2rad(np.arange(12) * 15.0)
+#: the store's root attribute that holds the fitted anchors (``Anchors.to_dict`` + ``fitted_on``, ``boxes``)
+ANCHORS_ATTR = "anchors"
 
 
 def shape_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -87,3 +90,48 @@ def default_anchors() -> Anchors:
     shapes = np.array([[0.45, 0.35], [0.55, 0.45], [0.6, 0.6], [0.6, 1.2], [0.65, 1.75],
                        [0.8, 2.0], [1.6, 3.6], [1.8, 4.2], [1.9, 4.8], [2.1, 5.5]])
     return Anchors(shapes)
+
+
+def store_anchors(store) -> Anchors:
+    """The anchors fitted to a data set (``dogma-bench anchors``), or the default shapes."""
+    fitted = store.attrs.get(ANCHORS_ATTR) if hasattr(store, "attrs") else None
+    return Anchors.from_dict(fitted) if fitted else default_anchors()
+
+
+def fit_store_anchors(path: str, split: str = "train", k: int = 10) -> tuple[Anchors, np.ndarray]:
+    """Fit ``k`` shapes to the label boxes of ``split`` of the store at ``path`` and store them with it.
+
+    Returns the anchors and the fitted box sizes ``[N, 2]`` (width, length, metres).
+    """
+    import pandas as pd
+
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.store import open_store
+    from dogma_bench.store.write import update_root_attrs
+
+    store = open_store(path)
+    seqs = store.split(split)
+    boxes = pd.concat([store.label_boxes(s) for s in seqs], ignore_index=True) if seqs else pd.DataFrame()
+    if len(boxes) < k:
+        raise DogmaBenchError(f"the {split} split of {path!r} has {len(boxes)} label boxes; fitting {k} shapes needs more "
+                              "(run dogma-bench label?)")
+    sizes = boxes[["width", "length"]].to_numpy()
+    anchors = Anchors(fit_anchor_shapes(sizes, k=k))
+    update_root_attrs(path, {ANCHORS_ATTR: {**anchors.to_dict(), "fitted_on": split, "boxes": int(len(boxes))}})
+    return anchors, sizes
+
+
+def save_anchor_picture(anchors: Anchors, sizes: np.ndarray, path: str, label: str = "label boxes") -> None:
+    """Draw the anchor shapes over the box sizes they were fitted to (width against length), as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.scatter(sizes[:, 0], sizes[:, 1], s=2, alpha=0.2, color="gray", label=f"{len(sizes)} {label}")
+    ax.scatter(anchors.shapes[:, 0], anchors.shapes[:, 1], s=60, color="#d62728", marker="x", label="anchor shapes")
+    ax.set(xlabel="width [m]", ylabel="length [m]", title="Anchor shapes: k-means with 1 - IoU")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=140, bbox_inches="tight")
+    plt.close(fig)

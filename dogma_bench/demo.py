@@ -19,12 +19,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 import time
 import tomllib
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from dogma_bench.atomic import write_text_atomic
 from dogma_bench.errors import DogmaBenchError
 
 __all__ = ["DEMO_RECIPE", "DEMO_SEED", "DemoError", "demo_recipe", "run_demo"]
@@ -126,9 +126,7 @@ def _make_out(out: Path, shown: str) -> dict:
 
 
 def _write_marker(out: Path, marker: dict) -> None:
-    tmp = out / f".{MARKER}.tmp"
-    tmp.write_text(json.dumps(marker, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, out / MARKER)
+    write_text_atomic(out / MARKER, json.dumps(marker, indent=2, sort_keys=True) + "\n")
 
 
 def _key(*parts) -> str:
@@ -184,41 +182,17 @@ def _predictions_current(path: Path, sha: str, store, split: str) -> bool:
             and meta.get("split") == split and set(pred.sequences) >= set(store.split(split)))
 
 
-def _write_atomic(path: Path, meta: dict, boxes, dynamic) -> None:
-    """Write a prediction set beside ``path`` and rename it into place when complete."""
-    from dogma_bench.evaluate.predictions import write_predictions
-
-    tmp = path.with_name(f".{path.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    write_predictions(tmp, meta, boxes, dynamic)
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
-
-
-def _naive_sha() -> str:
-    from dogma_bench.evaluate.naive import naive_sha256
-
-    return naive_sha256()
-
-
-def _predict(name: str, checkpoint: Path | None, store, split: str, advance) -> tuple[dict, object, dict]:
-    """(meta, boxes, dynamic) of one model over ``split``; ``advance(frames)`` after each sequence."""
+def _predict(name: str, checkpoint: Path | None, store, split: str, advance, out: Path) -> tuple[dict, object, dict]:
+    """Predict ``split`` with one model into the prediction set ``out`` (replaced atomically);
+    returns ``(meta, boxes, dynamic)``; ``advance(frames)`` after each sequence."""
     if checkpoint is None:
-        from dogma_bench.evaluate import naive
+        from dogma_bench.evaluate.reference import naive_prediction_set
 
-        t0 = time.perf_counter()
-        boxes, dynamic = naive.naive_predict(store, split, progress=lambda seq: advance(store.frames(seq)))
-        frames = sum(v.shape[0] for v in dynamic.values())
-        meta = naive.naive_meta(store, split, 1e3 * (time.perf_counter() - t0) / max(frames, 1), model=name)
-        return meta, boxes, dynamic
-    from dogma_bench.models import load_checkpoint
-    from dogma_bench.models.checkpoint import file_sha256
-    from dogma_bench.models.predict import prediction_meta, predict_split
+        return naive_prediction_set(store, split, out=out, model=name, progress=lambda seq: advance(store.frames(seq)),
+                                    overwrite=True)
+    from dogma_bench.models.predict import predict_checkpoint
 
-    model, config = load_checkpoint(checkpoint)
-    boxes, dynamic, ms = predict_split(model, config, store, split, progress=lambda seq, frames: advance(frames))
-    return prediction_meta(config["model"], file_sha256(checkpoint), store, split, ms), boxes, dynamic
+    return predict_checkpoint(checkpoint, store, split, out=out, progress=lambda seq, frames: advance(frames), overwrite=True)
 
 
 COMPACT_COLUMNS = [("model", "Model"), ("ap", "AP"), ("auc", "AUC"), ("position", "Position [m]"), ("mota", "MOTA"),
@@ -248,6 +222,157 @@ def _print_table(console, results: dict, against: str, full_table: str) -> None:
     console.print(table)
 
 
+@dataclass
+class _Run:
+    """What every step of a demo run shares: its folder, console, marker and bookkeeping."""
+
+    out: Path
+    console: object
+    marker: dict
+    seconds: dict[str, float] = field(default_factory=dict)
+    reused: list[str] = field(default_factory=list)
+
+    @property
+    def steps(self) -> dict:
+        return self.marker.setdefault("steps", {})
+
+    def rel(self, path: Path) -> str:
+        return str(path.relative_to(self.out))
+
+    def save_marker(self) -> None:
+        _write_marker(self.out, self.marker)
+
+
+def _step_data(run: _Run, the_recipe, sequences: int, workers: int | None) -> tuple[Path, object]:
+    """1. Build (or reuse) the seed-1 data set; returns its path and the open store."""
+    from dogma_bench.pipeline import build_store
+    from dogma_bench.store import open_store
+
+    t0 = time.perf_counter()
+    store_path = run.out / "data" / f"{the_recipe.name}-seed{DEMO_SEED}-{sequences}seq.zarr"
+    if _store_complete(store_path):
+        run.reused.append("data")
+        run.console.print(f"[green]✓[/] data set: reusing {run.rel(store_path)} ({sequences} sequences, seed {DEMO_SEED})")
+    else:
+        store_path.parent.mkdir(parents=True, exist_ok=True)
+        run.console.print(f"[bold]1/4[/] building {sequences} sequences of '{the_recipe.name}' "
+                          f"({the_recipe.frames} frames, {the_recipe.grid} grid), seed {DEMO_SEED} → {run.rel(store_path)}")
+        n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, sequences))
+        build_store(the_recipe, store_path, sequences=sequences, seed=DEMO_SEED, workers=n_workers, progress=True)
+    run.seconds["data"] = time.perf_counter() - t0
+    return store_path, open_store(store_path)
+
+
+def _step_predictions(run: _Run, store, split: str, paths: dict[str, Path]) -> tuple[dict, dict[str, str], dict[str, Path]]:
+    """2. Predict with the naive reference and each checkpoint, unless a current prediction set exists.
+
+    Returns ``(sources {name: checkpoint or None}, shas {name: sha256}, prediction paths {name: path})``.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from dogma_bench.models.checkpoint import file_sha256
+    from dogma_bench.naive import NAIVE_MODEL, naive_sha256
+
+    t0 = time.perf_counter()
+    pred_dir = run.out / "predictions"
+    pred_dir.mkdir(exist_ok=True)
+    sources = {NAIVE_MODEL: None, **paths}
+    shas = {name: (naive_sha256() if ckpt is None else file_sha256(ckpt)) for name, ckpt in sources.items()}
+    pred_paths = {name: pred_dir / f"{name}.zarr" for name in sources}
+    todo = [n for n in sources if not _predictions_current(pred_paths[n], shas[n], store, split)]
+    for name in sources:
+        if name not in todo:
+            run.console.print(f"[green]✓[/] predictions: reusing {run.rel(pred_paths[name])}")
+    if todo:
+        run.console.print(f"[bold]2/4[/] predicting the {split} split with {', '.join(todo)}")
+        total = sum(store.frames(s) for s in store.split(split))
+        with Progress(TextColumn("[bold]predict[/] {task.description:>14}"), BarColumn(), MofNCompleteColumn(),
+                      TextColumn("frames"), TimeElapsedColumn(), console=run.console) as bar:
+            tasks = {name: bar.add_task(name, total=total) for name in todo}
+            for name in todo:
+                meta, _, _ = _predict(name, sources[name], store, split,
+                                      lambda frames, task=tasks[name]: bar.update(task, advance=frames), pred_paths[name])
+                bar.update(tasks[name], completed=total, description=f"{name} ({meta['ms_per_frame']:.0f} ms/frame)")
+    else:
+        run.reused.append("predictions")
+    run.seconds["predictions"] = time.perf_counter() - t0
+    return sources, shas, pred_paths
+
+
+def _step_report(run: _Run, store, store_path: Path, split: str, shas: dict[str, str],
+                 pred_paths: dict[str, Path]) -> tuple[Path, dict, str]:
+    """3. Score every prediction set side by side (or reuse the report); print the table.
+
+    Returns ``(report folder, results, against)``.
+    """
+    from dogma_bench.evaluate import evaluate
+
+    t0 = time.perf_counter()
+    report = run.out / "report"
+    report_key = _key(store.fingerprint, split, [(n, shas[n]) for n in pred_paths])
+    metrics = report / "metrics.json"
+    results = against = None
+    if run.steps.get("report") == report_key and all((report / f).is_file() for f in REPORT_FILES):
+        try:
+            saved = json.loads(metrics.read_text(encoding="utf-8"))
+            results, against = saved["models"], saved["against"]
+            run.reused.append("report")
+            run.console.print(f"[green]✓[/] report: reusing {run.rel(report)}/")
+        except (OSError, ValueError, KeyError):
+            results = None
+    if results is None:
+        run.steps.pop("report", None)
+        run.save_marker()
+        with run.console.status(f"[bold]3/4[/] scoring {len(pred_paths)} prediction sets side by side → {run.rel(report)}/"):
+            results, against = evaluate([str(p) for p in pred_paths.values()], str(store_path), split=split, out=report)
+        run.steps["report"] = report_key
+        run.save_marker()
+        run.console.print(f"[green]✓[/] scored {len(pred_paths)} prediction sets → {run.rel(report)}/")
+    _print_table(run.console, results, against, run.rel(report / "table.md"))
+    run.seconds["report"] = time.perf_counter() - t0
+    return report, results, against
+
+
+def _step_recording(run: _Run, store, store_path: Path, split: str, shas: dict[str, str],
+                    pred_paths: dict[str, Path]) -> Path:
+    """4. Record the first scored sequence with the ConvLSTM's predictions (or reuse it); returns the .rrd."""
+    from dogma_bench.viz import write_recording
+
+    t0 = time.perf_counter()
+    sequence = store.split(split)[0]
+    recording = run.out / "recording" / f"{sequence}-convlstm.rrd"
+    rec_key = _key(store.fingerprint, sequence, shas["convlstm"])
+    if run.steps.get("recording") == rec_key and recording.is_file():
+        run.reused.append("recording")
+        run.console.print(f"[green]✓[/] recording: reusing {run.rel(recording)}")
+    else:
+        run.steps.pop("recording", None)
+        run.save_marker()
+        recording.parent.mkdir(exist_ok=True)
+        with run.console.status(f"[bold]4/4[/] recording {sequence} with the convlstm predictions → {run.rel(recording)}"):
+            write_recording(str(store_path), sequence, recording, predictions=str(pred_paths["convlstm"]))
+        run.steps["recording"] = rec_key
+        run.save_marker()
+        run.console.print(f"[green]✓[/] wrote {run.rel(recording)} ({recording.stat().st_size / 1e6:.1f} MB)")
+    run.seconds["recording"] = time.perf_counter() - t0
+    return recording
+
+
+def _print_outputs(run: _Run, store, store_path: Path, pred_paths: dict[str, Path], report: Path, recording: Path) -> None:
+    """5. Where everything is, and how long each step took."""
+    from rich.table import Table
+
+    where = Table(title=f"demo outputs in {run.out}", show_header=False)
+    where.add_row("data set", f"{run.rel(store_path)}  ({len(store.sequences)} sequences, seed {DEMO_SEED}, all scored)")
+    where.add_row("predictions", ", ".join(run.rel(p) for p in pred_paths.values()))
+    where.add_row("report", f"{run.rel(report)}/  ({', '.join(REPORT_FILES)})")
+    where.add_row("recording", f"{run.rel(recording)}  (open it with: rerun {recording})")
+    run.console.print(where)
+    steps_text = ", ".join(f"{k} {v:.1f} s" for k, v in run.seconds.items() if k != "total")
+    run.console.print(f"demo finished in {run.seconds['total']:.1f} s ({steps_text})"
+                      + (f"; reused: {', '.join(run.reused)}" if run.reused else ""))
+
+
 def run_demo(out: Path | str = Path("dogma-bench-demo"), sequences: int = 3, checkpoints: dict | None = None,
              workers: int | None = None, console=None, recipe=None) -> dict:
     """Build a seed-1 data set, predict with the naive reference and both shipped baselines,
@@ -268,7 +393,6 @@ def run_demo(out: Path | str = Path("dogma-bench-demo"), sequences: int = 3, che
         "against", "reused": [step, ...], "seconds": {step: s, "total": s}}``.
     """
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     console = console if console is not None else Console()
     started = time.perf_counter()
@@ -281,121 +405,15 @@ def run_demo(out: Path | str = Path("dogma-bench-demo"), sequences: int = 3, che
     _check_out(out, shown)
     paths = _resolve_checkpoints(checkpoints)
     the_recipe = demo_recipe(recipe)
-    marker = _make_out(out, shown)
-    steps = marker.setdefault("steps", {})
-    seconds: dict[str, float] = {}
-    reused: list[str] = []
+    run = _Run(out, console, _make_out(out, shown))
     split = "test"
     console.print(f"[bold]dogma-bench demo[/] → {out}")
 
-    def rel(path: Path) -> str:
-        return str(path.relative_to(out))
-
-    # 1. the data set ---------------------------------------------------------------------------
-    from dogma_bench.store import build_store, open_store
-
-    t0 = time.perf_counter()
-    store_path = out / "data" / f"{the_recipe.name}-seed{DEMO_SEED}-{sequences}seq.zarr"
-    if _store_complete(store_path):
-        reused.append("data")
-        console.print(f"[green]✓[/] data set: reusing {rel(store_path)} ({sequences} sequences, seed {DEMO_SEED})")
-    else:
-        store_path.parent.mkdir(parents=True, exist_ok=True)
-        console.print(f"[bold]1/4[/] building {sequences} sequences of '{the_recipe.name}' "
-                      f"({the_recipe.frames} frames, {the_recipe.grid} grid), seed {DEMO_SEED} → {rel(store_path)}")
-        n_workers = workers if workers is not None else max(1, min(os.cpu_count() or 1, sequences))
-        build_store(the_recipe, store_path, sequences=sequences, seed=DEMO_SEED, workers=n_workers, progress=True)
-    store = open_store(store_path)
-    seconds["data"] = time.perf_counter() - t0
-
-    # 2. predictions --------------------------------------------------------------------------
-    t0 = time.perf_counter()
-    pred_dir = out / "predictions"
-    pred_dir.mkdir(exist_ok=True)
-    from dogma_bench.models.checkpoint import file_sha256
-
-    sources = {"naive-velocity": None, **paths}
-    shas = {name: (_naive_sha() if ckpt is None else file_sha256(ckpt)) for name, ckpt in sources.items()}
-    pred_paths = {name: pred_dir / f"{name}.zarr" for name in sources}
-    todo = [n for n in sources if not _predictions_current(pred_paths[n], shas[n], store, split)]
-    for name in sources:
-        if name not in todo:
-            console.print(f"[green]✓[/] predictions: reusing {rel(pred_paths[name])}")
-    if todo:
-        console.print(f"[bold]2/4[/] predicting the {split} split with {', '.join(todo)}")
-        total = sum(store.frames(s) for s in store.split(split))
-        with Progress(TextColumn("[bold]predict[/] {task.description:>14}"), BarColumn(), MofNCompleteColumn(),
-                      TextColumn("frames"), TimeElapsedColumn(), console=console) as bar:
-            tasks = {name: bar.add_task(name, total=total) for name in todo}
-            for name in todo:
-                meta, boxes, dynamic = _predict(name, sources[name], store, split,
-                                                lambda frames, task=tasks[name]: bar.update(task, advance=frames))
-                _write_atomic(pred_paths[name], meta, boxes, dynamic)
-                bar.update(tasks[name], completed=total, description=f"{name} ({meta['ms_per_frame']:.0f} ms/frame)")
-    else:
-        reused.append("predictions")
-    seconds["predictions"] = time.perf_counter() - t0
-
-    # 3. the report -------------------------------------------------------------------------------
-    from dogma_bench.evaluate import evaluate
-
-    t0 = time.perf_counter()
-    report = out / "report"
-    report_key = _key(store.fingerprint, split, [(n, shas[n]) for n in sources])
-    metrics = report / "metrics.json"
-    results = against = None
-    if steps.get("report") == report_key and all((report / f).is_file() for f in REPORT_FILES):
-        try:
-            saved = json.loads(metrics.read_text(encoding="utf-8"))
-            results, against = saved["models"], saved["against"]
-            reused.append("report")
-            console.print(f"[green]✓[/] report: reusing {rel(report)}/")
-        except (OSError, ValueError, KeyError):
-            results = None
-    if results is None:
-        steps.pop("report", None)
-        _write_marker(out, marker)
-        with console.status(f"[bold]3/4[/] scoring {len(sources)} prediction sets side by side → {rel(report)}/"):
-            results, against = evaluate([str(pred_paths[n]) for n in sources], str(store_path), split=split, out=report)
-        steps["report"] = report_key
-        _write_marker(out, marker)
-        console.print(f"[green]✓[/] scored {len(sources)} prediction sets → {rel(report)}/")
-    _print_table(console, results, against, rel(report / "table.md"))
-    seconds["report"] = time.perf_counter() - t0
-
-    # 4. the recording ------------------------------------------------------------------------
-    from dogma_bench.viz import write_recording
-
-    t0 = time.perf_counter()
-    sequence = store.split(split)[0]
-    recording = out / "recording" / f"{sequence}-convlstm.rrd"
-    rec_key = _key(store.fingerprint, sequence, shas["convlstm"])
-    if steps.get("recording") == rec_key and recording.is_file():
-        reused.append("recording")
-        console.print(f"[green]✓[/] recording: reusing {rel(recording)}")
-    else:
-        steps.pop("recording", None)
-        _write_marker(out, marker)
-        recording.parent.mkdir(exist_ok=True)
-        with console.status(f"[bold]4/4[/] recording {sequence} with the convlstm predictions → {rel(recording)}"):
-            write_recording(str(store_path), sequence, recording, predictions=str(pred_paths["convlstm"]))
-        steps["recording"] = rec_key
-        _write_marker(out, marker)
-        console.print(f"[green]✓[/] wrote {rel(recording)} ({recording.stat().st_size / 1e6:.1f} MB)")
-    seconds["recording"] = time.perf_counter() - t0
-
-    # 5. where everything is --------------------------------------------------------------------
-    seconds["total"] = time.perf_counter() - started
-    from rich.table import Table
-
-    where = Table(title=f"demo outputs in {out}", show_header=False)
-    where.add_row("data set", f"{rel(store_path)}  ({len(store.sequences)} sequences, seed {DEMO_SEED}, all scored)")
-    where.add_row("predictions", ", ".join(rel(p) for p in pred_paths.values()))
-    where.add_row("report", f"{rel(report)}/  ({', '.join(REPORT_FILES)})")
-    where.add_row("recording", f"{rel(recording)}  (open it with: rerun {recording})")
-    console.print(where)
-    steps_text = ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items() if k != "total")
-    console.print(f"demo finished in {seconds['total']:.1f} s ({steps_text})"
-                  + (f"; reused: {', '.join(reused)}" if reused else ""))
+    store_path, store = _step_data(run, the_recipe, sequences, workers)
+    _, shas, pred_paths = _step_predictions(run, store, split, paths)
+    report, results, against = _step_report(run, store, store_path, split, shas, pred_paths)
+    recording = _step_recording(run, store, store_path, split, shas, pred_paths)
+    run.seconds["total"] = time.perf_counter() - started
+    _print_outputs(run, store, store_path, pred_paths, report, recording)
     return {"out": out, "store": store_path, "split": split, "predictions": pred_paths, "report": report,
-            "recording": recording, "results": results, "against": against, "reused": reused, "seconds": seconds}
+            "recording": recording, "results": results, "against": against, "reused": run.reused, "seconds": run.seconds}

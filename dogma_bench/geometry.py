@@ -1,4 +1,7 @@
-"""Small planar geometry helpers: rotated rectangles, polygon edges, paths.
+"""Planar geometry shared by every stage: rotated boxes (corners, rasterised on a grid), polygon edges, paths.
+
+The layer below the simulator, the filter, the labels and the targets: it knows the grid
+(``dogma_bench.grid``) and nothing else of the project.
 
 Boxes follow docs/conventions.md: ``(x, y, width, length, yaw)`` with ``length`` along the heading
 ``yaw`` (radians CCW from east) and ``width`` across it.
@@ -8,8 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from dogma_bench.grid import GridSpec
+
 __all__ = [
     "box_corners",
+    "rasterize_box",
     "polygon_segments",
     "rects_overlap",
     "regular_polygon",
@@ -133,3 +139,21 @@ def resample_path(points: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
     idx = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
     heading = np.arctan2(seg[idx, 1], seg[idx, 0])
     return xy, s, heading
+
+
+def rasterize_box(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: float, length: float, yaw: float) -> None:
+    """Set ``mask`` (bool ``[rows, cols]``) where a cell centre lies inside the box (grid frame)."""
+    reach = 0.5 * np.hypot(width, length)
+    r0, c0 = grid.cell_of(x - reach, y - reach)
+    r1, c1 = grid.cell_of(x + reach, y + reach)
+    r0, c0 = max(int(r0), 0), max(int(c0), 0)
+    r1, c1 = min(int(r1), grid.rows - 1), min(int(c1), grid.cols - 1)
+    if r1 < r0 or c1 < c0:
+        return
+    rr, cc = np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij")
+    cx, cy = grid.cell_center(rr, cc)
+    dx, dy = cx - x, cy - y
+    along = dx * np.cos(yaw) + dy * np.sin(yaw)
+    across = -dx * np.sin(yaw) + dy * np.cos(yaw)
+    inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
+    mask[r0 : r1 + 1, c0 : c1 + 1] |= inside

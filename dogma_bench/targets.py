@@ -11,14 +11,16 @@ applies its offsets at the cell centre and merges by rotated-box NMS.
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+
 import numpy as np
 
 from dogma_bench.anchors import Anchors
 from dogma_bench.grid import GridSpec
 from dogma_bench.metrics import rotated_iou
-from dogma_bench.sim.world import rasterize_box
+from dogma_bench.geometry import rasterize_box
 
-__all__ = ["encode", "decode", "wrap_half_turn"]
+__all__ = ["DecodeParams", "encode", "decode", "wrap_half_turn"]
 
 
 def wrap_half_turn(angle):
@@ -94,15 +96,46 @@ def _nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, vote: bool
     return keep, out[keep]
 
 
-def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, score_threshold: float = 0.3,
-           nms_iou: float = 0.3, max_candidates: int | None = None, vote: bool = False) -> np.ndarray:
+@dataclass
+class DecodeParams:
+    """How :func:`decode` turns outputs into boxes (the defaults are those every shipped number used).
+
+    ``score_threshold``: lowest predicted IoU kept as a detection (low, so that the PR curve
+    reaches high recall); ``nms_iou``: rotated IoU above which a lower-scored box is suppressed;
+    ``max_candidates``: best cells per frame that enter the NMS (its cost grows with their square;
+    ``None``: all); ``vote``: move each kept box's centre to the score-weighted centre of the cells
+    it suppressed (box voting, see ``_nms``).
+    """
+
+    score_threshold: float = 0.1
+    nms_iou: float = 0.1
+    max_candidates: int | None = 400
+    vote: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.score_threshold <= 1.0:
+            raise ValueError(f"score_threshold must be in [0, 1], got {self.score_threshold!r}")
+        if not 0.0 < self.nms_iou <= 1.0:
+            raise ValueError(f"nms_iou must be in (0, 1], got {self.nms_iou!r}")
+        if self.max_candidates is not None and self.max_candidates < 1:
+            raise ValueError(f"max_candidates must be at least 1, got {self.max_candidates!r}")
+        self.score_threshold, self.nms_iou = float(self.score_threshold), float(self.nms_iou)
+        self.max_candidates = None if self.max_candidates is None else int(self.max_candidates)
+        self.vote = bool(self.vote)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, params: DecodeParams | None = None) -> np.ndarray:
     """Boxes ``[M, 6]`` ``(x, y, width, length, yaw, score)`` of one frame's outputs.
 
     ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``.
-    The score of a cell is its best anchor's predicted IoU; with ``max_candidates`` only that many
-    best-scoring cells enter the NMS (its cost grows with the square of the candidates); ``vote``
-    refines the kept centres by box voting (see ``_nms``).
+    The score of a cell is its best anchor's predicted IoU; ``params`` (default
+    :class:`DecodeParams`) sets the threshold, the NMS and box voting.
     """
+    params = params or DecodeParams()
+    score_threshold, nms_iou, max_candidates, vote = params.score_threshold, params.nms_iou, params.max_candidates, params.vote
     iou = np.asarray(outputs["iou"])
     O = len(anchors.orientations)
     best = iou.argmax(axis=0)

@@ -4,9 +4,9 @@ import shapely
 from shapely.geometry import Polygon
 
 from dogma_bench.anchors import ORIENTATIONS, Anchors, default_anchors, fit_anchor_shapes, shape_iou
+from dogma_bench.geometry import box_corners
 from dogma_bench.grid import GridSpec
-from dogma_bench.sim.geometry import box_corners
-from dogma_bench.targets import decode, encode, wrap_half_turn
+from dogma_bench.targets import DecodeParams, decode, encode, wrap_half_turn
 
 GRID = GridSpec(40, 40, 0.2)
 
@@ -58,7 +58,7 @@ def test_encode_then_decode_returns_the_box():
     anchors = default_anchors()
     boxes = np.array([[1.1, 0.9, 1.8, 4.4, 0.3], [-2.0, -1.5, 0.55, 0.45, -1.2]])
     t = encode(boxes, GRID, anchors)
-    out = decode(t, GRID, anchors, score_threshold=0.3, nms_iou=0.1)
+    out = decode(t, GRID, anchors, DecodeParams(score_threshold=0.3, nms_iou=0.1, max_candidates=None, vote=False))
     assert len(out) == 2
     for b in boxes:
         d = out[np.argmin(np.hypot(out[:, 0] - b[0], out[:, 1] - b[1]))]

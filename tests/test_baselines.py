@@ -17,7 +17,8 @@ from dogma_bench.evaluate.scoring import score_detections
 from dogma_bench.models import load_checkpoint
 from dogma_bench.models.checkpoint import checkpoint_config, file_sha256
 from dogma_bench.models.predict import predict_split
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from tests.conftest import DATASETS
 
 FRAMES = 30

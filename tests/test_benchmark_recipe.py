@@ -14,7 +14,7 @@ import pytest
 import zarr
 
 from dogma_bench.sim import load_recipe
-from dogma_bench.store import build_store
+from dogma_bench.pipeline import build_store
 from tests.conftest import DATASETS, ROOT
 
 SEQ_00000_DIGEST = "fc75ac3ad9d7f1762c4e752bc03cc9d1397d9050b7a03110325be5aea71d061a"

@@ -26,7 +26,7 @@ def _console() -> tuple[Console, io.StringIO]:
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory) -> dict[str, Path]:
     """A cnn and a convlstm trained for two steps on a tiny store of seed 0 (all train)."""
-    from dogma_bench.store import build_store
+    from dogma_bench.pipeline import build_store
     from dogma_bench.train import TrainConfig, train
 
     root = tmp_path_factory.mktemp("demo-models")

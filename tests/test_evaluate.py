@@ -8,10 +8,11 @@ import pytest
 
 from dogma_bench.cli import main
 from dogma_bench.evaluate import evaluate, write_predictions
-from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.naive import naive_predict
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation
 from dogma_bench.leaderboard import LeaderboardError, add_entry, load_entries
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from tests.conftest import DATASETS
 
 
@@ -82,7 +83,11 @@ def test_leaderboard_recomputes_refuses_and_renders(setup, capsys):
     assert entry["metrics"]["ap"] == scored["naive"]["detection"]["ap"]  # recomputed, not reported
     with pytest.raises(LeaderboardError, match="already has"):
         add_entry(first, store_path, board=board, required_fingerprint=store.fingerprint)
-    add_entry(second, store_path, board=board, date="2026-12-13", required_fingerprint=store.fingerprint)
+    from dogma_bench.leaderboard.board import submit
+
+    assert not (board / "site").exists()  # the entries alone do not render the site
+    submit(second, store_path, board=board, date="2026-12-13", required_fingerprint=store.fingerprint)
+    assert "naive shifted" in (board / "site" / "index.html").read_text()
     readme = (board / "README.md").read_text()
     assert "naive *(baseline)*" in readme and "naive shifted" in readme
     before = readme

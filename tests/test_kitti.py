@@ -4,7 +4,7 @@ import pytest
 from dogma_bench.cli import main
 from dogma_bench.store import StoreError, open_store
 from dogma_bench.store.check import check_store
-from dogma_bench.store.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
+from dogma_bench.pipeline.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
 
 GROUND_Z = -1.73
 

@@ -4,7 +4,7 @@ import pytest
 
 from dogma_bench.grid import GridSpec
 from dogma_bench.labels import BoxRule, TrackRule, frame_boxes, generate_labels, track_boxes
-from dogma_bench.sim.world import rasterize_box
+from dogma_bench.geometry import rasterize_box
 
 GRID = GridSpec(100, 100, 0.1)
 

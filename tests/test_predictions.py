@@ -9,9 +9,10 @@ import zarr
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.naive import naive_predict
 from dogma_bench.evaluate.predictions import PredictionError, read_predictions, validate_predictions, write_predictions
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from tests.conftest import DATASETS
 
 

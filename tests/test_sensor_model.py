@@ -6,7 +6,7 @@ from dogma_bench.dogma.sensor_model import MASS_EPS
 from dogma_bench.grid import GridSpec
 from dogma_bench.sim.raycast import cast_rays
 from dogma_bench.sim.recipe import SensorRecipe
-from dogma_bench.sim.sensors import ScanFrame, Sensor
+from dogma_bench.sim.sensors import ScanFrame, Sensor, sensor_from_recipe
 
 GRID = GridSpec(100, 100, 0.2)  # 20 m
 
@@ -14,7 +14,7 @@ GRID = GridSpec(100, 100, 0.2)  # 20 m
 def sensor(**kw) -> Sensor:
     defaults = dict(name="s", layers=1, range_sigma=0.03, dropout=0.0, max_range=100.0)
     defaults.update(kw)
-    return Sensor.from_recipe(SensorRecipe(**defaults))
+    return sensor_from_recipe(SensorRecipe(**defaults))
 
 
 def scan_of(s: Sensor, ranges, pose=(0.0, 0.0, 0.0)) -> ScanFrame:

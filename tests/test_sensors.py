@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dogma_bench.sim.geometry import box_corners, polygon_segments
+from dogma_bench.geometry import box_corners, polygon_segments
 from dogma_bench.sim.recipe import RigRecipe, SensorRecipe
 from dogma_bench.sim.sensors import build_rig, scan_frame, visibility
 

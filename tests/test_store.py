@@ -15,7 +15,8 @@ from dogma_bench.cli import main
 from dogma_bench.dogma import run_sequence
 from dogma_bench.labels import generate_labels
 from dogma_bench.sim import load_recipe, simulate
-from dogma_bench.store import StoreError, build_store, check_sequence_id, open_store, sequence_seed
+from dogma_bench.pipeline import build_store, sequence_seed
+from dogma_bench.store import StoreError, check_sequence_id, open_store
 from dogma_bench.store.check import check_store, store_info
 from tests.conftest import DATASETS
 
@@ -232,7 +233,7 @@ def test_torch_windows_with_worker_processes(serial_store):
 
 def test_label_in_place_is_resumable(serial_store, tmp_path):
     from dogma_bench.labels import CellRule, LabelParams
-    from dogma_bench.store.label import label_store
+    from dogma_bench.pipeline.label import label_store
 
     src, serial = serial_store
     out = tmp_path / "relabel.zarr"

@@ -15,7 +15,8 @@ from dogma_bench.cli import main
 from dogma_bench.evaluate import read_predictions, validate_predictions
 from dogma_bench.models import ModelError, load_checkpoint, run_model
 from dogma_bench.models.checkpoint import checkpoint_config
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from dogma_bench.train import TrainConfig, TrainError, train
 from dogma_bench.train.data import TargetWindows, store_anchors
 from dogma_bench.store.torch_dataset import DogmaWindows

@@ -9,9 +9,10 @@ import pytest
 
 from dogma_bench.cli import main
 from dogma_bench.evaluate import write_predictions
-from dogma_bench.evaluate.naive import naive_predict
+from dogma_bench.naive import naive_predict
 from dogma_bench.grid import GridSpec
-from dogma_bench.store import build_store, open_store
+from dogma_bench.pipeline import build_store
+from dogma_bench.store import open_store
 from dogma_bench.viz import box_strips, to_pixels, write_recording, write_recording_with_summary
 from tests.conftest import DATASETS
 

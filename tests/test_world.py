@@ -6,11 +6,10 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
+from dogma_bench.geometry import box_corners, polygon_segments
 from dogma_bench.grid import GridSpec
 from dogma_bench.sim import TRUTH_COLUMNS, load_recipe, simulate
-from dogma_bench.sim.geometry import box_corners
 from dogma_bench.sim.sensors import true_ranges
-from dogma_bench.sim.geometry import polygon_segments
 from tests.conftest import DATASETS
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import List
 
@@ -11,6 +10,8 @@ from rich.console import Console
 from rich.table import Table
 
 from dogma_bench.cli.app import app
+from dogma_bench.evaluate.predictions import DEFAULT_CODE, DEFAULT_TEAM
+from dogma_bench.naive import NAIVE_MODEL
 
 leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, show the table.", no_args_is_help=True)
 app.add_typer(leaderboard_app, name="leaderboard")
@@ -34,13 +35,16 @@ def evaluate(
     predictions: List[Path] = typer.Argument(..., help="One or more prediction sets (.zarr)."),
     data: str = typer.Option(..., "--data", help="The data set store the predictions are for."),
     split: str = typer.Option("test", "--split", help="Split to score: train, val or test."),
-    out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png."),
+    out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png (report/ is ignored by git)."),
     against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (labels where present)."),
+    overwrite_tracked: bool = typer.Option(False, "--overwrite-tracked",
+                                           help="Write the report even into a folder holding files tracked by git."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
 
-    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against)
+    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against,
+                        overwrite_tracked=overwrite_tracked)
     _summary(results, used)
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
@@ -51,21 +55,16 @@ def predict_naive(
     data: str = typer.Option(..., "--data", help="The data set store."),
     out: Path = typer.Option(..., "--out", help="Prediction set to write (a new path)."),
     split: str = typer.Option("test", "--split", help="Split to predict."),
-    model: str = typer.Option("naive-velocity", "--model", help="Model name in the meta block."),
-    team: str = typer.Option("dogma-bench", "--team", help="Team in the meta block."),
-    code: str = typer.Option("https://pypi.org/project/dogma-bench/", "--code", help="Link to the code."),
+    model: str = typer.Option(NAIVE_MODEL, "--model", help="Model name in the meta block."),
+    team: str = typer.Option(DEFAULT_TEAM, "--team", help="Team in the meta block."),
+    code: str = typer.Option(DEFAULT_CODE, "--code", help="Link to the code."),
 ) -> None:
     """The reference predictor (filter velocity clustering, no learning) as a prediction set."""
-    from dogma_bench.evaluate import naive
-    from dogma_bench.evaluate.predictions import write_predictions
+    from dogma_bench.evaluate.reference import naive_prediction_set
     from dogma_bench.store import open_store
 
-    store = open_store(data)
-    t0 = time.perf_counter()
-    boxes, dynamic = naive.naive_predict(store, split)
+    meta, boxes, dynamic = naive_prediction_set(open_store(data), split, out=out, model=model, team=team, code=code)
     frames = sum(v.shape[0] for v in dynamic.values())
-    meta = naive.naive_meta(store, split, 1e3 * (time.perf_counter() - t0) / max(frames, 1), model=model, team=team, code=code)
-    write_predictions(out, meta, boxes, dynamic)
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({meta['ms_per_frame']:.1f} ms per frame)")
 
 
@@ -77,11 +76,11 @@ def leaderboard_add(
     baseline: bool = typer.Option(False, "--baseline", help="Mark the entry as a baseline shipped with the toolkit."),
 ) -> None:
     """Recompute the metrics of PREDICTIONS on the benchmark and add the entry."""
-    from dogma_bench.leaderboard import add_entry
+    from dogma_bench.leaderboard.board import submit
 
-    entry = add_entry(predictions, data, board=board, baseline=baseline)
+    entry = submit(predictions, data, board=board, baseline=baseline)
     m = entry["metrics"]
-    typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md regenerated")
+    typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md and {board}/site/ regenerated")
 
 
 @leaderboard_app.command("show")

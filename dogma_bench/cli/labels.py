@@ -15,8 +15,10 @@ def label_quality_cmd(
     split: str = typer.Option("test", "--split", help="Split to measure."),
 ) -> None:
     """Labels (made from the store's DOGMa) against truth, beside the naive speed-threshold alternative."""
+    from dogma_bench.conventions import MIN_VISIBILITY
     from dogma_bench.errors import DogmaBenchError
     from dogma_bench.labels.quality import label_quality
+    from dogma_bench.numbers import format_number
     from dogma_bench.store import open_store
 
     store = open_store(path)
@@ -28,7 +30,7 @@ def label_quality_cmd(
         table.add_column(col)
 
     def f(v, d=3):
-        return "-" if v is None else f"{v:.{d}f}"
+        return format_number(v, d)
 
     for name in ("labels", "naive"):
         c, b = q[name]["cells"], q[name]["boxes"]
@@ -42,7 +44,7 @@ def label_quality_cmd(
         typer.echo(f"label tracks against {tr['truth_tracks']} visible truth tracks: {tr['id_switches']} id switches, "
                    f"{tr['fragmentations']} fragmentations, {tr['mostly_tracked']:.0%} mostly tracked (>= 80 % of visible frames)")
     typer.echo("labels: rise-and-fall cells, tracked rectangles; naive: filter speed > 1 m/s. Boxes: rotated IoU 0.5 against truth\n"
-               "with visibility >= 0.3; cells: a dynamic label within one cell of a road user counts as right")
+               f"with visibility >= {MIN_VISIBILITY}; cells: a dynamic label within one cell of a road user counts as right")
 
 
 @app.command("label")
@@ -51,7 +53,7 @@ def label_cmd(path: str = typer.Argument(..., help="A store built by dogma-bench
     from rich.progress import Progress
 
     from dogma_bench.store import open_store
-    from dogma_bench.store.label import label_store
+    from dogma_bench.pipeline.label import label_store
 
     n = len(open_store(path).sequences)
     with Progress() as bar:
@@ -67,36 +69,12 @@ def anchors_cmd(
     picture: str = typer.Option("", "--picture", help="Also draw the shapes over the box sizes (.png)."),
 ) -> None:
     """Fit the 10 anchor shapes (k-means, 1 - IoU) to the label boxes; store them with the data set."""
-    import numpy as np
-    import pandas as pd
-    import zarr
+    from dogma_bench.anchors import fit_store_anchors, save_anchor_picture
 
-    from dogma_bench.anchors import Anchors, fit_anchor_shapes
-    from dogma_bench.errors import DogmaBenchError
-    from dogma_bench.store import open_store
-
-    store = open_store(path)
-    seqs = store.split(split)
-    boxes = pd.concat([store.label_boxes(s) for s in seqs], ignore_index=True) if seqs else pd.DataFrame()
-    if len(boxes) < 10:
-        raise DogmaBenchError(f"the {split} split of {path!r} has {len(boxes)} label boxes; fitting 10 shapes needs more (run dogma-bench label?)")
-    sizes = boxes[["width", "length"]].to_numpy()
-    anchors = Anchors(fit_anchor_shapes(sizes))
-    zarr.open_group(path, mode="r+").attrs["anchors"] = {**anchors.to_dict(), "fitted_on": split, "boxes": int(len(boxes))}
+    anchors, sizes = fit_store_anchors(path, split)
     for w, length in anchors.shapes:
         typer.echo(f"  {w:5.2f} m x {length:5.2f} m")
     if picture:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 5))
-        ax.scatter(sizes[:, 0], sizes[:, 1], s=2, alpha=0.2, color="gray", label=f"{len(sizes)} label boxes ({split})")
-        ax.scatter(anchors.shapes[:, 0], anchors.shapes[:, 1], s=60, color="#d62728", marker="x", label="anchor shapes")
-        ax.set(xlabel="width [m]", ylabel="length [m]", title="Anchor shapes: k-means with 1 - IoU")
-        ax.legend(fontsize=8)
-        fig.savefig(picture, dpi=140, bbox_inches="tight")
-        plt.close(fig)
+        save_anchor_picture(anchors, sizes, picture, label=f"label boxes ({split})")
     typer.echo(f"fitted {anchors.count} anchors ({len(anchors.shapes)} shapes x {len(anchors.orientations)} orientations) "
-               f"to {len(boxes)} boxes; stored in {path}" + (f"; picture {picture}" if picture else ""))
+               f"to {len(sizes)} boxes; stored in {path}" + (f"; picture {picture}" if picture else ""))

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from dogma_bench.cli.app import app
+from dogma_bench.evaluate.predictions import DEFAULT_CODE, DEFAULT_TEAM
 
 
 @app.command("models")
@@ -86,8 +87,8 @@ def predict_cmd(
     split: str = typer.Option("test", "--split", help="Split to predict."),
     model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's (default: the checkpoint's)."),
     name: Optional[str] = typer.Option(None, "--name", help="Model name in the meta block (default: the model's)."),
-    team: str = typer.Option("dogma-bench", "--team", help="Team in the meta block."),
-    code: str = typer.Option("https://pypi.org/project/dogma-bench/", "--code", help="Link to the code."),
+    team: str = typer.Option(DEFAULT_TEAM, "--team", help="Team in the meta block."),
+    code: str = typer.Option(DEFAULT_CODE, "--code", help="Link to the code."),
     score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
     nms_iou: float = typer.Option(0.1, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (0.1: best of 0.1 and 0.3 on the val split)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
@@ -95,32 +96,22 @@ def predict_cmd(
     """Run a trained model over a split, online, and write a prediction set the harness scores."""
     import torch
 
-    from dogma_bench.evaluate.predictions import PredictionError, write_predictions
-    from dogma_bench.models import ModelError, load_checkpoint
-    from dogma_bench.models.checkpoint import file_sha256
+    from dogma_bench.models import ModelError
     from dogma_bench.models.decode import DecodeParams
-    from dogma_bench.models.predict import prediction_meta, predict_split
+    from dogma_bench.models.predict import predict_checkpoint
     from dogma_bench.store import open_store
 
     if threads is not None:
         torch.set_num_threads(max(1, threads))
-    if out.exists():
-        raise PredictionError(f"{str(out)!r} already exists; write predictions to a new path")
-    store = open_store(data)
-    if split not in store.splits:
-        raise ModelError(f"the data set has no split {split!r}; splits: {', '.join(store.splits)}")
-    net, config = load_checkpoint(checkpoint)
-    if model is not None and model != config["model"]:
-        raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
     try:
         params = DecodeParams(score_threshold=score_threshold, nms_iou=nms_iou)
     except ValueError as err:
         raise ModelError(str(err)) from None
-    boxes, dynamic, ms = predict_split(net, config, store, split, params=params)
-    meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, team=team, code=code)
-    write_predictions(out, meta, boxes, dynamic)
+    meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, params=params, name=name,
+                                              model=model, team=team, code=code)
     frames = sum(v.shape[0] for v in dynamic.values())
-    typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({ms:.1f} ms per frame)")
+    typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split "
+               f"({meta['ms_per_frame']:.1f} ms per frame)")
 
 
 @app.command("average-checkpoints")

@@ -30,7 +30,7 @@ def build(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a dask.distributed scheduler to run on."),
 ) -> None:
     """Build (or resume) the data set of RECIPE: simulate, run the DOGMa, write, per sequence."""
-    from dogma_bench.store import build_store
+    from dogma_bench.pipeline import build_store
 
     result = build_store(recipe, out, sequences=sequences, seed=seed, workers=workers, scheduler=scheduler)
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(result.stage_seconds.items()))
@@ -92,7 +92,7 @@ def import_kitti_cmd(
     """Run the DOGMa over recorded KITTI scans and write them as a store."""
     from dogma_bench.errors import DogmaBenchError
     from dogma_bench.grid import PRESETS
-    from dogma_bench.store.kitti import import_kitti
+    from dogma_bench.pipeline.kitti import import_kitti
 
     if grid not in PRESETS:
         raise DogmaBenchError(f"--grid {grid!r} is not a preset; choose one of {', '.join(PRESETS)}")

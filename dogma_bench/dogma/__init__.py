@@ -9,7 +9,8 @@ import numba
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
-from dogma_bench.dogma.filter import CHANNELS, DogmaFilter, validate_measurement  # noqa: E402
+from dogma_bench.conventions import CHANNELS, occupancy_probability  # noqa: E402
+from dogma_bench.dogma.filter import DogmaFilter, validate_measurement  # noqa: E402
 from dogma_bench.dogma.params import PRESET_PARAMS, FilterParams, params_for_preset  # noqa: E402
 from dogma_bench.dogma.sensor_model import SensorModel, dempster_combine, measurement_grid  # noqa: E402
 from dogma_bench.dogma.sequence import iter_sequence, run_sequence  # noqa: E402
@@ -28,8 +29,3 @@ __all__ = [
     "run_sequence",
     "validate_measurement",
 ]
-
-
-def occupancy_probability(state):
-    """``P_O = 0.5 * m_occ + 0.5 * (1 - m_free)`` from a state ``[..., 7, rows, cols]``."""
-    return 0.5 * state[..., 0, :, :] + 0.5 * (1.0 - state[..., 1, :, :])

@@ -25,13 +25,13 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from dogma_bench.conventions import CHANNELS
 from dogma_bench.dogma import kernels
 from dogma_bench.dogma.params import FilterParams
 from dogma_bench.grid import GridSpec
 
 __all__ = ["CHANNELS", "DogmaFilter", "check_step_args", "compensate_ego_motion", "validate_measurement"]
 
-CHANNELS = ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en")
 
 
 def validate_measurement(m_occ, m_free, grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:

@@ -1,4 +1,8 @@
-"""How good is a DOGMa against the simulator's truth: velocity errors and false velocities."""
+"""How good is a DOGMa against the simulator's truth: velocity errors and false velocities.
+
+``seq`` is a :class:`dogma_bench.sim.SimSequence` (its ``truth`` table and ``world`` polygons);
+the filter package does not import the simulator, it only reads what a simulation hands it.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +12,12 @@ import shapely
 from shapely.geometry import Polygon
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.sim.world import SimSequence, rasterize_box
+from dogma_bench.geometry import rasterize_box
 
 __all__ = ["velocity_errors", "static_cells", "static_speed_profile"]
 
 
-def velocity_errors(seq: SimSequence, states: np.ndarray, grid: GridSpec | None = None, first_frame: int = 20,
+def velocity_errors(seq, states: np.ndarray, grid: GridSpec | None = None, first_frame: int = 20,
                     min_visibility: float = 0.5, min_speed: float = 0.5, min_occupancy: float = 0.5) -> pd.DataFrame:
     """Per visible moving road user and frame: its truth velocity against the mean velocity of
     the occupied cells (``m_occ > min_occupancy``) inside its box.
@@ -37,7 +41,7 @@ def velocity_errors(seq: SimSequence, states: np.ndarray, grid: GridSpec | None 
     return pd.DataFrame.from_records(records, columns=["frame", "track_id", "cls", "speed", "cells", "err_east", "err_north", "error"])
 
 
-def static_cells(seq: SimSequence, grid: GridSpec | None = None, grow: float = 0.15) -> np.ndarray:
+def static_cells(seq, grid: GridSpec | None = None, grow: float = 0.15) -> np.ndarray:
     """Cells whose centre lies within ``grow`` metres of static structure, bool ``[rows, cols]``
     (parked ego: the grid frame is the world frame)."""
     grid = grid or seq.grid
@@ -46,7 +50,7 @@ def static_cells(seq: SimSequence, grid: GridSpec | None = None, grow: float = 0
     return shapely.contains_xy(union, xs, ys)
 
 
-def static_speed_profile(seq: SimSequence, states: np.ndarray, threshold: float = 1.0, min_occupancy: float = 0.6) -> np.ndarray:
+def static_speed_profile(seq, states: np.ndarray, threshold: float = 1.0, min_occupancy: float = 0.6) -> np.ndarray:
     """Per frame, the share of occupied static-structure cells whose speed exceeds ``threshold``
     m/s: the false velocities of static structure."""
     static = static_cells(seq)

@@ -10,8 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dogma_bench.conventions import occupancy_probability  # noqa: E402
+from dogma_bench.geometry import box_corners  # noqa: E402
 from dogma_bench.grid import GridSpec  # noqa: E402
-from dogma_bench.sim.geometry import box_corners  # noqa: E402
 
 __all__ = ["draw_dogma", "save_dogma"]
 
@@ -21,7 +22,7 @@ def draw_dogma(state: np.ndarray, grid: GridSpec, ax, boxes=None, min_occupancy:
     """Draw ``P_O`` (north up) and arrows of the cell velocities where the cell is occupied
     (``P_O > min_occupancy``) and moving (``|v| > min_speed`` m/s). ``boxes``: optional truth
     rows (``x, y, width, length, yaw``) drawn as outlines."""
-    p_o = 0.5 * state[0] + 0.5 * (1.0 - state[1])
+    p_o = occupancy_probability(state)
     x0, y0, x1, y1 = grid.bounds
     ax.imshow(p_o, origin="lower", extent=(x0, x1, y0, y1), cmap="gray_r", vmin=0, vmax=1, interpolation="nearest")
     xs, ys = grid.cell_centers()

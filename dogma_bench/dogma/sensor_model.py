@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.sim.sensors import ScanFrame
+from dogma_bench.scan import ScanFrame
 
 __all__ = ["SensorModel", "measurement_grid", "dempster_combine", "MASS_EPS"]
 

@@ -9,7 +9,8 @@ from dogma_bench.dogma.filter import CHANNELS, DogmaFilter
 from dogma_bench.dogma.params import FilterParams, params_for_preset
 from dogma_bench.dogma.sensor_model import MASS_EPS, SensorModel, measurement_grid
 from dogma_bench.grid import PRESETS, GridSpec
-from dogma_bench.sim.world import SimSequence, rasterize_box
+from dogma_bench.scan import ScanSequence
+from dogma_bench.geometry import rasterize_box
 
 __all__ = ["run_sequence", "iter_sequence", "iter_states", "ego_motion_between", "ego_mask"]
 
@@ -23,7 +24,7 @@ def ego_motion_between(previous_pose, pose) -> tuple[float, float, float]:
     return (float(pose[0] - previous_pose[0]), float(pose[1] - previous_pose[1]), 0.0)
 
 
-def ego_mask(seq: SimSequence, grid: GridSpec, frame: int) -> np.ndarray:
+def ego_mask(seq: ScanSequence, grid: GridSpec, frame: int) -> np.ndarray:
     """Cells covered by the ego's own body (grown by half a cell), bool ``[rows, cols]``."""
     mask = np.zeros(grid.shape, dtype=bool)
     rig = seq.rig
@@ -51,7 +52,7 @@ def iter_states(scans, ego_poses: np.ndarray, dt: float, grid: GridSpec, params:
 
 
 def iter_sequence(
-    sim_sequence: SimSequence,
+    sim_sequence: ScanSequence,
     grid: GridSpec | None = None,
     params: FilterParams | None = None,
     model: SensorModel | None = None,
@@ -72,7 +73,7 @@ def iter_sequence(
 
 
 def run_sequence(
-    sim_sequence: SimSequence,
+    sim_sequence: ScanSequence,
     grid: GridSpec | None = None,
     params: FilterParams | None = None,
     model: SensorModel | None = None,

@@ -25,19 +25,26 @@ import pandas as pd
 import zarr
 from zarr.codecs import ZstdCodec
 
+from dogma_bench.atomic import replacing
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
-__all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "write_predictions", "read_predictions", "validate_predictions"]
+__all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
+           "read_predictions", "validate_predictions"]
 
 FORMAT_NAME = "dogma-bench-predictions"
 FORMAT_VERSION = 1
-BOX_COLUMNS = {"frame": "int32", "x": "float64", "y": "float64", "width": "float64", "length": "float64", "yaw": "float64", "score": "float64"}
+#: stored box column -> dtype (besides ``sequence``, stored as codes, and the optional ``track_id``)
+BOX_DTYPES = {"frame": "int32", "x": "float64", "y": "float64", "width": "float64", "length": "float64", "yaw": "float64", "score": "float64"}
 META_FIELDS = {
     "model": str, "team": str, "code": str, "checkpoint_sha256": str, "data_fingerprint": str, "split": str,
     "hardware": str, "ms_per_frame": float,
 }
+DEFAULT_TEAM = "dogma-bench"
+DEFAULT_CODE = "https://pypi.org/project/dogma-bench/"
+#: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
+NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")
 _ZSTD = ZstdCodec(level=3)
 
@@ -105,13 +112,13 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
         raise PredictionError(f"{path!r} already exists; write predictions to a new path")
     root = zarr.open_group(path, mode="w")
     root.attrs.update({"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "meta": meta})
-    missing = [c for c in ["sequence", *BOX_COLUMNS] if c not in boxes.columns]
+    missing = [c for c in ["sequence", *BOX_DTYPES] if c not in boxes.columns]
     if missing:
         raise PredictionError(f"boxes are missing columns {', '.join(missing)}")
     seqs = sorted(set(map(str, boxes["sequence"])) | set(dynamic))
     group = root.require_group("boxes")
     codes = pd.Categorical(boxes["sequence"].astype(str), categories=seqs).codes.astype(np.int32)
-    columns = {"sequence": codes, **{c: np.asarray(boxes[c], dtype=d) for c, d in BOX_COLUMNS.items()}}
+    columns = {"sequence": codes, **{c: np.asarray(boxes[c], dtype=d) for c, d in BOX_DTYPES.items()}}
     if "track_id" in boxes.columns:
         columns["track_id"] = np.asarray(boxes["track_id"], dtype=np.int64)
     for name, values in columns.items():
@@ -122,6 +129,38 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
         values = np.asarray(values, dtype=np.float16)
         dyn.create_array(check_sequence_id(seq), data=values, chunks=(1, *values.shape[1:]), compressors=_ZSTD,
                          dimension_names=["frame", "row", "col"])
+    return path
+
+
+def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str, ms_per_frame: float, hardware: str,
+                    team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE) -> dict:
+    """The meta block of a prediction set made on ``split`` of ``store`` (``docs/predictions.md``).
+
+    ``data_fingerprint`` is the store's, or :data:`NO_FINGERPRINT` for a store still being built
+    (such predictions are refused when scored: the data set is not fixed yet).
+    """
+    return {"model": model, "team": team, "code": code, "checkpoint_sha256": checkpoint_sha256,
+            "data_fingerprint": store.fingerprint or NO_FINGERPRINT, "split": split, "hardware": hardware,
+            "ms_per_frame": float(ms_per_frame)}
+
+
+def check_new_path(path: str | Path) -> None:
+    """Refuse an output path that exists (a prediction set is never written over by accident)."""
+    if Path(path).exists():
+        raise PredictionError(f"{str(path)!r} already exists; write predictions to a new path")
+
+
+def write_prediction_set(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic: dict[str, np.ndarray],
+                         overwrite: bool = False) -> Path:
+    """Write a prediction set at the local ``path`` atomically: built beside it by
+    :func:`write_predictions`, renamed into place once complete, so no reader ever sees half of
+    one. An existing ``path`` is refused unless ``overwrite``; a failed write leaves it as it was."""
+    path = Path(path)
+    if not overwrite:
+        check_new_path(path)
+    check_meta(meta)  # before anything is written
+    with replacing(path) as tmp:
+        write_predictions(tmp, meta, boxes, dynamic)
     return path
 
 
@@ -148,7 +187,7 @@ def read_predictions(path: str | Path) -> PredictionSet:
     if not isinstance(seqs, list) or not all(isinstance(s, str) for s in seqs):
         raise PredictionError("boxes: the 'sequences' attribute must list the sequence ids")
     data = {}
-    for col, dtype in {"sequence": "int32", **BOX_COLUMNS}.items():
+    for col, dtype in {"sequence": "int32", **BOX_DTYPES}.items():
         if col not in group:
             raise PredictionError(f"boxes: column '{col}' is missing")
         arr = group[col]

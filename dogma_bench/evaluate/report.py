@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from dogma_bench.conventions import MIN_VISIBILITY  # noqa: E402
 from dogma_bench.paper import paper_curves  # noqa: E402  (re-exported: the report draws them)
 
 __all__ = ["TABLE_COLUMNS", "table_rows", "write_report", "paper_curves"]
@@ -153,7 +154,7 @@ def _occlusion_timeline(results: dict[str, dict], against: str, path: Path, most
                 ax.plot(start + hidden, y, marker="o", ms=3, color=colour)
     ax.set_yticks(range(n), [f"{first['sequence'][i]} #{first['track_id'][i]}" for i in rows], fontsize=6)
     ax.invert_yaxis()
-    ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < 0.3), frames lost (hatched: not found again), "
+    ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < {MIN_VISIBILITY}), frames lost (hatched: not found again), "
                                  f"dot: same id after; against the {against}")
     ax.legend(fontsize=7, loc="lower right")
     fig.savefig(path, dpi=140, bbox_inches="tight")

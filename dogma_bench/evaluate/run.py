@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from dogma_bench.evaluate.scoring import score_detections, score_segmentation, s
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST"]
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST", "check_report_folder", "tracked_files"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
@@ -62,12 +63,38 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
             "tracking": tracking}
 
 
+def tracked_files(folder: str | Path) -> list[str]:
+    """Files under ``folder`` that git tracks (none when it does not exist, is in no git work
+    tree, or git is not installed)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    try:
+        done = subprocess.run(["git", "-C", str(folder), "ls-files", "--", "."], capture_output=True, text=True,
+                              timeout=30, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return done.stdout.splitlines() if done.returncode == 0 else []
+
+
+def check_report_folder(out: str | Path) -> None:
+    """Refuse a report folder that holds files tracked by git: a report would rewrite them."""
+    tracked = tracked_files(out)
+    if tracked:
+        raise DogmaBenchError(
+            f"--out {str(out)!r} holds {len(tracked)} file(s) tracked by git (e.g. {tracked[0]}); a report would "
+            "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite-tracked")
+
+
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
-             against: str = "auto") -> tuple[dict[str, dict], str]:
+             against: str = "auto", overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
 
-    Returns ``({model name: metrics}, against)``.
+    A folder ``out`` holding files that git tracks is refused (before any scoring) unless
+    ``overwrite_tracked``. Returns ``({model name: metrics}, against)``.
     """
+    if out is not None and not overwrite_tracked:
+        check_report_folder(out)
     store = open_store(data)
     store.split(split)
     against = resolve_against(store, split, against)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from dogma_bench.conventions import CLASSES, MIN_VISIBILITY
 from dogma_bench.metrics import (
     StreamingAUC,
     average_precision,
@@ -28,13 +29,13 @@ from dogma_bench.metrics import (
     operating_point,
     precision_recall_curve,
 )
+from dogma_bench.numbers import finite_or_none
 
 __all__ = ["IGNORE_VISIBILITY", "RANGE_RINGS", "VISIBILITY_BINS", "score_detections", "score_segmentation", "segmentation_labels"]
 
-IGNORE_VISIBILITY = 0.3
+IGNORE_VISIBILITY = MIN_VISIBILITY
 RANGE_RINGS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, np.inf))
-VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
-CLASSES = ("pedestrian", "cyclist", "car")
+VISIBILITY_BINS = ((0.0, MIN_VISIBILITY), (MIN_VISIBILITY, 0.7), (0.7, 1.01))
 AUC_BINS = 10_000
 
 
@@ -126,18 +127,7 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
                                               "ap": _ap(pc, tc, iou_threshold)}
     if "track_id" in truth.columns:
         out["tracks"] = _track_consistency(pred, truth, m_all, found, iou_threshold)
-    return _finite_or_none(out)
-
-
-def _finite_or_none(value):
-    """NaN (a metric over nothing, e.g. errors with no matched pair) becomes None: valid JSON."""
-    if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_finite_or_none(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return None if not np.isfinite(value) else float(value)
-    return value
+    return finite_or_none(out)
 
 
 def _share(mask: np.ndarray) -> float | None:

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from dogma_bench.conventions import occupancy_probability  # one home; re-exported for the label stages
+
 __all__ = ["CellRule", "occupancy_probability", "label_cells", "naive_cells"]
 
 FREE_OR_UNKNOWN, STATIC, DYNAMIC = 0, 1, 2
@@ -57,12 +59,6 @@ class CellRule:
             raise ValueError(f"CellRule.min_free_frames must be a positive integer, got {self.min_free_frames!r}")
         if not 0.0 < self.static_share <= 1.0:
             raise ValueError(f"CellRule.static_share must lie in (0, 1], got {self.static_share}")
-
-
-def occupancy_probability(dogma: np.ndarray) -> np.ndarray:
-    """``P_O = 0.5 m_occ + 0.5 (1 - m_free)`` of a DOGMa ``[T, C >= 2, rows, cols]`` → ``[T, rows, cols]``."""
-    dogma = np.asarray(dogma)
-    return (0.5 * dogma[:, 0].astype(np.float32) + 0.5 * (1.0 - dogma[:, 1].astype(np.float32))).astype(np.float32)
 
 
 @numba.njit(cache=True, parallel=True)

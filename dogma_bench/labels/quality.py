@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from dogma_bench.conventions import MIN_VISIBILITY
+
 __all__ = ["cell_scores", "box_scores", "label_quality", "track_scores"]
 
 
@@ -37,7 +39,7 @@ def cell_scores(labels: np.ndarray, truth_cells: np.ndarray, tolerance_cells: in
             "occupied_cells": int(occupied.sum())}
 
 
-def box_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
+def box_scores(boxes, truth, grid_half_extent: float, min_visibility: float = MIN_VISIBILITY, iou_threshold: float = 0.5) -> dict:
     """Label boxes against truth boxes: precision and recall at rotated IoU ``iou_threshold``,
     RMSE of width, length, position and orientation over the matched pairs.
 
@@ -65,7 +67,7 @@ def box_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.
     }
 
 
-def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
+def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = MIN_VISIBILITY, iou_threshold: float = 0.5) -> dict:
     """How the label tracks follow the truth tracks (CLEAR-MOT style counts).
 
     Over the frames where a truth track is visible (``visibility >= min_visibility``, inside the
@@ -104,7 +106,7 @@ def label_quality(store, split: str = "test", params=None, progress=None) -> dic
 
     import pandas as pd
 
-    from dogma_bench.evaluate.naive import naive_frame
+    from dogma_bench.naive import naive_frame
     from dogma_bench.labels.cells import naive_cells
     from dogma_bench.labels.generate import generate_labels
 

@@ -22,9 +22,9 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["TrackRule", "track_boxes", "BOX_COLUMNS"]
+__all__ = ["TrackRule", "track_boxes", "LABEL_COLUMNS"]
 
-BOX_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
+LABEL_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
 
 
 @dataclass(frozen=True)
@@ -137,6 +137,6 @@ def track_boxes(dets: list[np.ndarray], dt: float, rule: TrackRule | None = None
         if refined is not None:
             parts.append(refined.assign(track_id=len(parts)))
     if not parts:
-        return pd.DataFrame({c: pd.Series(dtype="float64") for c in BOX_COLUMNS}).astype({"frame": "int32", "track_id": "int64"})
-    out = pd.concat(parts, ignore_index=True)[BOX_COLUMNS]
+        return pd.DataFrame({c: pd.Series(dtype="float64") for c in LABEL_COLUMNS}).astype({"frame": "int32", "track_id": "int64"})
+    out = pd.concat(parts, ignore_index=True)[LABEL_COLUMNS]
     return out.astype({"frame": "int32", "track_id": "int64"}).sort_values(["frame", "track_id"], kind="stable").reset_index(drop=True)

@@ -1,7 +1,7 @@
 """Leaderboard entries: recomputed from the predictions (never from reported numbers).
 
-``leaderboard/entries/<slug>.json`` holds one entry; ``leaderboard/README.md`` and the static site
-``leaderboard/site/`` are generated from all of them. An entry is accepted only for the benchmark
+``leaderboard/entries/<slug>.json`` holds one entry; ``leaderboard/README.md`` (here) and the static
+site ``leaderboard/site/`` (:mod:`dogma_bench.leaderboard.site`) are generated from all of them. An entry is accepted only for the benchmark
 data set (its published fingerprint) and its test split, and only once per model and team and per prediction content.
 """
 
@@ -10,13 +10,14 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import os
 import re
 from pathlib import Path
 
 import numpy as np
 
+from dogma_bench.atomic import write_text_atomic
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.numbers import format_number
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
 from dogma_bench.store.read import open_store
@@ -83,17 +84,14 @@ def render_markdown(entries: list[dict]) -> str:
         "| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | HOTA | IDF1 | MOTA | ms/frame | Hardware | Scored against |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    def num(value, digits):
-        return "-" if value is None else f"{value:.{digits}f}"
-
     for i, e in enumerate(sorted(entries, key=_sort_key), start=1):
         m, r = e["metrics"], e["metrics"]["rmse"]
         name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "")
         lines.append(
-            f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 4)} | {num(m['auc'], 4)} | "
-            f"{num(r['width'], 3)} | {num(r['length'], 3)} | {num(r['position'], 3)} | {num(r['orientation_deg'], 1)} | "
-            f"{num(m.get('occluded_recall'), 3)} | {num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | "
-            f"{num(_track(e, 'mota'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
+            f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {format_number(m['ap'], 4)} | {format_number(m['auc'], 4)} | "
+            f"{format_number(r['width'], 3)} | {format_number(r['length'], 3)} | {format_number(r['position'], 3)} | {format_number(r['orientation_deg'], 1)} | "
+            f"{format_number(m.get('occluded_recall'), 3)} | {format_number(_track(e, 'hota'), 3)} | {format_number(_track(e, 'idf1'), 3)} | "
+            f"{format_number(_track(e, 'mota'), 3)} | {format_number(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -115,15 +113,12 @@ def _track(e: dict, key: str):
     return (e["metrics"].get("tracking") or {}).get(key)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
               date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
-    """Score ``predictions`` on the benchmark's test split and add the entry; regenerate the table and the site."""
+    """Score ``predictions`` on the benchmark's test split, add the entry and regenerate the table.
+
+    The site is built from the entries by :func:`dogma_bench.leaderboard.board.submit`, which calls this.
+    """
     store = open_store(data)
     if store.fingerprint != required_fingerprint:
         raise LeaderboardError(
@@ -165,9 +160,6 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
     folder = Path(board) / "entries"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{_slug(entry['team'])}--{_slug(entry['model'])}.json"
-    _write_atomic(path, json.dumps(entry, indent=2, sort_keys=True) + "\n")
-    _write_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
-    from dogma_bench.leaderboard.site import build_site  # here: the site module imports this one
-
-    build_site(Path(board), Path(board) / "site")
+    write_text_atomic(path, json.dumps(entry, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
     return entry

@@ -23,6 +23,7 @@ from pathlib import Path
 from dogma_bench.leaderboard.entries import _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
+from dogma_bench.numbers import format_number, is_number
 from dogma_bench.paper import paper_curves
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
@@ -85,18 +86,14 @@ def _link(url, label=None) -> str:
     return text
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def _num(value, digits: int) -> str:
-    return f"{value:.{digits}f}" if _is_number(value) else "\u2013"
+    return format_number(value, digits, missing="\u2013")
 
 
 def _rank_key(entry: dict):
     """Best AP first, then AUC, then name (the README's order)."""
     ap, auc = _metric(entry, "ap"), _metric(entry, "auc")
-    return (-(ap if _is_number(ap) else -math.inf), -(auc if _is_number(auc) else -math.inf),
+    return (-(ap if is_number(ap) else -math.inf), -(auc if is_number(auc) else -math.inf),
             str(entry.get("model", "")), str(entry.get("team", "")))
 
 
@@ -114,7 +111,7 @@ def entry_slugs(entries: list[dict]) -> list[str]:
 def _best_values(entries: list[dict]) -> dict[str, float]:
     best = {}
     for key, _, read, _, better in METRIC_COLUMNS:
-        values = [read(e) for e in entries if _is_number(read(e))]
+        values = [read(e) for e in entries if is_number(read(e))]
         if values:
             best[key] = max(values) if better == "high" else min(values)
     return best
@@ -152,7 +149,7 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
         return f'<td data-value="{_text(value)}"><code title="{_text(value)}">{short}</code></td>'
     if better is None:
         return f'<td data-value="{_text(value)}">{_text(value)}</td>'
-    if not _is_number(value):
+    if not is_number(value):
         return '<td class="num" data-value="">\u2013</td>'
     shown = _num(value, digits)
     if key in best and value == best[key]:
@@ -308,7 +305,7 @@ def _finite_curve(curve) -> dict | None:
     """A curve's points with every missing or non-finite number as null (JSON has no NaN)."""
     if not isinstance(curve, dict):
         return None
-    return {axis: [v if _is_number(v) else None for v in curve.get(axis) or []] for axis in ("x", "y")}
+    return {axis: [v if is_number(v) else None for v in curve.get(axis) or []] for axis in ("x", "y")}
 
 
 def _compare_page(entries: list[dict], paper: dict) -> str:
@@ -316,7 +313,7 @@ def _compare_page(entries: list[dict], paper: dict) -> str:
         return _page("Compare - dogma-bench leaderboard", "<h1>Compare</h1>\n<p>No entries yet.</p>")
     data = {
         "entries": [{"model": str(e.get("model", "")), "team": str(e.get("team", "")),
-                     "metrics": {key: read(e) if _is_number(read(e)) else None
+                     "metrics": {key: read(e) if is_number(read(e)) else None
                                  for key, _, read, _, _ in METRIC_COLUMNS},
                      "curves": {k: _finite_curve((e.get("curves") or {}).get(k)) for k in ("pr", "roc")}}
                     for e in entries],

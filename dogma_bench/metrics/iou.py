@@ -18,9 +18,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dogma_bench.conventions import BOX_COLUMNS
+
 __all__ = ["rotated_iou", "validate_boxes", "prepare_boxes", "circles_apart", "clipped_iou", "BOX_COLUMNS"]
 
-BOX_COLUMNS = ("x", "y", "width", "length", "yaw")
 
 _BUFFER = 16  # a convex quadrilateral clipped by 4 half-planes has at most 8 vertices
 _PARALLEL_PAIRS = 1 << 16  # matrices at least this large are filled on all cores

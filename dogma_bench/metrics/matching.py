@@ -17,10 +17,10 @@ import pandas as pd
 
 from .iou import _BUFFER, BOX_COLUMNS, circles_apart, clipped_iou, prepare_boxes, validate_boxes
 
-__all__ = ["match", "PREDICTION_COLUMNS", "TRUTH_COLUMNS"]
+__all__ = ["match", "MATCH_PREDICTION_COLUMNS", "MATCH_TRUTH_COLUMNS"]
 
-TRUTH_COLUMNS = ("sequence", "frame", *BOX_COLUMNS)
-PREDICTION_COLUMNS = (*TRUTH_COLUMNS, "score")
+MATCH_TRUTH_COLUMNS = ("sequence", "frame", *BOX_COLUMNS)
+MATCH_PREDICTION_COLUMNS = (*MATCH_TRUTH_COLUMNS, "score")
 
 
 def match(predictions: pd.DataFrame, truth: pd.DataFrame, iou_threshold: float = 0.5) -> pd.DataFrame:
@@ -47,8 +47,8 @@ def match(predictions: pd.DataFrame, truth: pd.DataFrame, iou_threshold: float =
             the truth index is not unique non-negative integers, or the threshold is outside (0, 1].
     """
     check_iou_threshold(iou_threshold)
-    pred_boxes = check_table(predictions, "predictions", PREDICTION_COLUMNS)
-    truth_boxes = check_table(truth, "truth", TRUTH_COLUMNS)
+    pred_boxes = check_table(predictions, "predictions", MATCH_PREDICTION_COLUMNS)
+    truth_boxes = check_table(truth, "truth", MATCH_TRUTH_COLUMNS)
     scores = check_scores(predictions)
     truth_labels = _truth_labels(truth)
     pred_key, truth_key = _frame_keys(predictions, truth)

@@ -22,7 +22,9 @@ from pathlib import Path
 import torch
 
 from dogma_bench.anchors import Anchors
-from dogma_bench.models.interface import GridModel, ModelError, create_model
+from dogma_bench.atomic import replacing
+from dogma_bench.models.interface import GridModel, ModelError
+from dogma_bench.models.registry import create_model
 
 __all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "load_checkpoint", "checkpoint_config", "file_sha256", "average_checkpoints"]
 
@@ -39,9 +41,8 @@ def file_sha256(path: str | Path) -> str:
 
 
 def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], anchors: Anchors, grid: dict,

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from dogma_bench.models.interface import register_model
 from dogma_bench.models.network import EncoderDecoder
 
 __all__ = ["CnnModel"]
 
 
-@register_model("cnn")
 class CnnModel(EncoderDecoder):
     """Encoder–decoder without memory: every frame is processed alone; the state stays ``None``."""
 
+    name = "cnn"
     recurrent = False

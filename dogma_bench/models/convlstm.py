@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from dogma_bench.models.interface import register_model
 from dogma_bench.models.network import EncoderDecoder
 
 __all__ = ["ConvLstmModel"]
 
 
-@register_model("convlstm")
 class ConvLstmModel(EncoderDecoder):
     """Encoder–decoder with a stateful ConvLSTM at the coarsest resolution; the state is
     ``(h, c)``, each ``[B, lstm_channels, r', c']``, carried from call to call."""
 
+    name = "convlstm"
     recurrent = True

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import hashlib
 import platform
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -12,11 +12,19 @@ import pandas as pd
 import torch
 
 from dogma_bench.anchors import Anchors
+from dogma_bench.evaluate.predictions import (
+    DEFAULT_CODE,
+    DEFAULT_TEAM,
+    check_new_path,
+    prediction_meta,
+    write_prediction_set,
+)
 from dogma_bench.models.decode import DecodeParams, decode_frame
+from dogma_bench.models.checkpoint import file_sha256, load_checkpoint
 from dogma_bench.models.interface import GridModel, ModelError, run_model
 from dogma_bench.store.read import Store
 
-__all__ = ["predict_split", "prediction_meta", "hardware_name"]
+__all__ = ["predict_checkpoint", "predict_split", "hardware_name"]
 
 
 def hardware_name() -> str:
@@ -71,8 +79,28 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     return boxes.astype({"frame": "int32"}), dynamic, 1e3 * elapsed / max(frames_done, 1)
 
 
-def prediction_meta(model_name: str, checkpoint_sha256: str, store: Store, split: str, ms_per_frame: float,
-                    team: str = "dogma-bench", code: str = "https://pypi.org/project/dogma-bench/") -> dict:
-    return {"model": model_name, "team": team, "code": code, "checkpoint_sha256": checkpoint_sha256,
-            "data_fingerprint": store.fingerprint or hashlib.sha256(store.path.encode()).hexdigest(), "split": split,
-            "hardware": hardware_name(), "ms_per_frame": float(ms_per_frame)}
+def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test", out: str | Path | None = None,
+                       params: DecodeParams | None = None, name: str | None = None, model: str | None = None,
+                       team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE,
+                       progress: Callable[[str, int], None] | None = None,
+                       overwrite: bool = False) -> tuple[dict, pd.DataFrame, dict[str, np.ndarray]]:
+    """Load a checkpoint, run it over ``split`` (:func:`predict_split`) and build the meta block;
+    returns ``(meta, boxes, dynamic)``, written to ``out`` by
+    :func:`~dogma_bench.evaluate.predictions.write_prediction_set` when given.
+
+    ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
+    given, must be the checkpoint's model (a check, not a choice).
+    """
+    if out is not None and not overwrite:
+        check_new_path(out)  # before the minutes of prediction
+    if split not in store.splits:
+        raise ModelError(f"the data set has no split {split!r}; splits: {', '.join(store.splits)}")
+    net, config = load_checkpoint(checkpoint)
+    if model is not None and model != config["model"]:
+        raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
+    boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
+    meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, hardware_name(),
+                           team=team, code=code)
+    if out is not None:
+        write_prediction_set(out, meta, boxes, dynamic, overwrite=overwrite)
+    return meta, boxes, dynamic

@@ -1,7 +1,7 @@
 """``build_store``: a data set from a recipe, one Dask task per sequence, resumable.
 
-Sequences are independent, so building is a map over them: each task simulates, runs the
-DOGMa and writes its own group (no two writers ever touch one group); the driver alone writes
+Sequences are independent, so building is a map over them: each task
+(:func:`dogma_bench.pipeline.sequence.build_sequence`) simulates, runs the DOGMa, labels and writes its own group (no two writers ever touch one group); the driver alone writes
 the root. Local worker processes by default, or any ``dask.distributed`` scheduler; a single
 worker runs in this process without Dask. A killed build is resumed by running it again:
 complete sequences are kept, half-written ones (no completion marker) are rebuilt.
@@ -22,12 +22,12 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from dogma_bench.dogma import params_for_preset
 from dogma_bench.grid import preset
 from dogma_bench.sim import Recipe, load_recipe
-from dogma_bench.store.fingerprint import store_fingerprint
+from dogma_bench.pipeline.sequence import build_sequence, sensor_model_attrs
+from dogma_bench.store.fingerprint import finalize_store
 from dogma_bench.store.format import SEQUENCES, StoreError, sequence_id
-from dogma_bench.store.read import root_attrs
-from dogma_bench.store.write import SequenceResult, build_sequence, ensure_writable, fingerprint_header, store_header
+from dogma_bench.store.write import SequenceResult, prepare_store, store_header
 
-__all__ = ["BuildResult", "build_store", "sequence_seed", "make_splits", "prepare_store", "finalize_store"]
+__all__ = ["BuildResult", "build_store", "sequence_seed", "make_splits"]
 
 
 def sequence_seed(seed: int, index: int) -> int:
@@ -58,56 +58,6 @@ class BuildResult:
     frames: int
     seconds: float
     stage_seconds: dict
-
-
-def _is_empty_dir(path: str) -> bool:
-    p = Path(path)
-    return p.is_dir() and not any(p.iterdir())
-
-
-def prepare_store(out: str, header: dict) -> zarr.Group:
-    """Create the store, or check that an existing one was built from the same definition."""
-    ensure_writable(out)
-    local = "://" not in out
-    existing = root_attrs(out)
-    if existing is None:
-        if local and Path(out).exists() and not _is_empty_dir(out):
-            raise StoreError(f"--out {out!r} exists and is not a dogma-bench store; it was left untouched: choose a new path")
-        if not local:
-            try:
-                listed = zarr.open_group(out, mode="r")
-                if list(listed.keys()) or dict(listed.attrs):
-                    raise StoreError(f"--out {out!r} holds other data; it was left untouched: choose a new path")
-            except StoreError:
-                raise
-            except Exception:  # noqa: BLE001 - nothing there yet
-                pass
-        root = zarr.open_group(out, mode="w")
-        root.attrs.update(header)
-        root.require_group(SEQUENCES)
-        return root
-    ours, theirs = fingerprint_header(header), fingerprint_header(existing)
-    if ours != theirs:
-        differing = sorted(k for k in ours if ours[k] != theirs.get(k))
-        raise StoreError(
-            f"--out {out!r} holds a store built from a different definition (differs in: {', '.join(differing)}); "
-            "it was left untouched: rebuild with the same recipe, --seed and --sequences, or choose a new path"
-        )
-    return zarr.open_group(out, mode="r+")
-
-
-def finalize_store(root: zarr.Group, ids: list[str]) -> str:
-    """Set the fingerprint from every sequence's digest (all must be complete)."""
-    digests = {}
-    parent = root[SEQUENCES]
-    for seq in ids:
-        attrs = parent[seq].attrs
-        if not attrs.get("complete"):
-            raise StoreError(f"sequence {seq} is not complete; run the build again")
-        digests[seq] = attrs["digest"]
-    fingerprint = store_fingerprint(fingerprint_header(dict(root.attrs)), digests)
-    root.attrs["fingerprint"] = fingerprint
-    return fingerprint
 
 
 def _complete(root: zarr.Group, seq: str) -> bool:
@@ -153,8 +103,8 @@ def build_store(
     ids = [sequence_id(i) for i in range(n)]
     seeds = {seq: sequence_seed(seed, i) for i, seq in enumerate(ids)}
     grid = preset(recipe.grid)
-    header = store_header(recipe, grid, recipe.dt, seed, ids, make_splits(ids, recipe.splits.val, recipe.splits.test, seed),
-                          params_for_preset(recipe.grid).to_dict())
+    header = store_header(recipe.to_dict(), grid, recipe.dt, seed, ids, make_splits(ids, recipe.splits.val, recipe.splits.test, seed),
+                          params_for_preset(recipe.grid).to_dict(), sensor_model_attrs())
     client = _connect(scheduler) if scheduler else None  # before touching --out: a typo changes nothing
     try:
         return _build(recipe, out, ids, seeds, header, workers, client, progress)

@@ -23,12 +23,12 @@ import zarr
 from dogma_bench.dogma import SensorModel, params_for_preset
 from dogma_bench.dogma.sequence import iter_states
 from dogma_bench.grid import preset
-from dogma_bench.labels import LabelParams
-from dogma_bench.sim.sensors import ScanFrame, Sensor
-from dogma_bench.sim.world import TRUTH_COLUMNS
-from dogma_bench.store.build import finalize_store, make_splits, prepare_store
-from dogma_bench.store.format import StoreError
-from dogma_bench.store.write import store_header, write_sequence
+from dogma_bench.pipeline.build import make_splits
+from dogma_bench.pipeline.sequence import sensor_model_attrs, write_labelled_sequence
+from dogma_bench.scan import ScanFrame, Sensor
+from dogma_bench.store.fingerprint import finalize_store
+from dogma_bench.store.format import TRUTH_BOX_COLUMNS, StoreError
+from dogma_bench.store.write import prepare_store, store_header
 
 __all__ = ["KittiConfig", "read_velodyne", "read_poses", "points_to_scan", "import_kitti", "find_frames"]
 
@@ -125,10 +125,11 @@ def import_kitti(folder: str | Path, out: str, poses: str | Path | None = None, 
     seq_id = re.sub(r"[^A-Za-z0-9_.-]", "-", f"kitti-{folder.resolve().name}").replace("..", "-")
     recipe = {"name": seq_id, "source": "kitti", "grid": grid, "frames": len(files), "dt": config.dt, "kitti": asdict(config),
               "poses": poses_file is not None}
-    header = store_header(recipe, g, config.dt, seed, [seq_id], make_splits([seq_id], 0.0, 1.0, seed), params.to_dict(), source="kitti")
+    header = store_header(recipe, g, config.dt, seed, [seq_id], make_splits([seq_id], 0.0, 1.0, seed), params.to_dict(),
+                          sensor_model_attrs(), source="kitti")
     prepare_store(out, header)
     scans = ([points_to_scan(read_velodyne(f), config, ego_poses[t])] for t, f in enumerate(files))
     states = iter_states(scans, ego_poses, config.dt, g, params, SensorModel(), seed)
-    recording = _Recording(len(files), ego_poses, pd.DataFrame({c: [] for c in TRUTH_COLUMNS}), config.dt)
-    write_sequence(zarr.open_group(out, mode="r+"), seq_id, recording, g, states, seed=seed, label_params=LabelParams())
+    recording = _Recording(len(files), ego_poses, pd.DataFrame({c: [] for c in TRUTH_BOX_COLUMNS}), config.dt)
+    write_labelled_sequence(zarr.open_group(out, mode="r+"), seq_id, recording, g, states, seed=seed)
     return finalize_store(zarr.open_group(out, mode="r+"), [seq_id])

@@ -15,32 +15,17 @@ import numpy as np
 import zarr
 
 from dogma_bench.labels import LabelParams
-from dogma_bench.labels.cells import occupancy_probability
+from dogma_bench.conventions import occupancy_probability
 from dogma_bench.labels.generate import labels_from_occupancy
-from dogma_bench.store.fingerprint import sequence_digest, stored_array_digest
+from dogma_bench.store.fingerprint import finalize_store, restamp_digest
 from dogma_bench.store.format import LABEL_BOX_COLUMNS, SEQUENCES, StoreError
+from dogma_bench.store.read import open_store
 from dogma_bench.store.tables import write_table
 
-__all__ = ["label_sequence", "label_store", "params_dict", "restamp_digest", "LABELLED", "UNAVAILABLE"]
+__all__ = ["label_sequence", "label_store", "params_dict", "LABELLED", "UNAVAILABLE"]
 
 LABELLED = "generated"
 UNAVAILABLE = "unavailable (moving ego)"
-
-
-def restamp_digest(group: zarr.Group) -> str:
-    """Recompute a sequence's digest from every array and table column stored in it."""
-    entries = {}
-
-    def walk(g: zarr.Group, prefix: str) -> None:
-        for name, arr in g.arrays():
-            entries[prefix + name] = (str(arr.dtype), tuple(arr.shape), stored_array_digest(arr))
-        for name, sub in g.groups():
-            walk(sub, f"{prefix}{name}/")
-
-    walk(group, "")
-    digest = sequence_digest(entries)
-    group.attrs["digest"] = digest
-    return digest
 
 
 def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> dict:
@@ -71,9 +56,6 @@ def params_dict(params: LabelParams) -> dict:
 
 def label_store(path: str, params: LabelParams | None = None, progress=None) -> dict:
     """Label every sequence of a store that is not labelled with ``params`` yet; returns a summary."""
-    from dogma_bench.store.build import finalize_store
-    from dogma_bench.store.read import open_store
-
     params = params or LabelParams()
     store = open_store(path)
     if store.attrs.get("source", "simulation") not in ("simulation", "kitti"):

@@ -21,13 +21,13 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.prepared import prep
 
-from dogma_bench.sim.geometry import box_corners, fillet_path, rects_overlap, resample_path
+from dogma_bench.conventions import CLASSES
+from dogma_bench.geometry import box_corners, fillet_path, rects_overlap, resample_path
 from dogma_bench.sim.layout import StaticWorld
 from dogma_bench.sim.recipe import AgentClassRecipe, AgentsRecipe
 
 __all__ = ["Agent", "Crowd", "CLASSES", "Dynamics", "DYNAMICS"]
 
-CLASSES = ("pedestrian", "cyclist", "car")
 PATH_STEP = 0.1  # m between route samples
 CONTACT_MARGIN = 0.1  # m: agents keep at least this gap to each other and to structure
 

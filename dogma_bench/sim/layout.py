@@ -18,7 +18,7 @@ import shapely
 from shapely.geometry import Polygon, box
 from shapely.prepared import prep
 
-from dogma_bench.sim.geometry import box_corners, regular_polygon
+from dogma_bench.geometry import box_corners, regular_polygon
 from dogma_bench.sim.recipe import SceneRecipe
 
 __all__ = ["StaticWorld", "StreetGeometry", "generate_layout", "PARKING_HALF_WIDTH"]
@@ -73,11 +73,36 @@ def _rect(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
 
 
-def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: float, ego_width: float, ego_parked: bool) -> StaticWorld:
-    """Draw a shared-space street from ``scene``; deterministic given ``rng``'s state."""
+@dataclass
+class _Frame:
+    """The street's cross-section drawn for one layout (metres, world frame)."""
+
+    H: float  # half the scene's size
+    lane_width: float
+    carriage: float  # half the width of the parking lane and both driving lanes
+    north_front: float
+    south_front: float
+    cross_x: float | None  # the side street's centre line, if any
+    cross_half: float  # half the side street's width
+
+
+@dataclass
+class _Pieces:
+    """The static structure drawn so far: polygons (CCW) with their kinds, and doorways."""
+
+    polygons: list[np.ndarray] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=list)
+    doorways: list[tuple[float, float]] = field(default_factory=list)
+
+    def add(self, polygon: np.ndarray, kind: str) -> None:
+        self.polygons.append(polygon)
+        self.kinds.append(kind)
+
+
+def _street_frame(scene: SceneRecipe, rng: np.random.Generator, ego_length: float) -> _Frame:
+    """Building setbacks on both sides and where the side street leaves (if the scene has one)."""
     H = scene.half_size
     lw = scene.lane_width
-    carriage = PARKING_HALF_WIDTH + lw
     north_front = float(scene.building_setback.sample(rng))
     south_front = -float(scene.building_setback.sample(rng))
     cross_half = lw + 2.0  # two lanes of the side street plus sidewalks
@@ -87,13 +112,13 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
     cross_x = None
     if scene.cross_street and cross_hi > cross_lo:
         cross_x = float(rng.choice([-1.0, 1.0]) * rng.uniform(cross_lo, cross_hi))
+    return _Frame(H, lw, PARKING_HALF_WIDTH + lw, north_front, south_front, cross_x, cross_half)
 
-    polygons: list[np.ndarray] = []
-    kinds: list[str] = []
-    doorways: list[tuple[float, float]] = []
 
-    # --- building fronts: blocks with gaps, extending to the scene edge ---------------------
-    for side, front in ((1, north_front), (-1, south_front)):
+def _building_fronts(f: _Frame, rng: np.random.Generator, pieces: _Pieces) -> None:
+    """Blocks of buildings with gaps (doorways, alleys) along both sides, to the scene's edge."""
+    H, cross_x, cross_half = f.H, f.cross_x, f.cross_half
+    for side, front in ((1, f.north_front), (-1, f.south_front)):
         x = -H - 5.0
         while x < H + 5.0:
             length = float(rng.uniform(6.0, 25.0))
@@ -110,14 +135,17 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
             y_face = front + side * max(jitter, -0.6)
             far = side * (H + 5.0)
             if x_end - x > 1.0:
-                polygons.append(_ccw(_rect(x, min(y_face, far), x_end, max(y_face, far))))
-                kinds.append("building")
+                pieces.add(_ccw(_rect(x, min(y_face, far), x_end, max(y_face, far))), "building")
             gap = float(rng.uniform(1.6, 4.0))
             # a doorway/alley: pedestrians appear from and vanish into it
-            doorways.append((x_end + gap / 2, front + side * 1.5))
+            pieces.doorways.append((x_end + gap / 2, front + side * 1.5))
             x = x_end + gap
 
-    # --- parked cars in the central parking lane --------------------------------------------
+
+def _parked_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: _Pieces, ego_length: float,
+                 ego_width: float, ego_parked: bool) -> None:
+    """Cars in the central parking lane, clear of the parked ego and of the side street's junction."""
+    H, cross_x, cross_half, carriage = f.H, f.cross_x, f.cross_half, f.carriage
     keep_out = [box(-ego_length / 2 - 1.0, -ego_width / 2 - 0.6, ego_length / 2 + 1.0, ego_width / 2 + 0.6)] if ego_parked else []
     if cross_x is not None:
         keep_out.append(box(cross_x - cross_half - 6.0, -carriage, cross_x + cross_half + 6.0, carriage))
@@ -134,17 +162,20 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
             yaw = float(rng.choice([0.0, np.pi]) + rng.normal(0.0, 0.03))
             poly = _ccw(box_corners(cx, cy, car_w, car_len, yaw))
             if keep_out_geom is None or not keep_out_geom.intersects(Polygon(poly)):
-                polygons.append(poly)
-                kinds.append("parked_car")
+                pieces.add(poly, "parked_car")
         x += slot
 
-    # --- street furniture on the sidewalks ----------------------------------------------------
+
+def _street_furniture(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: _Pieces) -> None:
+    """Poles by the curb, a row of trees, low walls, planters and kiosks on both sidewalks, each
+    kept clear of the lanes and a walkable gap from everything already placed."""
+    H, cross_x, cross_half, carriage = f.H, f.cross_x, f.cross_half, f.carriage
     lanes = box(-H - 10, -carriage, H + 10, carriage)
     forbidden = [lanes]
     if cross_x is not None:
         forbidden.append(box(cross_x - cross_half, 0.0, cross_x + cross_half, H + 10))
     forbidden_geom = prep(shapely.union_all(forbidden))
-    placed = [Polygon(p) for p in polygons]
+    placed = [Polygon(p) for p in pieces.polygons]
 
     def try_place(poly: np.ndarray, kind: str, clearance: float = SIDEWALK_CLEARANCE) -> bool:
         geom = Polygon(poly)
@@ -153,12 +184,11 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
         if any(geom.distance(other) < clearance for other in placed):
             return False
         placed.append(geom)
-        polygons.append(_ccw(poly))
-        kinds.append(kind)
+        pieces.add(_ccw(poly), kind)
         return True
 
     density = scene.structure_density
-    for side, front in ((1, north_front), (-1, south_front)):
+    for side, front in ((1, f.north_front), (-1, f.south_front)):
         for _ in range(int(rng.poisson(density * 2 * H / 9.0))):  # poles by the curb
             px = float(rng.uniform(-H, H))
             py = side * (carriage + float(rng.uniform(0.4, 0.7)))
@@ -179,14 +209,26 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
             yaw = float(rng.choice([0.0, np.pi / 2]) + rng.normal(0.0, 0.1))
             try_place(box_corners(wx, wy, thick, length, yaw), "wall", clearance=1.6)
 
+
+def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: float, ego_width: float, ego_parked: bool) -> StaticWorld:
+    """Draw a shared-space street from ``scene``; deterministic given ``rng``'s state.
+
+    The steps draw from ``rng`` in this order (the order is part of every data set's fingerprint):
+    the street's frame, the building fronts, the parked cars, the street furniture.
+    """
+    f = _street_frame(scene, rng, ego_length)
+    pieces = _Pieces()
+    _building_fronts(f, rng, pieces)
+    _parked_cars(f, scene, rng, pieces, ego_length, ego_width, ego_parked)
+    _street_furniture(f, scene, rng, pieces)
     street = StreetGeometry(
-        half_size=H,
-        lane_width=lw,
-        eastbound_y=-(PARKING_HALF_WIDTH + lw / 2),
-        westbound_y=PARKING_HALF_WIDTH + lw / 2,
-        north_front=north_front,
-        south_front=south_front,
-        cross_x=cross_x,
-        doorways=tuple(doorways),
+        half_size=f.H,
+        lane_width=f.lane_width,
+        eastbound_y=-(PARKING_HALF_WIDTH + f.lane_width / 2),
+        westbound_y=PARKING_HALF_WIDTH + f.lane_width / 2,
+        north_front=f.north_front,
+        south_front=f.south_front,
+        cross_x=f.cross_x,
+        doorways=tuple(pieces.doorways),
     )
-    return StaticWorld(street=street, polygons=polygons, kinds=kinds)
+    return StaticWorld(street=street, polygons=pieces.polygons, kinds=pieces.kinds)

@@ -13,7 +13,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Polygon as PolygonPatch  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from dogma_bench.sim.geometry import box_corners  # noqa: E402
+from dogma_bench.conventions import CLASSES  # noqa: E402
+from dogma_bench.geometry import box_corners  # noqa: E402
 from dogma_bench.sim.world import SimSequence  # noqa: E402
 
 __all__ = ["CLASS_COLORS", "draw_scene", "save_scene"]
@@ -72,7 +73,7 @@ def save_scene(seq: SimSequence, frame: int, out: str | Path, dpi: int = 200) ->
     try:
         draw_scene(seq, frame, ax)
         counts = seq.truth[seq.truth["frame"] == frame]["cls"].value_counts()
-        who = ", ".join(f"{counts.get(c, 0)} {c}s" for c in ("pedestrian", "cyclist", "car"))
+        who = ", ".join(f"{counts.get(c, 0)} {c}s" for c in CLASSES)
         ax.set_title(f"{seq.recipe.name}  seed {seq.seed}  frame {frame}  ({who}; dashed: {seq.recipe.grid} grid)")
         ax.legend(loc="upper right", fontsize=6, markerscale=8)
         out.parent.mkdir(parents=True, exist_ok=True)

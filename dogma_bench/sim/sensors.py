@@ -17,65 +17,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dogma_bench.sim.geometry import box_corners, polygon_segments
+from dogma_bench.geometry import box_corners, polygon_segments
+from dogma_bench.scan import ScanFrame, Sensor
 from dogma_bench.sim.raycast import cast_rays
 from dogma_bench.sim.recipe import RigRecipe, SensorRecipe
 
-__all__ = ["Sensor", "Rig", "ScanFrame", "build_rig", "scan_frame", "visibility"]
+__all__ = ["Sensor", "Rig", "ScanFrame", "build_rig", "scan_frame", "sensor_from_recipe", "visibility"]
 
 
-@dataclass(frozen=True)
-class Sensor:
-    """One 2D laser scanner. Angles in radians, distances in metres.
-
-    Attributes:
-        name: unique name within the rig.
-        mount: ``(x, y, yaw)`` in the ego frame (x forward, y left).
-        fov: horizontal field of view (``2*pi`` for a 360° scanner).
-        azimuth_step: angle between neighbouring beams.
-        layers: number of layers (repeated beams).
-        max_range: returns beyond this are lost (``inf``).
-        range_sigma: standard deviation of the Gaussian range noise.
-        dropout: probability that a return is lost.
-    """
-
-    name: str
-    mount: tuple[float, float, float]
-    fov: float
-    azimuth_step: float
-    layers: int
-    max_range: float
-    range_sigma: float
-    dropout: float
-
-    @property
-    def full_circle(self) -> bool:
-        return self.fov >= 2 * np.pi - 1e-9
-
-    def beam_angles(self) -> np.ndarray:
-        """Beam azimuths relative to the sensor's heading, ascending, float64 ``[beams]``."""
-        if self.full_circle:
-            n = int(round(2 * np.pi / self.azimuth_step))
-            return -np.pi + np.arange(n) * (2 * np.pi / n)
-        n = int(np.floor(self.fov / self.azimuth_step + 1e-9)) + 1
-        return -self.fov / 2 + np.arange(n) * self.azimuth_step
-
-    @property
-    def beams(self) -> int:
-        return len(self.beam_angles())
-
-    @classmethod
-    def from_recipe(cls, r: SensorRecipe) -> "Sensor":
-        return cls(
-            name=r.name,
-            mount=(r.x, r.y, np.deg2rad(r.yaw_deg)),
-            fov=np.deg2rad(r.fov_deg),
-            azimuth_step=np.deg2rad(r.azimuth_step_deg),
-            layers=r.layers,
-            max_range=r.max_range,
-            range_sigma=r.range_sigma,
-            dropout=r.dropout,
-        )
+def sensor_from_recipe(r: SensorRecipe) -> Sensor:
+    """The scanner a recipe's ``[[rig.sensors]]`` entry describes (degrees in the recipe, radians here)."""
+    return Sensor(
+        name=r.name,
+        mount=(r.x, r.y, np.deg2rad(r.yaw_deg)),
+        fov=np.deg2rad(r.fov_deg),
+        azimuth_step=np.deg2rad(r.azimuth_step_deg),
+        layers=r.layers,
+        max_range=r.max_range,
+        range_sigma=r.range_sigma,
+        dropout=r.dropout,
+    )
 
 
 @dataclass(frozen=True)
@@ -104,13 +65,13 @@ class Rig:
 
 
 def _vlp16(name: str, x: float, y: float, yaw_deg: float) -> Sensor:
-    return Sensor.from_recipe(SensorRecipe(name=name, x=x, y=y, yaw_deg=yaw_deg))
+    return sensor_from_recipe(SensorRecipe(name=name, x=x, y=y, yaw_deg=yaw_deg))
 
 
 def build_rig(recipe: RigRecipe, ego_length: float, ego_width: float) -> Rig:
     """The rig a recipe describes: its ``sensors`` list, else the named preset."""
     if recipe.sensors:
-        sensors = tuple(Sensor.from_recipe(s) for s in recipe.sensors)
+        sensors = tuple(sensor_from_recipe(s) for s in recipe.sensors)
     elif recipe.preset == "paper":
         # corner scanners 5 cm outside the body, pointing outward along the diagonals
         fx, sy = ego_length / 2 + 0.05, ego_width / 2 + 0.05
@@ -119,7 +80,7 @@ def build_rig(recipe: RigRecipe, ego_length: float, ego_width: float) -> Rig:
             _vlp16("vlp16_rear_left", -fx, sy, 135.0),
             _vlp16("vlp16_rear_right", -fx, -sy, -135.0),
             _vlp16("vlp16_front_right", fx, -sy, -45.0),
-            Sensor.from_recipe(
+            sensor_from_recipe(
                 SensorRecipe(
                     name="lux_front", x=ego_length / 2 + 0.1, y=0.0, yaw_deg=0.0, fov_deg=100.0,
                     azimuth_step_deg=0.25, layers=4, max_range=200.0, range_sigma=0.05, dropout=0.02,
@@ -134,32 +95,6 @@ def build_rig(recipe: RigRecipe, ego_length: float, ego_width: float) -> Rig:
 
         raise RecipeError(f"recipe key 'rig.sensors' has duplicate sensor names: {', '.join(names)}")
     return Rig(sensors=sensors, ego_length=ego_length, ego_width=ego_width)
-
-
-@dataclass(frozen=True)
-class ScanFrame:
-    """One sensor's scan at one frame.
-
-    Attributes:
-        sensor: the scanner.
-        pose: its world pose ``(x, y, yaw)`` (metres, radians).
-        ranges: float32 ``[layers, beams]`` in metres; ``inf`` where no return came back.
-    """
-
-    sensor: Sensor
-    pose: np.ndarray
-    ranges: np.ndarray
-
-    def angles(self) -> np.ndarray:
-        """World azimuth of every beam, float64 ``[beams]`` (not wrapped)."""
-        return self.pose[2] + self.sensor.beam_angles()
-
-    def points(self) -> np.ndarray:
-        """World ``(x, y)`` of every return, ``[n, 2]`` (layers flattened, no-returns dropped)."""
-        a = np.broadcast_to(self.angles(), self.ranges.shape)
-        hit = np.isfinite(self.ranges)
-        r = self.ranges[hit].astype(np.float64)
-        return np.stack([self.pose[0] + r * np.cos(a[hit]), self.pose[1] + r * np.sin(a[hit])], axis=-1)
 
 
 def true_ranges(rig: Rig, sensor: Sensor, pose: np.ndarray, segments: np.ndarray, ego_segments: np.ndarray) -> np.ndarray:

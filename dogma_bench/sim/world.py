@@ -19,14 +19,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
+from dogma_bench.conventions import CLASSES
+from dogma_bench.geometry import polygon_segments, rasterize_box
 from dogma_bench.grid import GridSpec, preset
 from dogma_bench.sim.agents import Crowd, route_arrays
-from dogma_bench.sim.geometry import polygon_segments
 from dogma_bench.sim.layout import StaticWorld, generate_layout
 from dogma_bench.sim.recipe import Recipe
 from dogma_bench.sim.sensors import Rig, ScanFrame, build_rig, scan_frame, visibility
 
-__all__ = ["SimSequence", "simulate", "rasterize_box", "TRUTH_COLUMNS"]
+__all__ = ["SimSequence", "simulate", "TRUTH_COLUMNS"]
 
 TRUTH_COLUMNS = ["frame", "track_id", "cls", "x", "y", "width", "length", "yaw", "vx", "vy", "visibility"]
 _SEED_SALT = 0x646F676D  # "dogm": keeps these streams apart from other users of the same seed
@@ -96,24 +97,6 @@ class SimSequence:
         return mask
 
 
-def rasterize_box(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: float, length: float, yaw: float) -> None:
-    """Set ``mask`` (bool ``[rows, cols]``) where a cell centre lies inside the box (grid frame)."""
-    reach = 0.5 * np.hypot(width, length)
-    r0, c0 = grid.cell_of(x - reach, y - reach)
-    r1, c1 = grid.cell_of(x + reach, y + reach)
-    r0, c0 = max(int(r0), 0), max(int(c0), 0)
-    r1, c1 = min(int(r1), grid.rows - 1), min(int(c1), grid.cols - 1)
-    if r1 < r0 or c1 < c0:
-        return
-    rr, cc = np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij")
-    cx, cy = grid.cell_center(rr, cc)
-    dx, dy = cx - x, cy - y
-    along = dx * np.cos(yaw) + dy * np.sin(yaw)
-    across = -dx * np.sin(yaw) + dy * np.cos(yaw)
-    inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
-    mask[r0 : r1 + 1, c0 : c1 + 1] |= inside
-
-
 def _streams(seed: int) -> list[np.random.Generator]:
     seq = np.random.SeedSequence([int(seed), _SEED_SALT])
     return [np.random.Generator(np.random.PCG64(s)) for s in seq.spawn(3)]
@@ -173,7 +156,7 @@ def simulate(recipe: Recipe, seed: int, frames: int | None = None) -> SimSequenc
         crowd.step()
     truth = pd.DataFrame.from_records(records, columns=TRUTH_COLUMNS)
     truth = truth.astype({"frame": "int32", "track_id": "int64", "cls": "category"})
-    truth["cls"] = truth["cls"].cat.set_categories(["pedestrian", "cyclist", "car"])
+    truth["cls"] = truth["cls"].cat.set_categories(list(CLASSES))
     return SimSequence(
         recipe=recipe, seed=int(seed), rig=rig, world=world, ego_poses=ego_poses,
         sensor_poses=sensor_poses, ranges=ranges, truth=truth,

@@ -8,10 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dogma_bench.store.fingerprint import sequence_digest, store_fingerprint, stored_array_digest
+from dogma_bench.store.fingerprint import fingerprint_header, sequence_digest, store_fingerprint, stored_array_digest
 from dogma_bench.store.format import CLASS_NAMES, LABEL_BOX_COLUMNS, SEQUENCES, TRUTH_BOX_COLUMNS
 from dogma_bench.store.read import Store
-from dogma_bench.store.write import fingerprint_header
 
 __all__ = ["StoreInfo", "store_info", "check_store", "size_on_disk"]
 

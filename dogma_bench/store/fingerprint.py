@@ -15,7 +15,10 @@ import json
 import numpy as np
 import zarr
 
-__all__ = ["ArrayHasher", "array_digest", "sequence_digest", "store_fingerprint", "stored_array_digest"]
+from dogma_bench.store.format import SEQUENCES, StoreError
+
+__all__ = ["ArrayHasher", "array_digest", "finalize_store", "fingerprint_header", "restamp_digest", "sequence_digest",
+           "store_fingerprint", "stored_array_digest"]
 
 
 class ArrayHasher:
@@ -59,3 +62,50 @@ def store_fingerprint(header: dict, digests: dict[str, str]) -> str:
     """The fingerprint of a store from its defining header and every sequence's digest."""
     payload = {"header": header, "sequences": sorted(digests.items())}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def fingerprint_header(attrs: dict) -> dict:
+    """The root attributes that define a store's content (the recipe without its name)."""
+    recipe = dict(attrs["recipe"])
+    recipe.pop("name", None)
+    return {
+        "format_version": attrs["format_version"],
+        "grid": attrs["grid"],
+        "channels": attrs["channels"],
+        "dt": attrs["dt"],
+        "recipe": recipe,
+        "seed": attrs["seed"],
+        "sequences": attrs["sequences"],
+        "splits": attrs["splits"],
+        "source": attrs.get("source", "simulation"),
+    }
+
+
+def restamp_digest(group: zarr.Group) -> str:
+    """Recompute a sequence's digest from every array and table column stored in it."""
+    entries = {}
+
+    def walk(g: zarr.Group, prefix: str) -> None:
+        for name, arr in g.arrays():
+            entries[prefix + name] = (str(arr.dtype), tuple(arr.shape), stored_array_digest(arr))
+        for name, sub in g.groups():
+            walk(sub, f"{prefix}{name}/")
+
+    walk(group, "")
+    digest = sequence_digest(entries)
+    group.attrs["digest"] = digest
+    return digest
+
+
+def finalize_store(root: zarr.Group, ids: list[str]) -> str:
+    """Set the fingerprint from every sequence's digest (all must be complete)."""
+    digests = {}
+    parent = root[SEQUENCES]
+    for seq in ids:
+        attrs = parent[seq].attrs
+        if not attrs.get("complete"):
+            raise StoreError(f"sequence {seq} is not complete; run the build again")
+        digests[seq] = attrs["digest"]
+    fingerprint = store_fingerprint(fingerprint_header(dict(root.attrs)), digests)
+    root.attrs["fingerprint"] = fingerprint
+    return fingerprint

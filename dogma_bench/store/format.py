@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import re
 
+from dogma_bench.conventions import CLASSES
 from dogma_bench.errors import DogmaBenchError
 
 __all__ = [
@@ -39,7 +40,7 @@ __all__ = [
 FORMAT_NAME = "dogma-bench-store"
 FORMAT_VERSION = 1
 SEQUENCES = "sequences"
-CLASS_NAMES = ("pedestrian", "cyclist", "car")
+CLASS_NAMES = CLASSES  # truth ``cls`` codes index this tuple
 LABEL_VALUES = {"free_or_unknown": 0, "static": 1, "dynamic": 2}
 
 # column -> dtype on disk; ``cls`` is stored as uint8 codes into CLASS_NAMES

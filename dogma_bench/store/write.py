@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,12 +17,10 @@ import zarr
 from zarr.codecs import ZstdCodec
 
 from dogma_bench import __version__
-from dogma_bench.dogma import CHANNELS, SensorModel, iter_sequence, params_for_preset
-from dogma_bench.grid import GridSpec, preset
-from dogma_bench.labels import LabelParams
-from dogma_bench.sim import Recipe, SimSequence, simulate
-from dogma_bench.sim.world import rasterize_box
-from dogma_bench.store.fingerprint import ArrayHasher, array_digest, sequence_digest
+from dogma_bench.conventions import CHANNELS
+from dogma_bench.geometry import rasterize_box
+from dogma_bench.grid import GridSpec
+from dogma_bench.store.fingerprint import ArrayHasher, array_digest, fingerprint_header, sequence_digest
 from dogma_bench.store.format import (
     CLASS_NAMES,
     FORMAT_NAME,
@@ -32,45 +31,34 @@ from dogma_bench.store.format import (
     StoreError,
     check_sequence_id,
 )
+from dogma_bench.store.read import root_attrs
 from dogma_bench.store.tables import write_table
 
-__all__ = ["FrameArray", "SequenceResult", "write_sequence", "build_sequence", "fingerprint_header", "store_header"]
+__all__ = ["FrameArray", "SequenceResult", "ensure_writable", "mark_complete", "object_counts", "prepare_store", "store_header", "update_root_attrs",
+           "write_sequence"]
 
 _ZSTD = ZstdCodec(level=3)
 
 
-def fingerprint_header(attrs: dict) -> dict:
-    """The root attributes that define a store's content (the recipe without its name)."""
-    recipe = dict(attrs["recipe"])
-    recipe.pop("name", None)
-    return {
-        "format_version": attrs["format_version"],
-        "grid": attrs["grid"],
-        "channels": attrs["channels"],
-        "dt": attrs["dt"],
-        "recipe": recipe,
-        "seed": attrs["seed"],
-        "sequences": attrs["sequences"],
-        "splits": attrs["splits"],
-        "source": attrs.get("source", "simulation"),
-    }
+def store_header(recipe: dict, grid: GridSpec, dt: float, seed: int, sequences: list[str], splits: dict,
+                 filter_params: dict, sensor_model: dict, source: str = "simulation") -> dict:
+    """Root attributes of a new store (the fingerprint is added when it is complete).
 
-
-def store_header(recipe: Recipe | dict, grid: GridSpec, dt: float, seed: int, sequences: list[str], splits: dict,
-                 filter_params: dict, source: str = "simulation") -> dict:
-    """Root attributes of a new store (the fingerprint is added when it is complete)."""
+    ``recipe``, ``filter_params`` and ``sensor_model`` are what made the data, as plain JSON
+    (:func:`dogma_bench.pipeline.sequence.definition` gives them for a recipe).
+    """
     return {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "grid": grid.to_dict(),
         "channels": list(CHANNELS),
         "dt": float(dt),
-        "recipe": recipe.to_dict() if isinstance(recipe, Recipe) else recipe,
+        "recipe": recipe,
         "seed": int(seed),
         "sequences": list(sequences),
         "splits": {k: list(v) for k, v in splits.items()},
         "filter_params": filter_params,
-        "sensor_model": {"p_occupied": SensorModel().p_occupied, "p_free_near": SensorModel().p_free_near},
+        "sensor_model": sensor_model,
         "toolkit_version": __version__,
         "source": source,
         "fingerprint": None,
@@ -131,14 +119,15 @@ def object_counts(truth: pd.DataFrame) -> dict:
     return out
 
 
-def write_sequence(root: zarr.Group, seq_id: str, sim: SimSequence, grid: GridSpec, states, seconds: dict | None = None,
-                   seed: int | None = None, label_params=None) -> SequenceResult:
+def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, seconds: dict | None = None,
+                   seed: int | None = None, complete: bool = True) -> SequenceResult:
     """Write one sequence group from a simulation (or recording) and its DOGMa states.
 
-    ``states`` yields ``(frame, state)`` with state float32 ``[7, rows, cols]``. With
-    ``label_params`` (a :class:`~dogma_bench.labels.LabelParams`) the labels are generated from
-    the written DOGMa before the sequence is marked complete. A group of the same id is
-    replaced. The completion marker is written last.
+    ``sim`` is a :class:`dogma_bench.sim.SimSequence` or a recording with the same ``frames``,
+    ``dt``, ``ego_poses`` and ``truth``; ``states`` yields ``(frame, state)`` with state float32
+    ``[7, rows, cols]``. The labels are left empty (status ``none``). A group of the same id is
+    replaced. With ``complete`` the completion marker is written last (:func:`mark_complete`);
+    without it the caller adds to the group (the labels) and marks it complete itself.
     """
     check_sequence_id(seq_id)
     seconds = dict(seconds or {})
@@ -183,42 +172,63 @@ def write_sequence(root: zarr.Group, seq_id: str, sim: SimSequence, grid: GridSp
     digest = sequence_digest(entries)
     seconds["dogma"] = seconds.get("dogma", 0.0) + filter_s  # sensor model and filter
     seconds["write"] = write_s + time.perf_counter() - t1
-    if label_params is not None:
-        from dogma_bench.store.label import label_sequence
+    result = SequenceResult(seq_id, T, digest, object_counts(sim.truth), seconds)
+    group.attrs["digest"] = digest
+    return mark_complete(group, result) if complete else result
 
-        t2 = time.perf_counter()
-        label_sequence(group, grid, sim.dt, label_params)  # restamps the digest
-        digest = group.attrs["digest"]
-        seconds["labels"] = time.perf_counter() - t2
-    objects = object_counts(sim.truth)
-    group.attrs.update({"digest": digest, "objects": objects, "seconds": {k: round(v, 3) for k, v in seconds.items()}})
-    if label_params is None:
-        group["labels"].attrs["status"] = "none"
+
+def mark_complete(group: zarr.Group, result: SequenceResult) -> SequenceResult:
+    """Stamp a sequence group's digest, object counts and timings, then its completion marker (last)."""
+    group.attrs.update({"digest": result.digest, "objects": result.objects,
+                        "seconds": {k: round(v, 3) for k, v in result.seconds.items()}})
     group.attrs["complete"] = True  # the completion marker, last
-    return SequenceResult(seq_id, T, digest, objects, seconds)
-
-
-def build_sequence(out: str, seq_id: str, recipe_dict: dict, seed: int, threads: int | None = None) -> SequenceResult:
-    """One build task: simulate, run the DOGMa, write. Runs in a Dask worker or in-process."""
-    if threads:
-        import numba
-
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    recipe = Recipe.from_dict(recipe_dict)
-    t0 = time.perf_counter()
-    sim = simulate(recipe, seed)
-    simulate_s = time.perf_counter() - t0
-    grid = preset(recipe.grid)
-    root = zarr.open_group(out, mode="r+")
-    states = iter_sequence(sim, grid, params_for_preset(recipe.grid), SensorModel(), seed=seed)
-    return write_sequence(root, seq_id, sim, grid, states, seconds={"simulate": simulate_s}, seed=seed, label_params=LabelParams())
+    return result
 
 
 def ensure_writable(out: str) -> None:
     """Raise StoreError if ``out`` cannot be written as a store (e.g. a plain file)."""
     if isinstance(out, str) and "://" not in out:
-        from pathlib import Path
-
         path = Path(out)
         if path.exists() and not path.is_dir():
             raise StoreError(f"--out {out!r} is a file, not a store folder; choose a new path such as data.zarr")
+
+
+def _is_empty_dir(path: str) -> bool:
+    p = Path(path)
+    return p.is_dir() and not any(p.iterdir())
+
+
+def prepare_store(out: str, header: dict) -> zarr.Group:
+    """Create the store, or check that an existing one was built from the same definition."""
+    ensure_writable(out)
+    local = "://" not in out
+    existing = root_attrs(out)
+    if existing is None:
+        if local and Path(out).exists() and not _is_empty_dir(out):
+            raise StoreError(f"--out {out!r} exists and is not a dogma-bench store; it was left untouched: choose a new path")
+        if not local:
+            try:
+                listed = zarr.open_group(out, mode="r")
+                if list(listed.keys()) or dict(listed.attrs):
+                    raise StoreError(f"--out {out!r} holds other data; it was left untouched: choose a new path")
+            except StoreError:
+                raise
+            except Exception:  # noqa: BLE001 - nothing there yet
+                pass
+        root = zarr.open_group(out, mode="w")
+        root.attrs.update(header)
+        root.require_group(SEQUENCES)
+        return root
+    ours, theirs = fingerprint_header(header), fingerprint_header(existing)
+    if ours != theirs:
+        differing = sorted(k for k in ours if ours[k] != theirs.get(k))
+        raise StoreError(
+            f"--out {out!r} holds a store built from a different definition (differs in: {', '.join(differing)}); "
+            "it was left untouched: rebuild with the same recipe, --seed and --sequences, or choose a new path"
+        )
+    return zarr.open_group(out, mode="r+")
+
+
+def update_root_attrs(path: str, updates: dict) -> None:
+    """Add or replace root attributes of an existing store (e.g. the fitted anchors); the driver alone writes the root."""
+    zarr.open_group(path, mode="r+").attrs.update(updates)

@@ -7,10 +7,9 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pandas as pd
+
+from dogma_bench.numbers import finite_or_none
 
 from .metrics import IGNORE_VISIBILITY, clear_mot, hota, prepare_tracks
 from .occlusion import occlusion_summary, occlusion_survival, size_spread
@@ -18,20 +17,6 @@ from .tracker import TrackerParams, track_boxes
 
 __all__ = ["TrackerParams", "track_boxes", "clear_mot", "hota", "prepare_tracks", "occlusion_survival",
            "occlusion_summary", "size_spread", "tracking_scores"]
-
-
-def _json(value):
-    if isinstance(value, dict):
-        return {str(k): _json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def tracking_scores(pred_boxes: pd.DataFrame, truth: pd.DataFrame, params: TrackerParams = TrackerParams(),
@@ -63,4 +48,4 @@ def tracking_scores(pred_boxes: pd.DataFrame, truth: pd.DataFrame, params: Track
         out["occlusion"] = occlusion_summary(events)
         # one row per event, for the per-track timeline of the report
         out["occlusion_events"] = events.to_dict(orient="list")
-    return _json(out)
+    return finite_or_none(out)

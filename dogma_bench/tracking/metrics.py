@@ -15,12 +15,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
-from dogma_bench.metrics.iou import BOX_COLUMNS, rotated_iou
+from dogma_bench.metrics.iou import rotated_iou
 
 __all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS"]
 
-IGNORE_VISIBILITY = 0.3
+IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
                "mostly_lost", "num_frames", "num_objects", "num_predictions", "num_misses", "num_false_positives",
                "num_unique_objects"]

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from dogma_bench.conventions import MIN_VISIBILITY
 from dogma_bench.metrics import match
 
 __all__ = ["OCCLUSION_COLUMNS", "occlusion_survival", "occlusion_summary", "size_spread"]
@@ -46,7 +47,7 @@ def _matched_ids(pred_tracks: pd.DataFrame, truth: pd.DataFrame, iou_threshold: 
 
 
 def occlusion_survival(pred_tracks: pd.DataFrame, truth: pd.DataFrame, iou_threshold: float = 0.5,
-                       hidden_visibility: float = 0.3, min_hidden_frames: int = 3) -> pd.DataFrame:
+                       hidden_visibility: float = MIN_VISIBILITY, min_hidden_frames: int = 3) -> pd.DataFrame:
     """One row per truth occlusion event (module docstring), columns :data:`OCCLUSION_COLUMNS`.
 
     ``truth`` needs ``sequence, frame, track_id, x, y, width, length, yaw, visibility``;

@@ -14,20 +14,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from dogma_bench.anchors import Anchors
+from dogma_bench.anchors import Anchors, store_anchors
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.torch_dataset import DogmaWindows
 from dogma_bench.targets import encode
 
 __all__ = ["TargetWindows", "store_anchors", "collate_targets"]
-
-
-def store_anchors(store) -> Anchors:
-    """The anchors fitted to a data set (``dogma-bench anchors``), or the default shapes."""
-    from dogma_bench.anchors import default_anchors
-
-    fitted = store.attrs.get("anchors") if hasattr(store, "attrs") else None
-    return Anchors.from_dict(fitted) if fitted else default_anchors()
 
 
 class TargetWindows(Dataset):

@@ -26,9 +26,11 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
+from dogma_bench.atomic import replacing
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.checkpoint import save_checkpoint
-from dogma_bench.models.interface import create_model, run_model
+from dogma_bench.models.interface import run_model
+from dogma_bench.models.registry import create_model
 from dogma_bench.models.loss import LossWeights, grid_loss
 from dogma_bench.store import open_store
 from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
@@ -147,23 +149,26 @@ def train(config: TrainConfig, data: str, out: str | Path, resume: bool = False,
         distributed.teardown()
 
 
-def _train(config, data, out, resume, progress, rank, world) -> dict:
-    store = open_store(data)
-    grid = store.grid
+def _resumed_config(config: TrainConfig, store, data, out: Path, resume: bool) -> TrainConfig:
+    """Check the run folder; on ``resume``, the saved run's config with the new step and time limits."""
     last = out / "last.pt"
     if resume and not last.is_file():
         raise TrainError(f"nothing to resume in {str(out)!r} (no last.pt); start a run without --resume")
     if not resume and last.exists():
         raise TrainError(f"{str(out)!r} already holds a run; pass --resume to continue it or choose a new --out")
-    if resume:
-        saved = json.loads((out / "train_config.json").read_text())
-        if saved["data_fingerprint"] != store.fingerprint:
-            raise TrainError(f"the run in {str(out)!r} was trained on data {saved['data_fingerprint'][:12]}…, "
-                             f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…)")
-        config = TrainConfig.from_dict({**saved["config"], **{k: v for k, v in (("max_steps", config.max_steps),
-                                        ("epochs", config.epochs), ("max_minutes", config.max_minutes)) if v is not None}})
-    preset = config.preset or preset_for_grid(grid.rows, grid.cols)
-    channels = list(CHANNEL_SETS[config.channels])
+    if not resume:
+        return config
+    saved = json.loads((out / "train_config.json").read_text())
+    if saved["data_fingerprint"] != store.fingerprint:
+        raise TrainError(f"the run in {str(out)!r} was trained on data {saved['data_fingerprint'][:12]}…, "
+                         f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…)")
+    return TrainConfig.from_dict({**saved["config"], **{k: v for k, v in (("max_steps", config.max_steps),
+                                  ("epochs", config.epochs), ("max_minutes", config.max_minutes)) if v is not None}})
+
+
+def _datasets(config: TrainConfig, store, data, channels: list[str]):
+    """The train windows with their targets, the validation windows (or None) and the anchors."""
+    grid = store.grid
     try:
         windows = DogmaWindows(data, "train", window=config.window, stride=config.stride, channels=channels)
     except ValueError as err:
@@ -178,18 +183,58 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
     if store.split("val") and config.val_windows:
         val_set = TargetWindows(DogmaWindows(data, "val", window=config.window, stride=config.window, channels=channels),
                                 grid, anchors)
+    return train_set, val_set, anchors
 
+
+def _model_and_optimizer(config: TrainConfig, preset: str, channels: list[str]):
+    """The model (seeded by ``config.seed``) and its Adam optimiser."""
     torch.manual_seed(config.seed)
     model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2),
                                  weight_decay=config.loss.weight_decay)
-    step, frames_seen, wall_before = 0, 0, 0.0
-    if resume:
-        state = torch.load(last, map_location="cpu", weights_only=True)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"])
-        step, frames_seen, wall_before = int(state["step"]), int(state["frames"]), float(state["wall_s"])
+    return model, optimizer
+
+
+def _restore(last: Path, model, optimizer) -> tuple[int, int, float]:
+    """Weights, optimiser and RNG of a run's ``last.pt``; returns (step, frames seen, wall seconds)."""
+    state = torch.load(last, map_location="cpu", weights_only=True)
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    torch.set_rng_state(state["torch_rng"])
+    return int(state["step"]), int(state["frames"]), float(state["wall_s"])
+
+
+def _epoch_indices(config: TrainConfig, windows: int, epoch: int, in_epoch: int, steps_per_epoch: int, rank: int,
+                   world: int) -> list[int]:
+    """This process's window indices for the rest of ``epoch`` from its step ``in_epoch``: one
+    permutation of the ``windows`` per ``(seed, epoch)``, dealt to the processes batch by batch."""
+    order = np.random.default_rng([config.seed, epoch]).permutation(windows)
+    order = order[: steps_per_epoch * config.batch_size * world].reshape(steps_per_epoch, world, config.batch_size)
+    return order[in_epoch:, rank].reshape(-1).tolist()
+
+
+def _train_step(net, optimizer, batch: dict, config: TrainConfig, step: int) -> tuple[float, dict]:
+    """One optimiser step on ``batch``; returns the loss and its parts."""
+    output, _ = run_model(net, batch["x"])
+    loss, parts = grid_loss(output, _targets(batch), config.loss)
+    if not torch.isfinite(loss):
+        raise TrainError(f"the loss became {float(loss)} at step {step}; lower --lr")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return float(loss.detach()), parts
+
+
+def _train(config, data, out, resume, progress, rank, world) -> dict:
+    store = open_store(data)
+    grid = store.grid
+    last = out / "last.pt"
+    config = _resumed_config(config, store, data, out, resume)
+    preset = config.preset or preset_for_grid(grid.rows, grid.cols)
+    channels = list(CHANNEL_SETS[config.channels])
+    train_set, val_set, anchors = _datasets(config, store, data, channels)
+    model, optimizer = _model_and_optimizer(config, preset, channels)
+    step, frames_seen, wall_before = _restore(last, model, optimizer) if resume else (0, 0, 0.0)
     net = distributed.wrap(model)
     net.train()
 
@@ -213,10 +258,9 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
                    "world_size": world, "config": config.to_dict()}
         save_checkpoint(out / "model.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
                         data_fingerprint=store.fingerprint, train=summary)
-        tmp = out / "last.pt.tmp"
-        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
-                    "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
-        tmp.replace(last)
+        with replacing(last) as tmp:
+            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
+                        "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
 
     t0 = time.perf_counter()
     last_loss, val = None, None
@@ -224,25 +268,16 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
     while step < total:
         epoch, in_epoch = divmod(step, steps_per_epoch)
         train_set.epoch = epoch
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(train_set))
-        order = order[: steps_per_epoch * global_batch].reshape(steps_per_epoch, world, config.batch_size)
-        mine = order[in_epoch:, rank].reshape(-1).tolist()
+        mine = _epoch_indices(config, len(train_set), epoch, in_epoch, steps_per_epoch, rank, world)
         # its own generator: a loader otherwise draws its worker seed from the global RNG, which
         # would shift the dropout masks of a resumed run
         loader = DataLoader(train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
                             collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
         for batch in loader:
             tick = time.perf_counter()
-            output, _ = run_model(net, batch["x"])
-            loss, parts = grid_loss(output, _targets(batch), config.loss)
-            if not torch.isfinite(loss):
-                raise TrainError(f"the loss became {float(loss)} at step {step}; lower --lr")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
+            last_loss, parts = _train_step(net, optimizer, batch, config, step)
             step += 1
             frames_seen += frames_per_step
-            last_loss = float(loss.detach())
             rate = frames_per_step / max(time.perf_counter() - tick, 1e-9)
             if rank == 0:
                 _append(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2)})

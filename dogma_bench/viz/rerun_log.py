@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dogma_bench.atomic import replacing
+from dogma_bench.conventions import occupancy_probability
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.format import CLASS_NAMES
@@ -25,6 +27,8 @@ from dogma_bench.store.format import CLASS_NAMES
 __all__ = [
     "ViewError", "LogSummary", "log_sequence", "write_recording", "write_recording_with_summary", "spawn_recording", "parse_frames",
     "to_pixels", "box_strips", "blueprint", "ARROW_STRIDE", "ARROW_SECONDS", "SCAN_LAYER",
+    "log_static", "log_occupancy", "log_channels", "log_segmentation", "log_velocity", "log_ego", "log_truth", "log_labels",
+    "log_predictions", "log_predicted_dynamic", "log_scans",
 ]
 
 ARROW_STRIDE = 2  # velocity arrows at every k-th row and column of the grid
@@ -70,9 +74,9 @@ def box_strips(boxes, grid: GridSpec) -> np.ndarray:
     """Closed outlines ``[n, 5, 2]`` in image pixels of boxes ``[n, 5]`` = ``(x, y, width, length, yaw)``.
 
     Corners in the order front-right, front-left, rear-left, rear-right (counter-clockwise in
-    metres, as :func:`dogma_bench.sim.geometry.box_corners`), then the first again.
+    metres, as :func:`dogma_bench.geometry.box_corners`), then the first again.
     """
-    from dogma_bench.sim.geometry import box_corners
+    from dogma_bench.geometry import box_corners
 
     b = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
     corners = box_corners(b[:, 0], b[:, 1], b[:, 2], b[:, 3], b[:, 4])  # [n, 4, 2] metres
@@ -204,15 +208,183 @@ def blueprint():
     )
 
 
-def _log_static(rec, grid: GridSpec) -> None:
+class _Log:
+    """A recording stream that keeps every entity path logged, in order (``LogSummary.entities``)."""
+
+    def __init__(self, rec) -> None:
+        self.rec = rec
+        self.paths: dict[str, None] = {}
+
+    def __call__(self, path: str, value, static: bool = False) -> None:
+        self.rec.log(path, value, static=static)
+        self.paths.setdefault(path)
+
+
+@dataclass
+class _Arrows:
+    """Where velocity arrows start: every ``stride``-th row and column, as image pixels."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    origins: np.ndarray
+    pixels_per_mps: float
+
+    @classmethod
+    def on(cls, grid: GridSpec, stride: int) -> "_Arrows":
+        rows, cols = np.meshgrid(np.arange(0, grid.rows, stride), np.arange(0, grid.cols, stride), indexing="ij")
+        rows, cols = rows.ravel(), cols.ravel()
+        origins = np.stack([cols + 0.5, grid.rows - rows - 0.5], axis=-1).astype(np.float32)
+        return cls(rows, cols, origins, ARROW_SECONDS / grid.resolution)
+
+
+# ----------------------------------------------------------------------------- one log_* per entity
+
+def log_static(log: _Log, grid: GridSpec) -> None:
+    """The class and segmentation legends and the grid's outline (timeless)."""
     import rerun as rr
 
-    rec.log("grid/truth", rr.AnnotationContext(
+    log("grid/truth", rr.AnnotationContext(
         [rr.AnnotationInfo(id=i, label=name, color=CLASS_COLORS[name]) for i, name in enumerate(CLASS_NAMES)]), static=True)
-    rec.log("grid/segmentation", rr.AnnotationContext(
+    log("grid/segmentation", rr.AnnotationContext(
         [rr.AnnotationInfo(id=i, label=label, color=color) for i, label, color in SEGMENTATION]), static=True)
-    rec.log("grid/extent", rr.LineStrips2D([[[0, 0], [grid.cols, 0], [grid.cols, grid.rows], [0, grid.rows], [0, 0]]],
-                                           colors=[(80, 80, 80)], radii=rr.Radius.ui_points(1.0), draw_order=0.5), static=True)
+    log("grid/extent", rr.LineStrips2D([[[0, 0], [grid.cols, 0], [grid.cols, grid.rows], [0, grid.rows], [0, 0]]],
+                                       colors=[(80, 80, 80)], radii=rr.Radius.ui_points(1.0), draw_order=0.5), static=True)
+
+
+def log_occupancy(log: _Log, up: np.ndarray) -> None:
+    """``P_O`` of the north-up state ``up`` ``[7, rows, cols]`` as a grey image."""
+    import rerun as rr
+
+    p_o = occupancy_probability(up)
+    log("grid/p_o", rr.Image(np.round(p_o * 255).astype(np.uint8), color_model="L", draw_order=0.0))
+
+
+def log_channels(log: _Log, up: np.ndarray, names: list[str]) -> None:
+    """Every DOGMa channel of the north-up state as a tensor."""
+    import rerun as rr
+
+    for k, name in enumerate(names):
+        log(f"dogma/channels/{name}", rr.Tensor(up[k].astype(np.float16), dim_names=("row (north up)", "col")))
+
+
+def log_segmentation(log: _Log, cells: np.ndarray) -> None:
+    """The label cells (free/unknown, static, dynamic), north up."""
+    import rerun as rr
+
+    log("grid/segmentation", rr.SegmentationImage(np.ascontiguousarray(cells[::-1, :]).astype(np.uint8), opacity=0.45,
+                                                  draw_order=1.0))
+
+
+def log_velocity(log: _Log, state: np.ndarray, cells: np.ndarray | None, arrows: _Arrows) -> None:
+    """Velocity arrows on dynamic label cells (without labels: on fast occupied cells)."""
+    import rerun as rr
+
+    r, c = arrows.rows, arrows.cols
+    if cells is not None:
+        moving = cells[r, c] == 2
+    else:
+        moving = (np.hypot(state[2], state[3]) > NAIVE_SPEED)[r, c] & (state[0][r, c] > 0.5)
+    ve, vn = state[2][r, c][moving], state[3][r, c][moving]
+    pix = arrows.pixels_per_mps
+    log("grid/velocity", rr.Arrows2D(origins=arrows.origins[moving], vectors=np.stack([ve * pix, -vn * pix], axis=-1),
+                                     colors=_speed_colors(np.hypot(ve, vn)), radii=0.15, draw_order=3.0))
+
+
+def log_ego(log: _Log, grid: GridSpec, width: float, length: float, yaw: float) -> None:
+    """The ego vehicle's outline at the grid centre."""
+    import rerun as rr
+
+    log("grid/ego", rr.LineStrips2D(box_strips([[0.0, 0.0, width, length, yaw]], grid), colors=[EGO_COLOR],
+                                    radii=rr.Radius.ui_points(1.5), labels=["ego"], draw_order=4.0))
+
+
+def log_truth(log: _Log, rows: pd.DataFrame, grid: GridSpec) -> None:
+    """The truth boxes of a frame, coloured by class, labelled with class and track id; their count."""
+    import rerun as rr
+
+    codes = rows["cls"].cat.codes.to_numpy() if hasattr(rows["cls"], "cat") else rows["cls"].to_numpy()
+    names = [f"{CLASS_NAMES[c][:3]} {i}" for c, i in zip(codes, rows["track_id"])]
+    log("grid/truth", rr.LineStrips2D(_strips(rows, grid), class_ids=codes.astype(np.uint16), labels=names,
+                                      radii=rr.Radius.ui_points(1.5), draw_order=5.0))
+    log("stats/boxes/truth", rr.Scalars(float(len(rows))))
+
+
+def log_labels(log: _Log, rows: pd.DataFrame, grid: GridSpec, matched: int | None) -> None:
+    """The label boxes of a frame with their track ids; their count and how many match the truth."""
+    import rerun as rr
+
+    log("grid/labels", rr.LineStrips2D(_strips(rows, grid), colors=[LABEL_COLOR], labels=[f"L{i}" for i in rows["track_id"]],
+                                       radii=rr.Radius.ui_points(1.5), draw_order=6.0))
+    log("stats/boxes/labels", rr.Scalars(float(len(rows))))
+    if matched is not None:
+        log("stats/matched/labels_iou50", rr.Scalars(float(matched)))
+
+
+def log_predictions(log: _Log, rows: pd.DataFrame, grid: GridSpec, matched: int | None) -> None:
+    """The predicted boxes of a frame with their scores (and track ids); their count and matches."""
+    import rerun as rr
+
+    tid = rows["track_id"].to_numpy() if "track_id" in rows else None
+    names = [(f"P{tid[j]} " if tid is not None else "") + f"{sc:.2f}" for j, sc in enumerate(rows["score"])]
+    log("grid/predictions", rr.LineStrips2D(_strips(rows, grid), colors=[PREDICTION_COLOR], labels=names,
+                                            radii=rr.Radius.ui_points(1.5), draw_order=7.0))
+    log("stats/boxes/predictions", rr.Scalars(float(len(rows))))
+    if matched is not None:
+        log("stats/matched/predictions_iou50", rr.Scalars(float(matched)))
+
+
+def log_predicted_dynamic(log: _Log, dyn: np.ndarray) -> None:
+    """The predicted dynamic probability (north up) as an overlay, a tensor and its mean."""
+    import rerun as rr
+
+    rgba = np.empty((*dyn.shape, 4), dtype=np.uint8)
+    rgba[..., :3] = DYNAMIC_RGB
+    rgba[..., 3] = np.round(np.clip(dyn, 0, 1) * 220).astype(np.uint8)
+    log("grid/predicted_dynamic", rr.Image(rgba, color_model="RGBA", draw_order=2.0))
+    log("dogma/predicted_dynamic", rr.Tensor(dyn.astype(np.float16), dim_names=("row (north up)", "col")))
+    log("stats/predicted_dynamic_mean", rr.Scalars(float(dyn.mean())))
+
+
+def log_scans(log: _Log, sim, t: int, grid: GridSpec) -> None:
+    """Each scanner's returns of frame ``t`` (one layer) inside the grid, one colour per sensor."""
+    import rerun as rr
+
+    for k, sensor in enumerate(sim.rig.sensors):
+        pose = sim.sensor_poses[sensor.name][t]
+        ranges = sim.ranges[sensor.name][t, min(SCAN_LAYER, sim.ranges[sensor.name].shape[1] - 1)]
+        hit = np.isfinite(ranges)
+        a = pose[2] + sensor.beam_angles()[hit]
+        r = ranges[hit].astype(np.float64)
+        xy = np.stack([pose[0] + r * np.cos(a), pose[1] + r * np.sin(a)], axis=-1) - sim.ego_poses[t, :2]
+        half = np.array([grid.cols, grid.rows]) * grid.resolution / 2
+        inside = (np.abs(xy) < half).all(axis=1)
+        log(f"grid/scans/{sensor.name}", rr.Points2D(to_pixels(xy[inside], grid).astype(np.float32),
+                                                     colors=[SENSOR_COLORS[k % len(SENSOR_COLORS)]], radii=0.35, draw_order=8.0))
+
+
+def _strips(rows: pd.DataFrame, grid: GridSpec) -> np.ndarray:
+    return box_strips(rows[["x", "y", "width", "length", "yaw"]].to_numpy(), grid)
+
+
+# ----------------------------------------------------------------------------- a whole sequence
+
+def _matched_per_frame(truth, labels, pboxes, rng: range) -> dict[str, pd.Series]:
+    """Per frame, how many predictions (and labels) match the reference at IoU 0.5 (truth, else labels)."""
+    matched = {}
+    reference = truth if truth is not None else labels
+    if reference is None:
+        return matched
+    from dogma_bench.metrics import match
+
+    ref = reference[reference["frame"].isin(rng)].reset_index(drop=True)
+    if pboxes is not None:
+        m = match(pboxes[pboxes["frame"].isin(rng)].reset_index(drop=True), ref, 0.5)
+        matched["predictions"] = m[m["matched"]].groupby("frame").size()
+    if labels is not None and truth is not None:
+        lab = labels[labels["frame"].isin(rng)].reset_index(drop=True).assign(score=1.0)
+        m = match(lab, ref, 0.5)
+        matched["labels"] = m[m["matched"]].groupby("frame").size()
+    return matched
 
 
 def log_sequence(store, sequence: str, predictions=None, frames=None, recording=None, *, arrow_stride: int = ARROW_STRIDE,
@@ -244,115 +416,47 @@ def log_sequence(store, sequence: str, predictions=None, frames=None, recording=
     sim = _resimulated_scans(store, sequence, truth, summary) if scans else None
     if not labelled:
         summary.notes.append(f"labels {store.labels_status(sequence)!r}: arrows where speed > {NAIVE_SPEED} m/s and m_occ > 0.5")
+    matched = _matched_per_frame(truth, labels, pboxes, rng)
 
-    matched = {}
-    reference = truth if truth is not None else labels
-    if reference is not None:
-        from dogma_bench.metrics import match
-
-        ref = reference[reference["frame"].isin(rng)].reset_index(drop=True)
-        if pboxes is not None:
-            m = match(pboxes[pboxes["frame"].isin(rng)].reset_index(drop=True), ref, 0.5)
-            matched["predictions"] = m[m["matched"]].groupby("frame").size()
-        if labels is not None and truth is not None:
-            lab = labels[labels["frame"].isin(rng)].reset_index(drop=True).assign(score=1.0)
-            m = match(lab, ref, 0.5)
-            matched["labels"] = m[m["matched"]].groupby("frame").size()
-
-    _log_static(rec, grid)
+    log = _Log(rec)
+    log_static(log, grid)
     ego = store.attrs.get("recipe", {}).get("ego", {})
     ego_len, ego_wid = float(ego.get("length", 4.6)), float(ego.get("width", 1.9))
     poses = store.ego_pose(sequence)
-    rows_ix, cols_ix = np.meshgrid(np.arange(0, grid.rows, arrow_stride), np.arange(0, grid.cols, arrow_stride), indexing="ij")
-    rows_ix, cols_ix = rows_ix.ravel(), cols_ix.ravel()
-    origins_all = np.stack([cols_ix + 0.5, grid.rows - rows_ix - 0.5], axis=-1).astype(np.float32)
-    pix = ARROW_SECONDS / grid.resolution
-    by_frame = {name: (df.groupby("frame").indices if df is not None else {}) for name, df in
-                (("truth", truth), ("labels", labels), ("predictions", pboxes))}
-    radius = rr.Radius.ui_points(1.5)
+    arrows = _Arrows.on(grid, arrow_stride)
+    tables = {"truth": truth, "labels": labels, "predictions": pboxes}
+    by_frame = {name: (df.groupby("frame").indices if df is not None else {}) for name, df in tables.items()}
+
+    def rows_at(name: str, t: int) -> pd.DataFrame:
+        return tables[name].iloc[by_frame[name].get(t, [])]
+
+    def matched_at(name: str, t: int) -> int | None:
+        return int(matched[name].get(t, 0)) if name in matched else None
 
     for t in rng:
         rec.set_time("frame", sequence=t)
         rec.set_time("time", duration=t * dt)
         state = store.dogma(sequence, t)  # [7, rows, cols] float32
         up = state[:, ::-1, :]  # north up
-        p_o = 0.5 * up[0] + 0.5 * (1.0 - up[1])
-        rec.log("grid/p_o", rr.Image(np.round(p_o * 255).astype(np.uint8), color_model="L", draw_order=0.0))
+        log_occupancy(log, up)
         if channels:
-            for k, name in enumerate(store.channels):
-                rec.log(f"dogma/channels/{name}", rr.Tensor(up[k].astype(np.float16), dim_names=("row (north up)", "col")))
-
+            log_channels(log, up, store.channels)
         cells = store.label_cells(sequence, t) if labelled else None
         if cells is not None:
-            rec.log("grid/segmentation", rr.SegmentationImage(np.ascontiguousarray(cells[::-1, :]).astype(np.uint8),
-                                                              opacity=0.45, draw_order=1.0))
-            moving = cells[rows_ix, cols_ix] == 2
-        else:
-            moving = (np.hypot(state[2], state[3]) > NAIVE_SPEED)[rows_ix, cols_ix] & (state[0][rows_ix, cols_ix] > 0.5)
-        ve, vn = state[2][rows_ix, cols_ix][moving], state[3][rows_ix, cols_ix][moving]
-        rec.log("grid/velocity", rr.Arrows2D(origins=origins_all[moving], vectors=np.stack([ve * pix, -vn * pix], axis=-1),
-                                             colors=_speed_colors(np.hypot(ve, vn)), radii=0.15, draw_order=3.0))
-
-        yaw = float(poses[t, 2]) if poses.shape[0] > t else 0.0
-        rec.log("grid/ego", rr.LineStrips2D(box_strips([[0.0, 0.0, ego_wid, ego_len, yaw]], grid), colors=[EGO_COLOR],
-                                            radii=radius, labels=["ego"], draw_order=4.0))
-
-        def strips(df, idx):
-            if df is None:
-                return None, np.zeros(0, dtype=np.int64)
-            rows = df.iloc[idx.get(t, [])]
-            return rows, box_strips(rows[["x", "y", "width", "length", "yaw"]].to_numpy(), grid)
-
+            log_segmentation(log, cells)
+        log_velocity(log, state, cells, arrows)
+        log_ego(log, grid, ego_wid, ego_len, float(poses[t, 2]) if poses.shape[0] > t else 0.0)
         if truth is not None:
-            rows, s = strips(truth, by_frame["truth"])
-            codes = rows["cls"].cat.codes.to_numpy() if hasattr(rows["cls"], "cat") else rows["cls"].to_numpy()
-            names = [f"{CLASS_NAMES[c][:3]} {i}" for c, i in zip(codes, rows["track_id"])]
-            rec.log("grid/truth", rr.LineStrips2D(s, class_ids=codes.astype(np.uint16), labels=names, radii=radius, draw_order=5.0))
-            rec.log("stats/boxes/truth", rr.Scalars(float(len(rows))))
+            log_truth(log, rows_at("truth", t), grid)
         if labels is not None:
-            rows, s = strips(labels, by_frame["labels"])
-            rec.log("grid/labels", rr.LineStrips2D(s, colors=[LABEL_COLOR], labels=[f"L{i}" for i in rows["track_id"]],
-                                                   radii=radius, draw_order=6.0))
-            rec.log("stats/boxes/labels", rr.Scalars(float(len(rows))))
-            if "labels" in matched:
-                rec.log("stats/matched/labels_iou50", rr.Scalars(float(matched["labels"].get(t, 0))))
+            log_labels(log, rows_at("labels", t), grid, matched_at("labels", t))
         if pred is not None:
-            rows, s = strips(pboxes, by_frame["predictions"])
-            tid = rows["track_id"].to_numpy() if "track_id" in rows else None
-            names = [(f"P{tid[j]} " if tid is not None else "") + f"{sc:.2f}" for j, sc in enumerate(rows["score"])]
-            rec.log("grid/predictions", rr.LineStrips2D(s, colors=[PREDICTION_COLOR], labels=names, radii=radius, draw_order=7.0))
-            rec.log("stats/boxes/predictions", rr.Scalars(float(len(rows))))
-            dyn = pred.dynamic(sequence, t)[::-1, :]
-            rgba = np.empty((*dyn.shape, 4), dtype=np.uint8)
-            rgba[..., :3] = DYNAMIC_RGB
-            rgba[..., 3] = np.round(np.clip(dyn, 0, 1) * 220).astype(np.uint8)
-            rec.log("grid/predicted_dynamic", rr.Image(rgba, color_model="RGBA", draw_order=2.0))
-            rec.log("dogma/predicted_dynamic", rr.Tensor(dyn.astype(np.float16), dim_names=("row (north up)", "col")))
-            rec.log("stats/predicted_dynamic_mean", rr.Scalars(float(dyn.mean())))
-            if "predictions" in matched:
-                rec.log("stats/matched/predictions_iou50", rr.Scalars(float(matched["predictions"].get(t, 0))))
-
+            log_predictions(log, rows_at("predictions", t), grid, matched_at("predictions", t))
+            log_predicted_dynamic(log, pred.dynamic(sequence, t)[::-1, :])
         if sim is not None:
-            for k, sensor in enumerate(sim.rig.sensors):
-                pose = sim.sensor_poses[sensor.name][t]
-                ranges = sim.ranges[sensor.name][t, min(SCAN_LAYER, sim.ranges[sensor.name].shape[1] - 1)]
-                hit = np.isfinite(ranges)
-                a = pose[2] + sensor.beam_angles()[hit]
-                r = ranges[hit].astype(np.float64)
-                xy = np.stack([pose[0] + r * np.cos(a), pose[1] + r * np.sin(a)], axis=-1) - sim.ego_poses[t, :2]
-                half = np.array([grid.cols, grid.rows]) * grid.resolution / 2
-                inside = (np.abs(xy) < half).all(axis=1)
-                rec.log(f"grid/scans/{sensor.name}", rr.Points2D(to_pixels(xy[inside], grid).astype(np.float32),
-                                                                 colors=[SENSOR_COLORS[k % len(SENSOR_COLORS)]], radii=0.35, draw_order=8.0))
+            log_scans(log, sim, t, grid)
 
-    summary.entities = ["grid/p_o", "grid/velocity", "grid/ego", "grid/extent"]
-    summary.entities += [f"dogma/channels/{n}" for n in store.channels] if channels else []
-    summary.entities += ["grid/segmentation", "grid/labels", "stats/boxes/labels"] if labels is not None else []
-    summary.entities += ["grid/truth", "stats/boxes/truth"] if truth is not None else []
-    summary.entities += [f"stats/matched/{k}_iou50" for k in matched]
-    summary.entities += ["grid/predictions", "grid/predicted_dynamic", "dogma/predicted_dynamic", "stats/boxes/predictions",
-                         "stats/predicted_dynamic_mean"] if pred is not None else []
-    summary.entities += [f"grid/scans/{s.name}" for s in sim.rig.sensors] if sim is not None else []
+    summary.entities = list(log.paths)
     summary.seconds = time.perf_counter() - t0
     return summary
 
@@ -391,27 +495,21 @@ def write_recording_with_summary(store_path, sequence: str, out, predictions=Non
     parse_frames(frames, store.frames(sequence))
     pred = _open_predictions(predictions, store, sequence)
     out = _check_out(out)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:  # a probe: root passes os.access everywhere, /proc and read-only mounts still refuse
-        tmp.open("xb").close()
-    except OSError as err:
-        raise ViewError(f"cannot write in the folder of --out {str(out)!r}: {err.strerror or err}") from None
-    rec = _new_recording(sequence)
-    try:
+    with replacing(out) as tmp:  # the .rrd appears complete or not at all
+        try:  # a probe: root passes os.access everywhere, /proc and read-only mounts still refuse
+            tmp.open("xb").close()
+        except OSError as err:
+            raise ViewError(f"cannot write in the folder of --out {str(out)!r}: {err.strerror or err}") from None
+        rec = _new_recording(sequence)
         try:
-            rec.save(tmp, default_blueprint=blueprint())
-        except RuntimeError as err:
-            raise ViewError(f"cannot write {str(out)!r}: {err}") from None
-        summary = log_sequence(store, sequence, pred, frames, rec, **options)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            rec.disconnect()
+            try:
+                rec.save(tmp, default_blueprint=blueprint())
+            except RuntimeError as err:
+                raise ViewError(f"cannot write {str(out)!r}: {err}") from None
+            summary = log_sequence(store, sequence, pred, frames, rec, **options)
+            rec.flush()
         finally:
-            tmp.unlink(missing_ok=True)
-        raise
+            rec.disconnect()
     return out, summary
 
 

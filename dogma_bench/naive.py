@@ -10,8 +10,9 @@ and objects are the connected regions of fast occupied cells. Per frame:
   cell centres along and across it (plus one cell); score = mean dynamic score of its cells
   times ``1 - exp(-cells / 4)``.
 
-It is the documented stand-in on the leaderboard until trained baselines exist, and the floor
-any learned model must clear.
+It is the floor any learned model must clear, and the naive alternative the label quality is
+measured beside. It sits below the labels and the scoring: it reads DOGMa states and knows no
+other stage (a prediction set of it: :func:`dogma_bench.evaluate.reference.naive_prediction_set`).
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ import pandas as pd
 from scipy import ndimage
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.store.read import Store
 
-__all__ = ["naive_frame", "naive_predict", "naive_sha256", "naive_meta"]
+__all__ = ["naive_frame", "naive_predict", "naive_sha256", "NAIVE_MODEL"]
+
+#: the reference predictor's name in prediction sets and on the leaderboard
+NAIVE_MODEL = "naive-velocity"
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -61,8 +64,9 @@ def naive_frame(state: np.ndarray, grid: GridSpec, speed_threshold: float = 1.0,
     return score, boxes
 
 
-def naive_predict(store: Store, split: str, progress=None) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
-    """Run the reference predictor over a split: ``(boxes DataFrame, {sequence: dynamic scores})``."""
+def naive_predict(store, split: str, progress=None) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+    """Run the reference predictor over a split of a :class:`dogma_bench.store.Store`:
+    ``(boxes DataFrame, {sequence: dynamic scores})``."""
     rows, dynamic = [], {}
     grid = store.grid
     for seq in store.split(split):
@@ -84,14 +88,3 @@ def naive_sha256() -> str:
     from pathlib import Path
 
     return hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
-
-
-def naive_meta(store: Store, split: str, ms_per_frame: float, model: str = "naive-velocity", team: str = "dogma-bench",
-               code: str = "https://pypi.org/project/dogma-bench/") -> dict:
-    """The meta block of a naive prediction set."""
-    import platform
-
-    return {"model": model, "team": team, "code": code, "checkpoint_sha256": naive_sha256(),
-            "data_fingerprint": store.fingerprint or "0" * 64, "split": split,
-            "hardware": f"{platform.machine()} CPU ({platform.python_implementation()} {platform.python_version()})",
-            "ms_per_frame": float(ms_per_frame)}

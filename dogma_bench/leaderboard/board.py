@@ -1,0 +1,21 @@
+"""A submission end to end: score and add the entry (:mod:`.entries`), then rebuild the site (:mod:`.site`).
+
+Above both modules, so that the entries know nothing of the site that renders them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, add_entry
+from dogma_bench.leaderboard.site import build_site
+
+__all__ = ["submit"]
+
+
+def submit(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
+           date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
+    """:func:`~dogma_bench.leaderboard.entries.add_entry`, then ``board/site/`` rebuilt from every entry; returns the entry."""
+    entry = add_entry(predictions, data, board=board, baseline=baseline, date=date, required_fingerprint=required_fingerprint)
+    build_site(Path(board), Path(board) / "site")
+    return entry
