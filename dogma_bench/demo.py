@@ -25,6 +25,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from dogma_bench.atomic import write_text_atomic
+from dogma_bench.conventions import NAIVE_MODEL
 from dogma_bench.errors import DogmaBenchError
 
 __all__ = ["DEMO_RECIPE", "DEMO_SEED", "DemoError", "demo_recipe", "run_demo"]
@@ -33,7 +34,7 @@ DEMO_SEED = 1
 MARKER = "demo.json"
 MARKER_FORMAT = "dogma-bench-demo"
 MARKER_VERSION = 1
-MODELS = ("naive-velocity", "cnn", "convlstm")
+MODELS = (NAIVE_MODEL, "cnn", "convlstm")
 REPORT_FILES = ("metrics.json", "table.md", "table.csv", "table.tex", "pr.png", "roc.png", "hota.png")
 
 # A copy of datasets/benchmark-small.toml (that folder is not installed with the package; a
@@ -271,7 +272,7 @@ def _step_predictions(run: _Run, store, split: str, paths: dict[str, Path]) -> t
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dogma_bench.models.checkpoint import file_sha256
-    from dogma_bench.naive import NAIVE_MODEL, naive_sha256
+    from dogma_bench.naive import naive_sha256
 
     t0 = time.perf_counter()
     pred_dir = run.out / "predictions"

@@ -23,10 +23,7 @@ from scipy import ndimage
 
 from dogma_bench.grid import GridSpec
 
-__all__ = ["naive_frame", "naive_predict", "naive_sha256", "NAIVE_MODEL"]
-
-#: the reference predictor's name in prediction sets and on the leaderboard
-NAIVE_MODEL = "naive-velocity"
+__all__ = ["naive_frame", "naive_predict", "naive_sha256"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 

@@ -7,24 +7,22 @@ from pathlib import Path
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.scene import check_picture_path, load_recipe_for_frame
+from dogma_bench.cli.options import RecipeFile, Seed
+from dogma_bench.cli.scene import simulate_for_picture
 
 
 @app.command()
 def dogma(
-    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Sequence seed (non-negative integer)."),
+    recipe: RecipeFile,
+    seed: Seed = 0,
     out: Path = typer.Option(Path("dogma.png"), "--out", help="Picture to write (.png, .svg or .pdf)."),
     frame: int = typer.Option(30, "--frame", min=0, help="Frame to draw (0-based); the filter runs up to it."),
 ) -> None:
     """Run the DOGMa over RECIPE with SEED and draw P_O and the cell velocities of FRAME."""
     from dogma_bench.dogma import run_sequence
     from dogma_bench.dogma.render import save_dogma
-    from dogma_bench.sim import simulate
 
-    check_picture_path(out)
-    loaded = load_recipe_for_frame(recipe, frame)
-    seq = simulate(loaded, seed, frames=frame + 1)
+    loaded, seq = simulate_for_picture(recipe, seed, frame, out)
     states = run_sequence(seq)
     boxes = seq.truth[seq.truth["frame"] == frame]
     title = f"{loaded.name} seed {seed} frame {frame}: P_O and cell velocities (green: truth boxes)"

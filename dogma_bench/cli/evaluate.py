@@ -10,8 +10,8 @@ from rich.console import Console
 from rich.table import Table
 
 from dogma_bench.cli.app import app
-from dogma_bench.evaluate.predictions import DEFAULT_CODE, DEFAULT_TEAM
-from dogma_bench.naive import NAIVE_MODEL
+from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, PredictSplit, Team
+from dogma_bench.conventions import NAIVE_MODEL
 
 leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, show the table.", no_args_is_help=True)
 app.add_typer(leaderboard_app, name="leaderboard")
@@ -52,12 +52,12 @@ def evaluate(
 
 @app.command("predict-naive")
 def predict_naive(
-    data: str = typer.Option(..., "--data", help="The data set store."),
-    out: Path = typer.Option(..., "--out", help="Prediction set to write (a new path)."),
-    split: str = typer.Option("test", "--split", help="Split to predict."),
+    data: DataStore,
+    out: NewPredictions,
+    split: PredictSplit = "test",
     model: str = typer.Option(NAIVE_MODEL, "--model", help="Model name in the meta block."),
-    team: str = typer.Option(DEFAULT_TEAM, "--team", help="Team in the meta block."),
-    code: str = typer.Option(DEFAULT_CODE, "--code", help="Link to the code."),
+    team: Team = DEFAULT_TEAM,
+    code: Code = DEFAULT_CODE,
 ) -> None:
     """The reference predictor (filter velocity clustering, no learning) as a prediction set."""
     from dogma_bench.evaluate.reference import naive_prediction_set

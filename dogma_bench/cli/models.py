@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.evaluate.predictions import DEFAULT_CODE, DEFAULT_TEAM
+from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, PredictSplit, Team
 
 
 @app.command("models")
@@ -81,14 +81,14 @@ def train_cmd(
 
 @app.command("predict")
 def predict_cmd(
-    checkpoint: Path = typer.Option(..., "--checkpoint", help="A model.pt written by dogma-bench train."),
-    data: str = typer.Option(..., "--data", help="The data set store."),
-    out: Path = typer.Option(..., "--out", help="Prediction set to write (a new path)."),
-    split: str = typer.Option("test", "--split", help="Split to predict."),
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A model.pt written by dogma-bench train.")],
+    data: DataStore,
+    out: NewPredictions,
+    split: PredictSplit = "test",
     model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's (default: the checkpoint's)."),
     name: Optional[str] = typer.Option(None, "--name", help="Model name in the meta block (default: the model's)."),
-    team: str = typer.Option(DEFAULT_TEAM, "--team", help="Team in the meta block."),
-    code: str = typer.Option(DEFAULT_CODE, "--code", help="Link to the code."),
+    team: Team = DEFAULT_TEAM,
+    code: Code = DEFAULT_CODE,
     score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
     nms_iou: float = typer.Option(0.1, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (0.1: best of 0.1 and 0.3 on the val split)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from dogma_bench.cli.app import app
+from dogma_bench.cli.options import RecipeFile, Seed
 from dogma_bench.errors import DogmaBenchError
 
 PICTURE_SUFFIXES = (".png", ".svg", ".pdf")
@@ -30,20 +31,26 @@ def load_recipe_for_frame(recipe: Path, frame: int):
     return loaded
 
 
+def simulate_for_picture(recipe: Path, seed: int, frame: int, out: Path):
+    """Check the picture path and the frame, then simulate the recipe up to ``frame``: ``(recipe, sequence)``."""
+    from dogma_bench.sim import simulate
+
+    check_picture_path(out)
+    loaded = load_recipe_for_frame(recipe, frame)
+    return loaded, simulate(loaded, seed, frames=frame + 1)
+
+
 @app.command()
 def scene(
-    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/small.toml."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Sequence seed (non-negative integer)."),
+    recipe: RecipeFile,
+    seed: Seed = 0,
     out: Path = typer.Option(Path("scene.png"), "--out", help="Picture to write (.png, .svg or .pdf)."),
     frame: int = typer.Option(0, "--frame", min=0, help="Frame to draw (0-based)."),
 ) -> None:
     """Simulate RECIPE with SEED and draw the world, the rig's beams and the boxes of FRAME."""
-    from dogma_bench.sim import simulate
     from dogma_bench.sim.render import save_scene
 
-    check_picture_path(out)
-    loaded = load_recipe_for_frame(recipe, frame)
-    seq = simulate(loaded, seed, frames=frame + 1)
+    loaded, seq = simulate_for_picture(recipe, seed, frame, out)
     path = save_scene(seq, frame, out)
     n = int((seq.truth["frame"] == frame).sum())
     typer.echo(f"wrote {path} ({loaded.name}, seed {seed}, frame {frame}: {n} road users, {len(seq.world.polygons)} static objects)")

@@ -61,6 +61,19 @@ class SensorModel:
             raise ValueError(f"SensorModel.min_sigma must be > 0 m, got {self.min_sigma}")
 
 
+@numba.njit(cache=True, inline="always")
+def _slab(t_in: float, t_out: float, lo: float, hi: float, o: float, d: float) -> tuple[float, float]:
+    """Clip the ray's parameter interval ``[t_in, t_out]`` to one axis' slab ``lo <= o + t·d <= hi``
+    (empty, ``(1, 0)``, when the ray runs parallel to the slab outside it)."""
+    if d != 0.0:
+        t1 = (lo - o) / d
+        t2 = (hi - o) / d
+        return max(t_in, min(t1, t2)), min(t_out, max(t1, t2))
+    if not (lo - o <= 0.0 <= hi - o):
+        return 1.0, 0.0
+    return t_in, t_out
+
+
 @numba.njit(cache=True, parallel=True)
 def _sensor_evidence(ox, oy, a0, step, full_circle, hits, cos_b, sin_b, corner_angle, max_range, sigma,
                      p_occ, p_free_near, rows, cols, res, out_occ, out_free):
@@ -111,22 +124,8 @@ def _sensor_evidence(ox, oy, a0, step, full_circle, hits, cos_b, sin_b, corner_a
                 dx = cos_b[idx]
                 dy = sin_b[idx]
                 # slab intersection of the ray with the cell box
-                t_in = -np.inf
-                t_out = np.inf
-                if dx != 0.0:
-                    t1 = (xa - ox) / dx
-                    t2 = (xb - ox) / dx
-                    t_in = max(t_in, min(t1, t2))
-                    t_out = min(t_out, max(t1, t2))
-                elif not (xa - ox <= 0.0 <= xb - ox):
-                    t_in, t_out = 1.0, 0.0
-                if dy != 0.0:
-                    t1 = (ya - oy) / dy
-                    t2 = (yb - oy) / dy
-                    t_in = max(t_in, min(t1, t2))
-                    t_out = min(t_out, max(t1, t2))
-                elif not (ya - oy <= 0.0 <= yb - oy):
-                    t_in, t_out = 1.0, 0.0
+                t_in, t_out = _slab(-np.inf, np.inf, xa, xb, ox, dx)
+                t_in, t_out = _slab(t_in, t_out, ya, yb, oy, dy)
                 if t_out < t_in or t_out <= 0.0:
                     t_in = rho  # the nearest beam misses the cell: judge it at the centre
                     t_out = rho

@@ -26,6 +26,7 @@ import zarr
 from zarr.codecs import ZstdCodec
 
 from dogma_bench.atomic import replacing
+from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
@@ -41,8 +42,6 @@ META_FIELDS = {
     "model": str, "team": str, "code": str, "checkpoint_sha256": str, "data_fingerprint": str, "split": str,
     "hardware": str, "ms_per_frame": float,
 }
-DEFAULT_TEAM = "dogma-bench"
-DEFAULT_CODE = "https://pypi.org/project/dogma-bench/"
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")

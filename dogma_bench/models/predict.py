@@ -12,13 +12,8 @@ import pandas as pd
 import torch
 
 from dogma_bench.anchors import Anchors
-from dogma_bench.evaluate.predictions import (
-    DEFAULT_CODE,
-    DEFAULT_TEAM,
-    check_new_path,
-    prediction_meta,
-    write_prediction_set,
-)
+from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
+from dogma_bench.evaluate.predictions import check_new_path, prediction_meta, write_prediction_set
 from dogma_bench.models.decode import DecodeParams, decode_frame
 from dogma_bench.models.checkpoint import file_sha256, load_checkpoint
 from dogma_bench.models.interface import GridModel, ModelError, run_model

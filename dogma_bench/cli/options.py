@@ -1,0 +1,26 @@
+"""Command-line options that several commands share: one declaration each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
+
+__all__ = ["DEFAULT_CODE", "DEFAULT_TEAM", "Code", "DataStore", "NewPredictions", "PredictSplit", "RecipeFile", "Seed", "Team"]
+
+#: a data set recipe, the first argument of ``scene`` and ``dogma``
+RecipeFile = Annotated[Path, typer.Argument(help="Data set recipe (.toml), e.g. datasets/small.toml.")]
+#: a sequence seed
+Seed = Annotated[int, typer.Option("--seed", min=0, help="Sequence seed (non-negative integer).")]
+#: the store predictions are made on
+DataStore = Annotated[str, typer.Option("--data", help="The data set store.")]
+#: where a new prediction set goes
+NewPredictions = Annotated[Path, typer.Option("--out", help="Prediction set to write (a new path).")]
+#: the split predicted
+PredictSplit = Annotated[str, typer.Option("--split", help="Split to predict.")]
+#: the meta block's team and code link
+Team = Annotated[str, typer.Option("--team", help="Team in the meta block.")]
+Code = Annotated[str, typer.Option("--code", help="Link to the code.")]
