@@ -22,7 +22,7 @@ _BLOCK = 25  # frames per streamed block
 
 
 def _labelled(store: Store, seqs: list[str]) -> bool:
-    return all(store.labels_status(s) == "generated" for s in seqs)
+    return all(store.is_labelled(s) for s in seqs)
 
 
 def resolve_against(store: Store, split: str, against: str) -> str:

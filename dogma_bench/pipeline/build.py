@@ -24,7 +24,7 @@ from dogma_bench.grid import preset
 from dogma_bench.sim import Recipe, load_recipe
 from dogma_bench.pipeline.sequence import build_sequence, sensor_model_attrs
 from dogma_bench.store.fingerprint import finalize_store
-from dogma_bench.store.format import SEQUENCES, StoreError, sequence_id
+from dogma_bench.store.format import LABELS_GENERATED, LABELS_UNAVAILABLE, SEQUENCES, StoreError, sequence_id
 from dogma_bench.store.write import SequenceResult, prepare_store, store_header
 
 __all__ = ["BuildResult", "build_store", "sequence_seed", "make_splits"]
@@ -65,7 +65,7 @@ def _complete(root: zarr.Group, seq: str) -> bool:
     parent = root[SEQUENCES]
     try:
         return (seq in parent and bool(parent[seq].attrs.get("complete", False))
-                and parent[seq]["labels"].attrs.get("status") in ("generated", "unavailable (moving ego)"))
+                and parent[seq]["labels"].attrs.get("status") in (LABELS_GENERATED, LABELS_UNAVAILABLE))
     except Exception:  # noqa: BLE001 - a half-written group may not even parse: rebuild it
         return False
 

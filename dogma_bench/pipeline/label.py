@@ -18,14 +18,14 @@ from dogma_bench.labels import LabelParams
 from dogma_bench.conventions import occupancy_probability
 from dogma_bench.labels.generate import labels_from_occupancy
 from dogma_bench.store.fingerprint import finalize_store, restamp_digest
-from dogma_bench.store.format import LABEL_BOX_COLUMNS, SEQUENCES, StoreError
+from dogma_bench.store.format import LABEL_BOX_COLUMNS, LABELS_GENERATED, LABELS_UNAVAILABLE, SEQUENCES, StoreError
 from dogma_bench.store.read import open_store
 from dogma_bench.store.tables import write_table
 
 __all__ = ["label_sequence", "label_store", "params_dict", "LABELLED", "UNAVAILABLE"]
 
-LABELLED = "generated"
-UNAVAILABLE = "unavailable (moving ego)"
+LABELLED = LABELS_GENERATED
+UNAVAILABLE = LABELS_UNAVAILABLE
 
 
 def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> dict:
@@ -45,7 +45,7 @@ def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> d
         arr[t] = cells[t]
     write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS)
     restamp_digest(group)
-    labels.attrs.update({"status": "generated", "params": params_dict(params)})
+    labels.attrs.update({"status": LABELLED, "params": params_dict(params)})
     return {"boxes": int(len(boxes)), "tracks": int(boxes["track_id"].nunique()) if len(boxes) else 0}
 
 

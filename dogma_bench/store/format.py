@@ -32,6 +32,8 @@ __all__ = [
     "LABEL_BOX_COLUMNS",
     "CLASS_NAMES",
     "LABEL_VALUES",
+    "LABELS_GENERATED",
+    "LABELS_UNAVAILABLE",
     "StoreError",
     "sequence_id",
     "check_sequence_id",
@@ -42,6 +44,9 @@ FORMAT_VERSION = 1
 SEQUENCES = "sequences"
 CLASS_NAMES = CLASSES  # truth ``cls`` codes index this tuple
 LABEL_VALUES = {"free_or_unknown": 0, "static": 1, "dynamic": 2}
+# a sequence's ``labels`` status: "none" (not labelled), "writing", or one of these when done
+LABELS_GENERATED = "generated"
+LABELS_UNAVAILABLE = "unavailable (moving ego)"
 
 # column -> dtype on disk; ``cls`` is stored as uint8 codes into CLASS_NAMES
 TRUTH_BOX_COLUMNS = {

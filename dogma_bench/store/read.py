@@ -9,7 +9,7 @@ import pandas as pd
 import zarr
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, SEQUENCES, StoreError, check_sequence_id
+from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, LABELS_GENERATED, SEQUENCES, StoreError, check_sequence_id
 from dogma_bench.store.tables import read_table
 
 __all__ = ["Store", "open_store", "is_store", "root_attrs"]
@@ -125,3 +125,7 @@ class Store:
 
     def labels_status(self, seq: str) -> str:
         return str(self.group(seq)["labels"].attrs.get("status", "none"))
+
+    def is_labelled(self, seq: str) -> bool:
+        """Whether the sequence has generated labels (not merely none, or unavailable)."""
+        return self.labels_status(seq) == LABELS_GENERATED

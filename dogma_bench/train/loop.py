@@ -175,7 +175,7 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
         raise TrainError(str(err)) from None
     if len(windows) == 0:
         raise TrainError(f"the train split of {str(data)!r} has no window of {config.window} frames")
-    if store.labels_status(windows.items[0][0]) != "generated":
+    if not store.is_labelled(windows.items[0][0]):
         raise TrainError(f"{str(data)!r} has no labels; run `dogma-bench label {data}` first")
     anchors = store_anchors(store)
     train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed)

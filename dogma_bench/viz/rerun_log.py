@@ -408,7 +408,7 @@ def log_sequence(store, sequence: str, predictions=None, frames=None, recording=
     summary = LogSummary(sequence, rng)
 
     truth = _table(store.truth_boxes, sequence)
-    labelled = store.labels_status(sequence) == "generated"
+    labelled = store.is_labelled(sequence)
     labels = _table(store.label_boxes, sequence) if labelled else None
     pboxes = None
     if pred is not None:
