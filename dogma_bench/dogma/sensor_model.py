@@ -17,6 +17,10 @@ distance from the hit to that interval (zero when the hit lies inside the cell).
 Layers of a scanner are reduced per azimuth to the nearest return (a 2D "virtual scan"), and
 sensors are fused cell by cell with Dempster's rule.
 
+Recorded scans (docs/recorded.md): a beam without a return is free only as far as the scan's
+``free_reach`` says it passed (its ground returns), and azimuths outside a limited field of
+view give no evidence at all.
+
 Written with numba because the per-cell beam intersection is a loop with data-dependent bounds
 that NumPy can only express by materialising every (cell, beam) pair.
 """
@@ -62,9 +66,10 @@ class SensorModel:
 
 
 @numba.njit(cache=True, parallel=True)
-def _sensor_evidence(ox, oy, a0, step, full_circle, hits, cos_b, sin_b, corner_angle, max_range, sigma,
+def _sensor_evidence(ox, oy, a0, step, full_circle, hits, free_reach, cos_b, sin_b, corner_angle, max_range, sigma,
                      p_occ, p_free_near, rows, cols, res, out_occ, out_free):
     n_beams = hits.shape[0]
+    half = 0.5 * (n_beams - 1) * step  # a limited field of view: its half-width
     x_left = -cols * res / 2.0
     y_bottom = -rows * res / 2.0
     reach = res * 0.7072
@@ -90,12 +95,19 @@ def _sensor_evidence(ox, oy, a0, step, full_circle, hits, cos_b, sin_b, corner_a
                     d += 2 * np.pi
                 lo = min(lo, d)
                 hi = max(hi, d)
-            f_lo = (phi_c + lo - a0) / step
-            f_hi = (phi_c + hi - a0) / step
+            shift = 0.0
+            if not full_circle:  # bearing from the first beam, taken the short way round the field of view's centre
+                rel = phi_c - a0
+                if rel < half - np.pi:
+                    shift = 2 * np.pi
+                elif rel >= half + np.pi:
+                    shift = -2 * np.pi
+            f_lo = (phi_c + lo - a0 + shift) / step
+            f_hi = (phi_c + hi - a0 + shift) / step
             b_lo = int(np.ceil(f_lo))
             b_hi = int(np.floor(f_hi))
             if b_hi < b_lo:  # narrower than the beam spacing: the nearest beam
-                b_lo = int(np.floor((phi_c - a0) / step + 0.5))
+                b_lo = int(np.floor((phi_c - a0 + shift) / step + 0.5))
                 b_hi = b_lo
             p_o_max = 0.0
             free_pass = False
@@ -144,8 +156,8 @@ def _sensor_evidence(ox, oy, a0, step, full_circle, hits, cos_b, sin_b, corner_a
                         p_o = p_occ * np.exp(-0.5 * z * z)
                         if p_o > p_o_max:
                             p_o_max = p_o
-                elif t_in < max_range:
-                    free_pass = True  # no return: free along the beam's whole length
+                elif t_in < min(max_range, free_reach[idx]):
+                    free_pass = True  # no return: free as far as the beam is known to have passed
             if not any_beam:
                 continue
             p_f = p_free_near + (1.0 - p_free_near) * min(rho / max_range, 1.0)
@@ -185,6 +197,21 @@ def nearest_returns(scan: ScanFrame) -> np.ndarray:
     return np.min(scan.ranges, axis=0).astype(np.float64)
 
 
+def beam_free_reach(scan: ScanFrame) -> np.ndarray:
+    """Per azimuth, how far a beam without a return counts as free (float64 ``[beams]``, metres).
+
+    ``inf`` for a scan without ``free_reach`` (the simulator's: no return means nothing there);
+    a recorded scan's own values otherwise (its farthest ground return, 0 where it has none).
+    """
+    beams = scan.ranges.shape[-1]
+    if scan.free_reach is None:
+        return np.full(beams, np.inf)
+    reach = np.asarray(scan.free_reach, dtype=np.float64)
+    if reach.shape != (beams,):
+        raise ValueError(f"ScanFrame.free_reach must be [beams] = [{beams}], got {reach.shape}")
+    return reach
+
+
 def measurement_grid(
     scan: ScanFrame | Sequence[ScanFrame],
     grid: GridSpec,
@@ -221,7 +248,7 @@ def measurement_grid(
         cy = np.arange(grid.rows + 1) * grid.resolution - grid.height / 2 - oy
         corner_angle = np.arctan2(cy[:, None], cx[None, :])
         _sensor_evidence(
-            ox, oy, a0, step, bool(sensor.full_circle), nearest_returns(s), np.cos(angles), np.sin(angles),
+            ox, oy, a0, step, bool(sensor.full_circle), nearest_returns(s), beam_free_reach(s), np.cos(angles), np.sin(angles),
             corner_angle, float(sensor.max_range), max(float(sensor.range_sigma), model.min_sigma),
             model.p_occupied, model.p_free_near, grid.rows, grid.cols, grid.resolution, o, f,
         )
