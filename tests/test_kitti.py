@@ -4,7 +4,9 @@ import pytest
 from dogma_bench.cli import main
 from dogma_bench.store import StoreError, open_store
 from dogma_bench.store.check import check_store
-from dogma_bench.store.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
+from dogma_bench.recorded.kitti import KITTI_SCAN, import_kitti
+from dogma_bench.recorded.kitti_files import read_odometry_poses as read_poses
+from dogma_bench.recorded.scan import points_to_scan
 
 GROUND_Z = -1.73
 
@@ -34,13 +36,16 @@ def kitti_folder(tmp_path):
 
 def test_points_become_a_2d_scan():
     rng = np.random.default_rng(1)
-    scan = points_to_scan(frame_points(0, rng), KittiConfig(), np.zeros(3))
+    scan = points_to_scan(frame_points(0, rng), KITTI_SCAN, np.zeros(3))
     assert scan.ranges.shape == (1, 1800)
     a = scan.sensor.beam_angles()
     ahead = np.abs(a) < np.deg2rad(20)
     assert (scan.ranges[0, ahead] <= 8.0 / np.cos(a[ahead]) + 0.01).all()  # the wall, or the box in front of it
     assert np.isfinite(scan.ranges[0, ahead]).all()
     assert np.isinf(scan.ranges[0, np.abs(a) > np.deg2rad(120)]).all()  # only ground and roof behind
+    behind = np.abs(a) > np.deg2rad(150)
+    assert (scan.free_reach[behind] > 0).mean() > 0.5  # ... and the ground there shows the beams passed: free that far
+    assert np.median(scan.free_reach[behind][scan.free_reach[behind] > 0]) > 6.0
 
 
 def test_import_runs_the_dogma(kitti_folder, tmp_path):

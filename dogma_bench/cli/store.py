@@ -84,17 +84,24 @@ def check(path: str = typer.Argument(..., help="A store built by dogma-bench bui
 
 @app.command("import-kitti")
 def import_kitti_cmd(
-    folder: Path = typer.Argument(..., help="Folder of KITTI velodyne .bin frames (or holding velodyne/)."),
+    folder: Path = typer.Argument(..., help="A KITTI raw drive, the tracking benchmark's training/ folder, or a folder of .bin sweeps."),
     out: str = typer.Option(..., "--out", help="Store to write."),
-    poses: Optional[Path] = typer.Option(None, "--poses", help="KITTI odometry poses file (default: FOLDER/poses.txt if present)."),
+    poses: Optional[Path] = typer.Option(None, "--poses", help="Plain folders: KITTI odometry poses file (default: FOLDER/poses.txt if present)."),
     grid: str = typer.Option("small", "--grid", help="Grid preset: tiny, small or paper."),
+    fov: Optional[float] = typer.Option(None, "--fov", help="Scan field of view in degrees, centred on the forward axis (default: the layout's; 360)."),
+    sequence: Optional[list[str]] = typer.Option(None, "--sequence", help="Tracking layout: a sequence to import (NNNN; repeatable; default all)."),
 ) -> None:
-    """Run the DOGMa over recorded KITTI scans and write them as a store."""
+    """Run the DOGMa over recorded KITTI sweeps (raw, tracking or plain layout) and write them as a store."""
     from dogma_bench.errors import DogmaBenchError
     from dogma_bench.grid import PRESETS
-    from dogma_bench.store.kitti import import_kitti
+    from dogma_bench.recorded.kitti import import_kitti
 
     if grid not in PRESETS:
         raise DogmaBenchError(f"--grid {grid!r} is not a preset; choose one of {', '.join(PRESETS)}")
-    fingerprint = import_kitti(folder, out, poses=poses, grid=grid)
-    typer.echo(f"imported {folder} into {out}; fingerprint {fingerprint}")
+    result = import_kitti(folder, out, poses=poses, grid=grid, fov=fov, sequences=sequence or None)
+    _imported(folder, out, result)
+
+
+def _imported(source, out: str, result) -> None:
+    typer.echo(f"imported {source} into {out}: {len(result.sequences)} sequence(s), {result.frames} frames in "
+               f"{result.seconds:.1f} s ({result.frames_per_second:.1f} frames/s); fingerprint {result.fingerprint}")

@@ -103,11 +103,13 @@ def _check_sequence(store: Store, seq: str) -> tuple[list[str], dict]:
         "labels/cells": ("uint8", (T, g.rows, g.cols)),
         "ego_pose": ("float64", (T, 3)),
     }
-    for path, (dtype, shape) in expected.items():
+    optional = {"truth/care": ("uint8", (T, g.rows, g.cols))}  # recorded drives: where truth was annotated
+    for path, (dtype, shape) in {**expected, **optional}.items():
         try:
             array = group[path]
         except KeyError:
-            problems.append(f"{where}/{path}: missing")
+            if path not in optional:
+                problems.append(f"{where}/{path}: missing")
             continue
         if not _check_array(problems, f"{where}/{path}", array, dtype, shape):
             continue
@@ -156,7 +158,7 @@ def _check_values(problems: list, where: str, path: str, array) -> None:
         values = np.unique(array[...])
         if not set(values.tolist()) <= {0, 1, 2}:
             problems.append(f"{where}: values {sorted(set(values.tolist()) - {0, 1, 2})} are not 0, 1 or 2")
-    elif path == "truth/cells":
+    elif path in ("truth/cells", "truth/care"):
         values = np.unique(array[...])
         if not set(values.tolist()) <= {0, 1}:
             problems.append(f"{where}: values other than 0 and 1")

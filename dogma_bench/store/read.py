@@ -110,6 +110,13 @@ class Store:
     def truth_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
         return self.group(seq)["truth/cells"][frames].astype(bool)
 
+    def truth_care(self, seq: str, frames=slice(None)) -> np.ndarray | None:
+        """Where truth was annotated, bool ``[t, rows, cols]`` (recorded drives); None: everywhere."""
+        group = self.group(seq)
+        if "truth" not in group or "care" not in group["truth"]:
+            return None
+        return group["truth/care"][frames].astype(bool)
+
     def label_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
         return self.group(seq)["labels/cells"][frames]
 
