@@ -149,8 +149,8 @@ def write_tracking(root: Path, name: str = "0000", frames: int = 6, seed: int = 
         drive.sweep(t, rng).tofile(training / "velodyne" / name / f"{t:06d}.bin")
         for track, kind, box in drive.boxes(t):
             lines.append(label_line(t, track, kind, box, drive.scanner_pose(t), occluded=t % 3))
-        if dont_care:  # far to the right of the image: a wedge from where its bottom meets the ground
-            lines.append(f"{t} -1 DontCare -1 -1 -10 1000.0 170.0 1100.0 200.0 -1 -1 -1 -1000 -1000 -1000 -10")
+        if dont_care:  # right of the image centre (bearings -21.9° to -28.4°), its bottom on the ground ~5 m away
+            lines.append(f"{t} -1 DontCare -1 -1 -10 900.0 170.0 1000.0 400.0 -1 -1 -1 -1000 -1000 -1000 -10")
     (training / "oxts" / f"{name}.txt").write_text("\n".join(drive.oxts_line(t) for t in range(frames)) + "\n")
     (training / "label_02" / f"{name}.txt").write_text("\n".join(lines) + "\n")
     (training / "calib" / f"{name}.txt").write_text(

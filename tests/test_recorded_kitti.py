@@ -68,3 +68,129 @@ def test_raw_drive_errors_name_the_file_and_the_field(tmp_path, capsys):
     with pytest.raises(StoreError, match="timestamps.txt: line 2, field timestamp: not later"):
         import_kitti(folder, str(tmp_path / "b.zarr"), grid="tiny")
     assert not (tmp_path / "b.zarr").exists()  # nothing written before the recording was read
+
+
+@pytest.fixture(scope="module")
+def tracking(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tracking")
+    training, drive = write_tracking(root)
+    out = root / "tracking.zarr"
+    import_kitti(training, str(out), grid="tiny")
+    return training, drive, out
+
+
+def _wrap_pi(a):
+    return (np.asarray(a) + np.pi / 2) % np.pi - np.pi / 2
+
+
+def test_tracking_boxes_round_trip_into_the_grid_frame(tracking):
+    training, drive, out = tracking
+    assert detect_layout(training) == "tracking"
+    store = open_store(out)
+    seq = "kitti-tracking-0000"
+    assert store.sequences == [seq] and check_store(store) == []
+    truth = store.truth_boxes(seq)
+    assert sorted(truth["track_id"].unique()) == [3, 7]  # the truck is not a benchmark class
+    assert dict(zip(truth["track_id"], truth["cls"].astype(str))) == {3: "car", 7: "pedestrian"}
+    assert len(truth) == 2 * drive.frames
+    for row in truth.itertuples():
+        px, py, _ = drive.scanner_pose(row.frame)
+        box = dict((tid, b) for tid, _, b in drive.boxes(row.frame))[row.track_id]
+        assert abs(row.x - (box[0] - px)) < 0.01 and abs(row.y - (box[1] - py)) < 0.01  # within 1 cm
+        assert (row.width, row.length) == pytest.approx(box[2:4], abs=1e-5)
+        assert abs(np.rad2deg(_wrap_pi(row.yaw - box[4]))) < 0.5  # within 0.5°
+    car = truth[truth["track_id"] == 3]
+    assert np.allclose(car["vx"], 0.0, atol=0.05) and np.allclose(car["vy"], 4.0, atol=0.05)  # 0.4 m per 0.1 s, north
+    assert set(truth["visibility"]) == {1.0, 0.6, 0.3}
+
+
+def test_tracking_care_mask_is_the_camera_view_less_the_ignore_regions(tracking):
+    training, drive, out = tracking
+    store = open_store(out)
+    seq = store.sequences[0]
+    care = store.truth_care(seq)
+    g = store.grid
+    assert care.shape == (drive.frames, g.rows, g.cols)
+    attrs = store.group(seq).attrs["recorded"]
+    fov = attrs["field_of_view"]["degrees"]
+    assert 80.0 < fov < 83.0  # image 2: 1242 pixels at a focal length of 721.5
+    x, y = g.cell_centers()
+    c, s = np.cos(-HEADING), np.sin(-HEADING)
+    fwd, left = c * x - s * y, s * x + c * y  # cell centres in the scanner's frame
+    bearing = np.degrees(np.arctan2(left, fwd))
+    assert not care[0][(np.abs(bearing) > 50) & (np.hypot(x, y) > 2)].any()  # behind and beside the camera: not annotated
+    # the don't-care region: image columns 900-1000, from 1 m before where its bottom row meets the ground (~5.2 m) on
+    rng_m = np.hypot(x, y)
+    wedge = (bearing < -23.5) & (bearing > -27.0)
+    assert not care[0][wedge & (rng_m > 5.5)].any() and care[0][wedge & (rng_m > 2.5) & (rng_m < 3.8)].all()
+    assert care[0][(np.abs(bearing) < 15) & (rng_m > 3)].all()
+    truck = [b for tid, _, b in drive.boxes(0) if tid == 9][0]
+    px, py, _ = drive.scanner_pose(0)
+    if g.contains(truck[0] - px, truck[1] - py):
+        r, col = g.cell_of(truck[0] - px, truck[1] - py)
+        assert not care[0, r, col]  # the truck's footprint is an ignore region
+    for row in store.truth_boxes(seq).itertuples():
+        if g.contains(row.x, row.y):
+            r, col = g.cell_of(row.x, row.y)
+            assert care[row.frame, r, col]  # every labelled box lies where truth was annotated
+
+
+def test_tracking_errors_name_the_file_and_the_field(tmp_path, capsys):
+    training, _ = write_tracking(tmp_path / "t", frames=2)
+    labels = training / "label_02" / "0000.txt"
+    lines = labels.read_text().splitlines()
+    parts = lines[1].split()
+    parts[13] = "left"
+    labels.write_text("\n".join([lines[0], " ".join(parts), *lines[2:]]) + "\n")
+    code = main(["import-kitti", str(training), "--out", str(tmp_path / "t.zarr"), "--grid", "tiny"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert "label_02/0000.txt: line 2, field x: 'left' is not a number" in err[0]
+    calib = training / "calib" / "0000.txt"
+    calib.write_text("\n".join(l for l in calib.read_text().splitlines() if not l.startswith("Tr_velo_cam")) + "\n")
+    with pytest.raises(StoreError, match="0000.txt: field Tr_velo_cam or Tr_velo_to_cam is missing"):
+        import_kitti(training, str(tmp_path / "u.zarr"), grid="tiny")
+    with pytest.raises(StoreError, match="no sequence 0007"):
+        import_kitti(training, str(tmp_path / "u.zarr"), grid="tiny", sequences=["0007"])
+
+
+def test_evaluate_against_kitti_truth_ignores_what_nobody_labelled(tracking, tmp_path):
+    """Perfect boxes score AP 1 although confident false boxes stand outside the camera view and in
+    the don't-care region; a false box inside the view still counts."""
+    import pandas as pd
+
+    from dogma_bench.evaluate import evaluate
+    from dogma_bench.evaluate.predictions import write_predictions
+    from dogma_bench.evaluate.scoring import score_detections
+
+    _, drive, out = tracking
+    store = open_store(out)
+    seq = store.sequences[0]
+    truth = store.truth_boxes(seq)
+    g = store.grid
+    inside = truth[(truth["x"].abs() <= g.width / 2) & (truth["y"].abs() <= g.width / 2)]  # scored truth lies in the grid
+    perfect = inside[["sequence", "frame", "x", "y", "width", "length", "yaw"]].assign(score=0.9, track_id=inside["track_id"])
+    c, s = np.cos(HEADING), np.sin(HEADING)
+    behind = [(-6.0 * c, -6.0 * s)]  # 6 m behind the car: outside the camera's view
+    dont_care = [(7.0 * np.cos(HEADING - np.deg2rad(25)), 7.0 * np.sin(HEADING - np.deg2rad(25)))]  # in the don't-care wedge
+    extra = [dict(sequence=seq, frame=t, x=x, y=y, width=1.8, length=4.0, yaw=0.0, score=0.99, track_id=100 + t)
+             for t in range(drive.frames) for x, y in behind + dont_care]
+    in_view = dict(sequence=seq, frame=0, x=4.0 * c, y=4.0 * s, width=1.8, length=4.0, yaw=HEADING, score=0.5, track_id=99)
+    boxes = pd.concat([perfect, pd.DataFrame(extra), pd.DataFrame([in_view])], ignore_index=True)
+    dynamic = {seq: np.zeros((drive.frames, g.rows, g.cols), np.float32)}
+    meta = {"model": "oracle", "team": "us", "code": "https://example.org/oracle", "checkpoint_sha256": "c" * 64,
+            "data_fingerprint": store.fingerprint, "split": "test", "hardware": "cpu", "ms_per_frame": 1.0}
+    pred = write_predictions(tmp_path / "oracle.zarr", meta, boxes, dynamic)
+    results, against = evaluate([pred], out, split="test", against="truth")
+    det = results["oracle"]["detection"]
+    assert against == "truth" and det["truth_boxes"] == len(inside) > 0
+    assert det["ap"] == pytest.approx(1.0)  # the in-view false box scores below every true one
+    assert det["predicted_boxes"] == len(perfect) + 1  # the boxes outside the view and in the don't-care region are ignored
+    # without the care mask the same boxes are confident false positives
+    blind = score_detections(boxes, truth, grid_half_extent=g.width / 2)
+    assert blind["ap"] < 0.7
+    # the segmentation leaves the cells nobody labelled out
+    cells = results["oracle"]["segmentation"]["cells"]
+    care = store.truth_care(seq)
+    occupied = store.dogma(seq)[:, 0] > 0.5
+    assert cells["static"] + cells["dynamic"] == int((occupied & care).sum()) < int(occupied.sum())

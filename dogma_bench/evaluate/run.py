@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
@@ -44,7 +45,11 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
     validate_predictions(pred, store, split)
     reference = reference_tables(store, split, against) if reference is None else reference
-    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2)
+    boxes, seqs = pred.boxes, store.split(split)
+    care = against == "truth" and has_care(store, seqs)
+    if care:  # recorded drives: only where truth was annotated (dogma_bench/evaluate/care.py)
+        boxes, reference = where_annotated(boxes, store, seqs), where_annotated(reference, store, seqs)
+    detection = score_detections(boxes, reference, grid_half_extent=store.grid.width / 2)
 
     def blocks():
         for seq in store.split(split):
@@ -54,10 +59,13 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                 m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
                 labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
+                annotated = store.truth_care(seq, sl) if care else None
+                if annotated is not None:
+                    labels[~annotated] = 0
                 yield pred.dynamic(seq, sl), labels
 
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
+    tracking = tracking_scores(boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
     return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks()),
             "tracking": tracking}
 
