@@ -105,3 +105,23 @@ def import_kitti_cmd(
 def _imported(source, out: str, result) -> None:
     typer.echo(f"imported {source} into {out}: {len(result.sequences)} sequence(s), {result.frames} frames in "
                f"{result.seconds:.1f} s ({result.frames_per_second:.1f} frames/s); fingerprint {result.fingerprint}")
+
+
+@app.command("import-nuscenes")
+def import_nuscenes_cmd(
+    dataroot: Path = typer.Argument(..., help="nuScenes DATAROOT (holding v1.0-*/ tables, samples/ and sweeps/)."),
+    scene: str = typer.Option(..., "--scene", help="The scene's name, e.g. scene-0061."),
+    out: str = typer.Option(..., "--out", help="Store to write."),
+    version: Optional[str] = typer.Option(None, "--version", help="Table folder (default: the only v1.0-* folder)."),
+    grid: str = typer.Option("small", "--grid", help="Grid preset: tiny, small or paper."),
+    fov: Optional[float] = typer.Option(None, "--fov", help="Scan field of view in degrees, centred on the forward axis (default 360)."),
+) -> None:
+    """Run the DOGMa over a nuScenes scene's LIDAR_TOP sweeps (key-frame boxes as truth) and write it as a store."""
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.grid import PRESETS
+    from dogma_bench.recorded.nuscenes import import_nuscenes
+
+    if grid not in PRESETS:
+        raise DogmaBenchError(f"--grid {grid!r} is not a preset; choose one of {', '.join(PRESETS)}")
+    result = import_nuscenes(dataroot, out, scene=scene, version=version, grid=grid, fov=fov)
+    _imported(f"{dataroot} {scene}", out, result)

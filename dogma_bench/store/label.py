@@ -76,7 +76,7 @@ def label_store(path: str, params: LabelParams | None = None, progress=None) -> 
 
     params = params or LabelParams()
     store = open_store(path)
-    if store.attrs.get("source", "simulation") not in ("simulation", "kitti"):
+    if store.attrs.get("source", "simulation") not in ("simulation", "kitti", "nuscenes"):
         raise StoreError(f"{path!r}: unknown source {store.attrs.get('source')!r}")
     root = zarr.open_group(str(path), mode="r+")
     parent = root[SEQUENCES]
