@@ -19,7 +19,7 @@ from pathlib import Path
 from benchmarks import summary
 
 BENCHMARKS = ["raycast", "dogma", "dogma_accuracy", "store", "labels", "targets", "metrics", "scoring", "tracking",
-              "models", "loader"]
+              "models", "loader", "recorded"]
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 README = HERE / "README.md"

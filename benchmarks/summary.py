@@ -174,6 +174,12 @@ def _loader(r: _Rows) -> None:
               "raw zarr slices", ("raw_zarr", "windows_per_s"), kind="of baseline")
 
 
+def _recorded(r: _Rows) -> None:
+    for grid in ("small", "paper"):
+        r.add(f"import-kitti of a raw drive ({grid} grid)", (grid, "import_frames_per_s"), "frames/s",
+              "sensor model + filter alone", (grid, "filter_frames_per_s"), kind="of baseline", target="none (report)")
+
+
 def _gpu_paper(r: _Rows) -> None:
     name = (r.result.get("machine") or {}).get("name", "")
     frames = r.result.get("frames", 8)
@@ -189,7 +195,8 @@ def _gpu_paper(r: _Rows) -> None:
 
 EXTRACTORS = {"raycast": _raycast, "dogma": _dogma, "dogma_accuracy": _dogma_accuracy, "store": _store,
               "labels": _labels, "targets": _targets, "metrics": _metrics, "scoring": _scoring, "tracking": _tracking,
-              "models": _models, "loader": _loader, "gpu_paper": _gpu_paper}
+              "models": _models, "loader": _loader, "gpu_paper": _gpu_paper,
+              "recorded": _recorded}
 
 
 def summary_rows(results: dict[str, dict]) -> list[dict]:
