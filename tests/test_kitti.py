@@ -93,3 +93,26 @@ def test_bad_recordings_are_refused(tmp_path, capsys):
     bad_poses.write_text("1 2 3\n")
     with pytest.raises(StoreError, match="12 numbers"):
         read_poses(bad_poses, 1)
+
+
+def test_fov_from_the_command_line_and_from_an_object_layout(kitti_folder, tmp_path, capsys):
+    out = tmp_path / "fov.zarr"
+    assert main(["import-kitti", str(kitti_folder), "--out", str(out), "--grid", "tiny", "--fov", "90"]) == 0
+    assert "frames/s" in capsys.readouterr().out
+    store = open_store(out)
+    assert store.attrs["recipe"]["scan"]["fov_deg"] == 90.0
+    g = store.grid
+    r, c = g.cell_of(-6.0, 0.0)
+    assert store.dogma("kitti-drive_0001")[-1, 1, r, c] < 0.01  # behind the car: outside the view, unknown
+    code = main(["import-kitti", str(kitti_folder), "--out", str(tmp_path / "bad.zarr"), "--fov", "400"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--fov must lie in (0, 360]" in err[0]
+    # an object-benchmark folder: calib/ beside velodyne/ gives image 2's field of view
+    (kitti_folder / "calib").mkdir()
+    p2 = "721.5 0 609.6 44.9 0 721.5 172.9 0.2 0 0 1 0.003"
+    velo_to_cam = "0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27"
+    (kitti_folder / "calib" / "000000.txt").write_text(
+        f"P2: {p2}\nR0_rect: 1 0 0 0 1 0 0 0 1\nTr_velo_to_cam: {velo_to_cam}\nTr_imu_to_velo: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    import_kitti(kitti_folder, str(tmp_path / "object.zarr"), grid="tiny")
+    fov = open_store(tmp_path / "object.zarr").attrs["recipe"]["scan"]["fov_deg"]
+    assert fov == pytest.approx(np.rad2deg(np.arctan(609.6 / 721.5) + np.arctan((1242 - 609.6) / 721.5)), abs=1e-6)

@@ -194,3 +194,16 @@ def test_evaluate_against_kitti_truth_ignores_what_nobody_labelled(tracking, tmp
     care = store.truth_care(seq)
     occupied = store.dogma(seq)[:, 0] > 0.5
     assert cells["static"] + cells["dynamic"] == int((occupied & care).sum()) < int(occupied.sum())
+
+
+def test_an_import_is_deterministic_whatever_the_threads(raw, tmp_path):
+    import numba
+
+    folder, _, _, first = raw
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        again = import_kitti(folder, str(tmp_path / "again.zarr"), grid="tiny")
+    finally:
+        numba.set_num_threads(before)
+    assert again.fingerprint == first.fingerprint
