@@ -4,9 +4,7 @@ import pytest
 from dogma_bench.cli import main
 from dogma_bench.store import StoreError, open_store
 from dogma_bench.store.check import check_store
-from dogma_bench.recorded.kitti import KITTI_SCAN, import_kitti
-from dogma_bench.recorded.kitti_files import read_odometry_poses as read_poses
-from dogma_bench.recorded.scan import points_to_scan
+from dogma_bench.store.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
 
 GROUND_Z = -1.73
 
@@ -36,7 +34,7 @@ def kitti_folder(tmp_path):
 
 def test_points_become_a_2d_scan():
     rng = np.random.default_rng(1)
-    scan = points_to_scan(frame_points(0, rng), KITTI_SCAN, np.zeros(3))
+    scan = points_to_scan(frame_points(0, rng), KittiConfig(), np.zeros(3))
     assert scan.ranges.shape == (1, 1800)
     a = scan.sensor.beam_angles()
     ahead = np.abs(a) < np.deg2rad(20)

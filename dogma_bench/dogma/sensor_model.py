@@ -200,13 +200,16 @@ def nearest_returns(scan: ScanFrame) -> np.ndarray:
 def beam_free_reach(scan: ScanFrame) -> np.ndarray:
     """Per azimuth, how far a beam without a return counts as free (float64 ``[beams]``, metres).
 
-    ``inf`` for a scan without ``free_reach`` (the simulator's: no return means nothing there);
-    a recorded scan's own values otherwise (its farthest ground return, 0 where it has none).
+    ``inf`` for a plain :class:`ScanFrame` (the simulator's: no return means nothing there); a
+    recorded scan's ``free_reach`` otherwise (``dogma_bench.recorded.scan.RecordedScan``: its
+    farthest ground return, 0 where it has none). Read by attribute so that this layer needs
+    nothing from the importers above it.
     """
     beams = scan.ranges.shape[-1]
-    if scan.free_reach is None:
+    free_reach = getattr(scan, "free_reach", None)
+    if free_reach is None:
         return np.full(beams, np.inf)
-    reach = np.asarray(scan.free_reach, dtype=np.float64)
+    reach = np.asarray(free_reach, dtype=np.float64)
     if reach.shape != (beams,):
         raise ValueError(f"ScanFrame.free_reach must be [beams] = [{beams}], got {reach.shape}")
     return reach

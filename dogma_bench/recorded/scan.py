@@ -7,7 +7,7 @@ virtual 2D scan (docs/recorded.md):
   obstacles: per azimuth bin the nearest one is the return;
 - points below the band, down to ``ground_low``, are **ground returns**: the beam that made them
   passed over free ground, so a bin *without* an obstacle return is free as far as its farthest
-  ground return (``ScanFrame.free_reach``), never further. A dark car that returns nothing is
+  ground return (``RecordedScan.free_reach``), never further. A dark car that returns nothing is
   not free space behind the last ground return before it;
 - bins outside the **field of view** (``fov_deg``, centred on the forward axis) have no beams at
   all: the sensor model leaves them unknown;
@@ -22,7 +22,23 @@ import numpy as np
 
 from dogma_bench.sim.sensors import ScanFrame, Sensor
 
-__all__ = ["ScanConfig", "points_to_scan"]
+__all__ = ["ScanConfig", "RecordedScan", "points_to_scan"]
+
+
+@dataclass(frozen=True)
+class RecordedScan(ScanFrame):
+    """A recorded sweep's 2D scan: a :class:`ScanFrame` that also says how far each beam without
+    a return is known to have passed through free space.
+
+    Attributes:
+        free_reach: float64 ``[beams]``, metres: the bin's farthest ground return (0 where it has
+            none, and where the bin has an obstacle return: that return alone decides). The sensor
+            model gives a beam without a return free evidence only this far
+            (``dogma_bench.dogma.sensor_model.beam_free_reach``); a plain ``ScanFrame`` (the
+            simulator's, which sees no ground) is free along its whole length.
+    """
+
+    free_reach: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -67,7 +83,7 @@ class ScanConfig:
                       layers=1, max_range=self.max_range, range_sigma=self.range_sigma, dropout=0.0)
 
 
-def points_to_scan(points: np.ndarray, config: ScanConfig, pose) -> ScanFrame:
+def points_to_scan(points: np.ndarray, config: ScanConfig, pose) -> RecordedScan:
     """One sweep as a 2D scan placed at the sensor's world ``pose`` ``(x, y, yaw)``.
 
     Args:
@@ -76,7 +92,7 @@ def points_to_scan(points: np.ndarray, config: ScanConfig, pose) -> ScanFrame:
         pose: the sensor's world pose (metres, radians).
 
     Returns:
-        A :class:`ScanFrame` with ``ranges`` float32 ``[1, beams]`` (``inf``: no obstacle
+        A :class:`RecordedScan` with ``ranges`` float32 ``[1, beams]`` (``inf``: no obstacle
         return) and ``free_reach`` float64 ``[beams]`` (farthest ground return, 0 if none).
     """
     sensor = config.sensor()
@@ -100,5 +116,5 @@ def points_to_scan(points: np.ndarray, config: ScanConfig, pose) -> ScanFrame:
     reach = np.zeros(n)
     np.maximum.at(reach, bins[ground], r[ground])
     reach[np.isfinite(ranges)] = 0.0  # a bin with a return is judged by it alone
-    return ScanFrame(sensor=sensor, pose=np.asarray(pose, dtype=np.float64), ranges=ranges[None].astype(np.float32),
-                     free_reach=reach)
+    return RecordedScan(sensor=sensor, pose=np.asarray(pose, dtype=np.float64), ranges=ranges[None].astype(np.float32),
+                        free_reach=reach)

@@ -144,16 +144,11 @@ class ScanFrame:
         sensor: the scanner.
         pose: its world pose ``(x, y, yaw)`` (metres, radians).
         ranges: float32 ``[layers, beams]`` in metres; ``inf`` where no return came back.
-        free_reach: optional float ``[beams]``, metres: how far a beam *without* a return is known
-            to have passed through free space (a recorded scan: its farthest ground return; 0 where
-            nothing says so). ``None`` (the simulator's scanners): a beam without a return is free
-            along its whole length (docs/recorded.md).
     """
 
     sensor: Sensor
     pose: np.ndarray
     ranges: np.ndarray
-    free_reach: np.ndarray | None = None
 
     def angles(self) -> np.ndarray:
         """World azimuth of every beam, float64 ``[beams]`` (not wrapped)."""
