@@ -94,7 +94,7 @@ def import_kitti_cmd(
     """Run the DOGMa over recorded KITTI sweeps (raw, tracking or plain layout) and write them as a store."""
     from dogma_bench.errors import DogmaBenchError
     from dogma_bench.grid import PRESETS
-    from dogma_bench.recorded.kitti import import_kitti
+    from dogma_bench.store.kitti import import_kitti
 
     if grid not in PRESETS:
         raise DogmaBenchError(f"--grid {grid!r} is not a preset; choose one of {', '.join(PRESETS)}")
