@@ -207,3 +207,12 @@ def test_an_import_is_deterministic_whatever_the_threads(raw, tmp_path):
     finally:
         numba.set_num_threads(before)
     assert again.fingerprint == first.fingerprint
+
+
+def test_the_import_speed_benchmark_has_summary_rows():
+    from benchmarks.summary import summary_rows
+
+    result = {"recorded": {g: {"import_frames_per_s": 2.0, "filter_frames_per_s": 4.0} for g in ("small", "paper")}}
+    rows = [r for r in summary_rows(result) if r["benchmark"] == "recorded"]
+    assert [r["figure"] for r in rows] == ["import-kitti of a raw drive (small grid)", "import-kitti of a raw drive (paper grid)"]
+    assert all(r["ratio"] == 0.5 and r["unit"] == "frames/s" for r in rows)
