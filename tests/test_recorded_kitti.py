@@ -1,5 +1,7 @@
 """KITTI raw drives and tracking sequences, written in their layouts by the tests, imported."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -216,3 +218,25 @@ def test_the_import_speed_benchmark_has_summary_rows():
     rows = [r for r in summary_rows(result) if r["benchmark"] == "recorded"]
     assert [r["figure"] for r in rows] == ["import-kitti of a raw drive (small grid)", "import-kitti of a raw drive (paper grid)"]
     assert all(r["ratio"] == 0.5 and r["unit"] == "frames/s" for r in rows)
+
+
+def test_kitti_box_conventions_on_the_canonical_rig():
+    """KITTI's own conventions, independently of the test layout writer: with the camera looking
+    along the velodyne's x axis (x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo), a box at
+    camera (x, y, z) = (2, 1.73, 10) stands 10 m ahead and 2 m to the right; rotation_y = 0 means
+    it faces the camera's x axis (to the right: yaw -90° in the velodyne frame), and rotation_y =
+    -90° means it faces forward (yaw 0)."""
+    import pandas as pd
+
+    from dogma_bench.recorded.kitti_labels import CameraView, labels_to_truth
+
+    velo_to_cam = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1.0]])
+    P2 = np.array([[700.0, 0, 600, 0], [0, 700, 180, 0], [0, 0, 1, 0]])
+    view = CameraView(np.linalg.inv(velo_to_cam), P2, 1200, 1.73)
+    rows = [{"frame": 0, "track_id": i, "type": "Car", "truncated": 0, "occluded": 0, "alpha": 0, "left": 0, "top": 0,
+             "right": 1, "bottom": 1, "height": 1.5, "width": 1.8, "length": 4.0, "x": 2.0, "y": 1.73, "z": 10.0,
+             "rotation_y": ry, "line": i + 1} for i, ry in enumerate([0.0, -np.pi / 2])]
+    truth, _ = labels_to_truth(pd.DataFrame(rows), view, np.zeros((1, 3)), 0.1, Path("label_02/0000.txt"))
+    assert truth[["x", "y"]].to_numpy() == pytest.approx(np.array([[10.0, -2.0], [10.0, -2.0]]))
+    assert truth["yaw"].to_numpy() == pytest.approx([-np.pi / 2, 0.0])
+    assert view.fov_deg == pytest.approx(2 * np.rad2deg(np.arctan(600 / 700)))
