@@ -15,6 +15,11 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check "torch==2.13.0"
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".[test]"
+# the nuScenes devkit, the reference the distance-AP test compares with: its metadata pins
+# numpy < 2 (it runs on numpy 2), so it goes in without its dependencies (the ones its modules
+# import are in the test extra above); pip's notice about that pin goes to .venv/nuscenes-devkit-install.log
+.venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps "nuscenes-devkit==1.2.0" \
+    2> .venv/nuscenes-devkit-install.log || { cat .venv/nuscenes-devkit-install.log >&2; exit 1; }
 
 if [ "${1:-}" != "--install-only" ]; then
     # the main job: three unseen benchmark-small sequences built and labelled, the naive reference

@@ -12,6 +12,11 @@
     ``sklearn.metrics.roc_auc_score`` on all the scored cells at once. Target: the same value to 1e-3.
 (c) ``average_precision`` + ``box_rmse`` (best-F1 operating point) on the set of (a).
     Target: well under 10 s.
+(d) nuScenes-style distance AP (0.5, 1, 2, 4 m and their mean) and the true-positive errors
+    ATE/ASE/AOE at 2 m (``distance_scores``) on the set of (a), against the nuScenes devkit's own
+    ``accumulate`` + ``calc_ap`` + ``calc_tp`` on the same boxes (its class ``barrier``, headings
+    modulo pi; the devkit's box objects are built beforehand and timed apart). Targets: equal to
+    1e-6, >= 50x faster. Skipped (with a note) where the devkit is not installed.
 
 One core: the process is pinned to its first CPU while it measures (every path here is serial).
 """
@@ -27,6 +32,7 @@ from shapely import affinity
 
 from benchmarks._util import on_one_core
 from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, rotated_iou, segmentation_auc
+from dogma_bench.metrics.distance_ap import distance_scores
 
 FRAMES = 1000
 HALF_EXTENT = 19.2  # the small grid: 192 cells of 0.2 m
@@ -198,6 +204,12 @@ def _measure(quick: bool) -> dict:
     errors = box_rmse(pred, truth)
     ap_rmse_s = time.perf_counter() - t0
 
+    # (d) distance AP + true-positive errors, ours and the devkit's
+    distance_scores(pred.iloc[:200], truth.iloc[:60])  # compile the matcher
+    distance_s = _best_of(lambda: distance_scores(pred, truth), repeats)
+    ours_nd = distance_scores(pred, truth)
+    devkit = _devkit(pred, truth, ours_nd, 100 if quick else FRAMES)
+
     n_pairs = sum(len(groups_p[k]) * len(groups_t[k]) for k in groups_p)
     result = {
         "frames": FRAMES,
@@ -230,7 +242,11 @@ def _measure(quick: bool) -> dict:
         "ap": round(ap, 6),
         "box_rmse": {k: (round(v, 6) if isinstance(v, float) else v) for k, v in errors.items()},
         "ap_plus_box_rmse_s": round(ap_rmse_s, 3),
-        "target": ">= 50x the shapely loop; streaming AUC = sklearn to 1e-3; AP + box_rmse well under 10 s",
+        "distance_scores_s": round(distance_s, 4),
+        "distance_scores": {k: v for k, v in ours_nd.items() if k not in ("distances",)},
+        "devkit": devkit,
+        "target": ">= 50x the shapely loop; streaming AUC = sklearn to 1e-3; AP + box_rmse well under 10 s; "
+                  "distance AP / TP errors = devkit to 1e-6 and >= 50x faster",
     }
     print(f"(a) rotated IoU + greedy matching, {FRAMES} frames, {len(truth)} truth / {len(pred)} predicted boxes "
           f"({n_pairs / 1e6:.2f} M pairs), one core")
@@ -253,4 +269,42 @@ def _measure(quick: bool) -> dict:
     print(f"  AP {ap:.4f}; RMSE width {errors['width']:.3f} m, length {errors['length']:.3f} m, position "
           f"{errors['position']:.3f} m, orientation {errors['orientation_deg']:.2f} deg over {errors['n']} pairs "
           f"at score >= {errors['score_threshold']:.3f}")
+    print(f"(d) distance AP (0.5/1/2/4 m) + ATE/ASE/AOE at 2 m on the set of (a): {1e3 * distance_s:.1f} ms "
+          f"(median of {repeats}); mAP {ours_nd['map']:.4f}, ATE {ours_nd['ate']:.3f} m, ASE {ours_nd['ase']:.3f}, "
+          f"AOE {ours_nd['aoe']:.4f} rad")
+    if devkit.get("available"):
+        print(f"  nuScenes devkit {devkit['version']} accumulate + calc_ap + calc_tp on {devkit['frames']} frames: "
+              f"{devkit['devkit_s']:.2f} s{' (scaled x' + str(FRAMES // devkit['frames']) + ')' if devkit['frames'] < FRAMES else ''}"
+              f" (+ {devkit['devkit_boxes_s']:.1f} s to build its box objects); "
+              f"ours {devkit['speedup']:.0f}x faster; max |ours - devkit| = {devkit['max_abs_diff']:.1e} (target <= 1e-6)")
+    else:
+        print(f"  nuScenes devkit: {devkit['note']}")
     return result
+
+
+def _devkit(pred: pd.DataFrame, truth: pd.DataFrame, ours: dict, frames: int) -> dict:
+    """The devkit on the first ``frames`` frames of the set (its time scaled to all of them), and
+    the largest difference from ours on those frames."""
+    from benchmarks import nuscenes_devkit
+
+    if not nuscenes_devkit.available():
+        return {"available": False, "note": "not installed (bash setup.sh --install-only installs it)"}
+    from importlib.metadata import version
+
+    if frames < FRAMES:
+        keep_p = (pred["sequence"].str[3:].astype(int) * 100 + pred["frame"]) < frames
+        keep_t = (truth["sequence"].str[3:].astype(int) * 100 + truth["frame"]) < frames
+        pred, truth = pred[keep_p], truth[keep_t]
+        ours = distance_scores(pred, truth)
+    t0 = time.perf_counter()
+    pb, tb = nuscenes_devkit.eval_boxes(pred, True), nuscenes_devkit.eval_boxes(truth, False)
+    boxes_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = nuscenes_devkit.devkit_scores(pb, tb)
+    devkit_s = (time.perf_counter() - t0) * FRAMES / frames
+    diffs = [abs(ours["ap"][k] - v) for k, v in ref["ap"].items()] + [abs(ours[k] - ref[k]) for k in ("ate", "ase", "aoe")]
+    ours_s = _best_of(lambda: distance_scores(pred, truth), 3) * FRAMES / frames
+    return {"available": True, "version": version("nuscenes-devkit"), "frames": frames,
+            "devkit_s": round(devkit_s, 2), "devkit_boxes_s": round(boxes_s * FRAMES / frames, 2),
+            "ours_s": round(ours_s, 4), "speedup": round(devkit_s / ours_s, 1), "max_abs_diff": float(max(diffs)),
+            "devkit_scores": ref}

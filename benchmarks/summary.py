@@ -132,6 +132,9 @@ def _metrics(r: _Rows) -> None:
     r.add("streaming AUC", "auc_streaming_s", "s", "sklearn roc_auc_score", "auc_sklearn_s")
     r.add("streaming AUC - sklearn AUC", "auc_abs_diff", "abs", target="<= 1e-3")
     r.add("AP + box RMSE", "ap_plus_box_rmse_s", "s", target="well under 10 s")
+    r.add("distance AP (4 distances) + ATE/ASE/AOE", ("devkit", "ours_s"), "s", "nuScenes devkit",
+          ("devkit", "devkit_s"), ("devkit", "speedup"), target=">= 50x the devkit")
+    r.add("distance AP, TP errors - devkit", ("devkit", "max_abs_diff"), "abs", target="<= 1e-6")
 
 
 def _scoring(r: _Rows) -> None:

@@ -10,11 +10,14 @@ raises ``ValueError`` naming the problem.
 - :func:`precision_recall_curve`, :func:`average_precision` — VOC "all points" AP (``ap``)
 - :func:`segmentation_auc`, :func:`roc_curve`, :class:`StreamingAUC` — dynamic vs static cells (``auc``)
 - :func:`box_rmse`, :func:`operating_point` — box errors at the best-F1 threshold (``box_errors``)
+- :func:`distance_average_precision`, :func:`true_positive_errors` — nuScenes-style AP matched by
+  centre distance and ATE / ASE / AOE (``distance_ap``)
 """
 
 from .ap import average_precision, precision_recall_curve
 from .auc import StreamingAUC, roc_curve, segmentation_auc
 from .box_errors import box_rmse, operating_point, orientation_error
+from .distance_ap import distance_average_precision, true_positive_errors
 from .iou import rotated_iou
 from .matching import match
 
@@ -29,4 +32,6 @@ __all__ = [
     "box_rmse",
     "operating_point",
     "orientation_error",
+    "distance_average_precision",
+    "true_positive_errors",
 ]
