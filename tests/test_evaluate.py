@@ -155,3 +155,25 @@ def test_occlusion_timeline_plot(tmp_path):
     path = _occlusion_timeline(results, "truth", tmp_path / "occlusion.png")
     assert path is not None and path.stat().st_size > 1000
     assert _occlusion_timeline({"b": {"tracking": None}}, "labels", tmp_path / "none.png") is None
+
+
+def test_intervals_iou_03_and_distance_view():
+    pred, truth = _synthetic()
+    # three sequences: the synthetic frames, once as they are and twice shifted (other errors)
+    preds = [pred.assign(sequence=f"s{k}", x=pred["x"] + 0.05 * k) for k in range(3)]
+    truths = [truth.assign(sequence=f"s{k}") for k in range(3)]
+    det = score_detections(pd.concat(preds, ignore_index=True), pd.concat(truths, ignore_index=True),
+                           sequences=["s0", "s1", "s2", "s3"])
+    assert det["bootstrap"]["sequences"] == 4 and len(det["bootstrap"]["ap_replicates"]) == 1000
+    low, high = det["ap_interval"]
+    assert 0.0 <= low <= high <= 1.0
+    assert set(det["rmse"]) >= {"width_interval", "length_interval", "position_interval", "orientation_deg_interval"}
+    assert det["ap_iou_0.3"] >= det["ap"] and len(det["ap_iou_0.3_interval"]) == 2
+    assert det["by_class"]["car"]["ap_iou_0.3"] >= det["by_class"]["car"]["ap"]
+    nd = det["distance"]
+    assert set(nd["ap"]) == {"0.5", "1", "2", "4"} and nd["ap"]["4"] >= nd["ap"]["0.5"]
+    assert nd["map"] == pytest.approx(np.mean(list(nd["ap"].values())))
+    assert 0 <= nd["ate"] < 2 and 0 <= nd["ase"] <= 1
+    # one sequence: no interval (nothing to resample)
+    single = score_detections(pred, truth)
+    assert "ap_interval" not in single and "bootstrap" not in single

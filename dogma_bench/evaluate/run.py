@@ -44,7 +44,8 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
     validate_predictions(pred, store, split)
     reference = reference_tables(store, split, against) if reference is None else reference
-    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2)
+    sequences = store.split(split)
+    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2, sequences=sequences)
 
     def blocks():
         for seq in store.split(split):
@@ -54,11 +55,11 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                 m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
                 labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
-                yield pred.dynamic(seq, sl), labels
+                yield seq, pred.dynamic(seq, sl), labels
 
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
     tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
-    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks()),
+    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks(), sequences),
             "tracking": tracking}
 
 

@@ -20,27 +20,29 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from dogma_bench.metrics import (
-    StreamingAUC,
-    average_precision,
-    box_rmse,
-    match,
-    operating_point,
-    precision_recall_curve,
-)
+from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, ap_replicates, auc_replicates, rmse_intervals
+from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, operating_point
+from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
+from dogma_bench.metrics.distance_ap import DISTANCES, TP_DISTANCE, _tp_errors, distance_average_precision, match_by_distance
 
-__all__ = ["IGNORE_VISIBILITY", "RANGE_RINGS", "VISIBILITY_BINS", "score_detections", "score_segmentation", "segmentation_labels"]
+__all__ = ["IGNORE_VISIBILITY", "IOU_THRESHOLDS", "RANGE_RINGS", "VISIBILITY_BINS", "score_detections", "score_segmentation",
+           "segmentation_labels"]
 
 IGNORE_VISIBILITY = 0.3
 RANGE_RINGS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, np.inf))
 VISIBILITY_BINS = ((0.0, 0.3), (0.3, 0.7), (0.7, 1.01))
 CLASSES = ("pedestrian", "cyclist", "car")
 AUC_BINS = 10_000
+IOU_THRESHOLDS = (0.3, 0.5)  # AP reported at both: 0.3 measures detection, 0.5 also sub-cell regression
 
 
-def _cared(pred: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, iou_threshold: float, pred_care=None):
-    """Predictions and truth to score when only truth rows with ``care`` count (others ignored)."""
-    m = match(pred, truth, iou_threshold)
+def _cared(pred: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, iou_threshold: float, pred_care=None,
+           matcher=None):
+    """Predictions and truth to score when only truth rows with ``care`` count (others ignored).
+
+    ``matcher(pred, truth)`` decides which truth a prediction would take (default: IoU matching).
+    """
+    m = matcher(pred, truth) if matcher is not None else match(pred, truth, iou_threshold)
     ignored_truth = set(truth.index[~care])
     keep = ~m["truth_index"].isin(ignored_truth)
     if pred_care is not None:
@@ -55,14 +57,18 @@ def _ap(pred, truth, iou_threshold) -> float | None:
 
 
 def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float | None = None,
-                     iou_threshold: float = 0.5) -> dict:
-    """AP, the PR curve, box errors at the operating point, and breakdowns.
+                     iou_threshold: float = 0.5, sequences=None) -> dict:
+    """AP (at IoU 0.5 and 0.3), the PR curve, box errors at the operating point, the nuScenes
+    distance view, bootstrap intervals, and breakdowns.
 
     Args:
         pred: ``sequence, frame, x, y, width, length, yaw, score``.
         truth: ``sequence, frame, x, y, width, length, yaw`` and, where known, ``cls``,
             ``visibility`` and ``track_id`` (label boxes have no class or visibility).
         grid_half_extent: truth outside ``|x|, |y| <= this`` is dropped (metres).
+        iou_threshold: the IoU of the headline AP and the box errors.
+        sequences: the split's sequence ids, the units of the bootstrap (default: those of the
+            truth and the predictions); with fewer than two, no intervals are given.
     """
     truth = truth.reset_index(drop=True)
     pred = pred.reset_index(drop=True)
@@ -74,12 +80,17 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     p, t = _cared(pred, truth, visible, iou_threshold)
     if len(t) == 0:
         raise ValueError("no truth boxes to score against in this split")
-    precision, recall, thresholds = precision_recall_curve(p, t, iou_threshold)
+    if sequences is None:
+        sequences = set(truth["sequence"].astype(str)) | set(pred["sequence"].astype(str))
+    resamples = Resamples(sequences)
+    matched = match(p, t, iou_threshold)
+    precision, recall, thresholds = curve_from_matched(matched, len(t))
     # no predictions at all: AP 0, no operating point, no box errors (reported as None)
     threshold = operating_point(p, t, iou_threshold) if len(p) else float("nan")
     errors = box_rmse(p, t, iou_threshold, score_threshold=threshold if len(p) else 1.0)
+    ap = ap_from_curve(precision, recall)
     out = {
-        "ap": float(average_precision(p, t, iou_threshold)),
+        "ap": float(ap),
         "iou_threshold": iou_threshold,
         "truth_boxes": int(len(t)),
         "ignored_truth_boxes": int((~visible).sum()),
@@ -89,6 +100,21 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         "matched_pairs": int(errors["n"]),
         "pr_curve": {"precision": precision.tolist(), "recall": recall.tolist(), "score": thresholds.tolist()},
     }
+    if resamples.usable:
+        replicates = ap_replicates(matched, t, resamples)
+        out["ap_interval"] = resamples.interval(replicates)
+        pairs = matched[matched["matched"].to_numpy() & (matched["score"].to_numpy(np.float64) >= threshold)]
+        out["rmse"].update(rmse_intervals(pairs, t, resamples))
+        out["bootstrap"] = {**resamples.describe(), "ap_replicates": np.round(replicates, REPLICATE_DIGITS).tolist()}
+    for other in IOU_THRESHOLDS:
+        if other == iou_threshold:
+            continue
+        po, to = _cared(pred, truth, visible, other)
+        mo = match(po, to, other)
+        out[f"ap_iou_{other:g}"] = float(ap_from_curve(*curve_from_matched(mo, len(to))[:2]))
+        if resamples.usable:
+            out[f"ap_iou_{other:g}_interval"] = resamples.interval(ap_replicates(mo, to, resamples))
+    out["distance"] = _distance_view(pred, truth, visible)
     # recall of every truth box (visible or not) at the operating point: the visibility breakdown
     operating = pred[pred["score"] >= threshold]
     m_all = match(operating, truth, iou_threshold)
@@ -110,6 +136,9 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
             # one counts as a false positive in every class
             pc, tc = _cared(pred, truth, care, iou_threshold)
             entry = {"truth_boxes": int(care.sum()), "recall": _share(found[care]), "ap": _ap(pc, tc, iou_threshold)}
+            for other in IOU_THRESHOLDS:
+                if other != iou_threshold:
+                    entry[f"ap_iou_{other:g}"] = _ap(*_cared(pred, truth, care, other), other)
             if care.any() and len(pc):
                 e = box_rmse(pc, tc, iou_threshold, score_threshold=threshold)
                 entry["rmse"] = {k: e[k] for k in ("width", "length", "position", "orientation_deg")}
@@ -127,6 +156,22 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     if "track_id" in truth.columns:
         out["tracks"] = _track_consistency(pred, truth, m_all, found, iou_threshold)
     return _finite_or_none(out)
+
+
+def _distance_view(pred: pd.DataFrame, truth: pd.DataFrame, visible: np.ndarray) -> dict:
+    """nuScenes-style AP at 0.5, 1, 2, 4 m of centre distance, their mean, and ATE / ASE / AOE at
+    2 m (:mod:`dogma_bench.metrics.distance_ap`), with hardly visible truth ignored as above."""
+    aps, tp = {}, None
+    for d in DISTANCES:
+        def near(p, t, d=d):
+            return match_by_distance(p, t, d)
+
+        p, t = _cared(pred, truth, visible, 0.5, matcher=near)
+        aps[f"{d:g}"] = float(distance_average_precision(p, t, d))
+        if d == TP_DISTANCE:
+            tp = _tp_errors(match_by_distance(p, t, d), t)
+    return {"ap": aps, "map": float(np.mean(list(aps.values()))), **tp, "aoe_deg": float(np.degrees(tp["aoe"])),
+            "tp_distance": TP_DISTANCE}
 
 
 def _finite_or_none(value):
@@ -181,14 +226,32 @@ def segmentation_labels(kind: str, label_cells: np.ndarray, truth_cells: np.ndar
     return out
 
 
-def score_segmentation(blocks) -> dict:
-    """AUC and ROC from an iterable of ``(dynamic_score, labels)`` blocks, in constant memory."""
+def score_segmentation(blocks, sequences=None) -> dict:
+    """AUC and ROC from an iterable of blocks, in constant memory (per sequence: two count arrays).
+
+    A block is ``(dynamic_score, labels)`` or ``(sequence, dynamic_score, labels)``; with
+    sequence ids (at least two, or ``sequences`` naming the split's), the AUC's bootstrap
+    interval over sequences is given as ``auc_interval``.
+    """
     auc = StreamingAUC(bins=AUC_BINS)
+    dynamic: dict[str, np.ndarray] = {}
+    static: dict[str, np.ndarray] = {}
     cells = {"static": 0, "dynamic": 0}
-    for scores, labels in blocks:
+    for block in blocks:
+        seq, scores, labels = block if len(block) == 3 else (None, *block)
+        before_d, before_s = auc.dynamic.copy(), auc.static.copy()
         auc.update(scores, labels)
+        if seq is not None:
+            dynamic[seq] = dynamic.get(seq, 0) + (auc.dynamic - before_d)
+            static[seq] = static.get(seq, 0) + (auc.static - before_s)
         cells["static"] += int((labels == 1).sum())
         cells["dynamic"] += int((labels == 2).sum())
     fpr, tpr, thresholds = auc.roc_curve()
-    return {"auc": float(auc.compute()), "bins": AUC_BINS, "cells": cells,
-            "roc_curve": {"fpr": np.asarray(fpr).tolist(), "tpr": np.asarray(tpr).tolist()}}
+    out = {"auc": float(auc.compute()), "bins": AUC_BINS, "cells": cells,
+           "roc_curve": {"fpr": np.asarray(fpr).tolist(), "tpr": np.asarray(tpr).tolist()}}
+    resamples = Resamples(sequences if sequences is not None else dynamic.keys())
+    if dynamic and resamples.usable:
+        replicates = auc_replicates(dynamic, static, resamples)
+        out["auc_interval"] = resamples.interval(replicates)
+        out["bootstrap"] = {**resamples.describe(), "auc_replicates": np.round(replicates, REPLICATE_DIGITS).tolist()}
+    return out

@@ -1,0 +1,102 @@
+"""Confidence intervals of a prediction set's headline scores: a bootstrap over the split's sequences.
+
+The statistics and the interval are :mod:`dogma_bench.metrics.bootstrap`'s (method:
+``docs/scoring-protocol.md``); this module feeds them the per-sequence parts of one scoring
+run and names the results as in ``metrics.json``: ``<metric>_interval`` beside each value.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from dogma_bench.metrics.bootstrap import (
+    LEVEL,
+    RESAMPLES,
+    SEED,
+    bootstrap_ap,
+    bootstrap_auc,
+    bootstrap_rmse,
+    percentile_interval,
+    resample_weights,
+)
+from dogma_bench.metrics.box_errors import orientation_error
+
+__all__ = ["Resamples", "ap_replicates", "rmse_intervals", "auc_replicates", "REPLICATE_DIGITS"]
+
+REPLICATE_DIGITS = 6  # replicates kept in metrics.json (for paired comparisons) are rounded to this
+
+
+class Resamples:
+    """The seeded resamples of a split's sequences (the same for every prediction set of the split).
+
+    Args:
+        sequences: the split's sequence ids (their order fixes the draws; sorted here).
+    """
+
+    def __init__(self, sequences, resamples: int = RESAMPLES, seed: int = SEED, level: float = LEVEL) -> None:
+        self.sequences = sorted(map(str, sequences))
+        self.code = {s: i for i, s in enumerate(self.sequences)}
+        self.resamples, self.seed, self.level = resamples, seed, level
+        self.weights = resample_weights(len(self.sequences), resamples, seed) if self.usable else None
+
+    @property
+    def usable(self) -> bool:
+        """Intervals need at least two sequences."""
+        return len(self.sequences) >= 2
+
+    def codes(self, column: pd.Series) -> np.ndarray:
+        """Each row's sequence as an index into :attr:`sequences` (``ValueError`` for an unknown one)."""
+        codes = column.astype(str).map(self.code)
+        if codes.isna().any():
+            unknown = sorted(set(column.astype(str)[codes.isna()]))[:3]
+            raise ValueError(f"rows name sequences outside the scored split: {', '.join(unknown)}")
+        return codes.to_numpy(dtype=np.int64)
+
+    def per_sequence(self, column: pd.Series, values=None) -> np.ndarray:
+        """Per sequence: the row count (or the sum of ``values``)."""
+        weights = None if values is None else np.asarray(values, dtype=np.float64)
+        return np.bincount(self.codes(column), weights=weights, minlength=len(self.sequences)).astype(np.float64)
+
+    def interval(self, replicates) -> list[float] | None:
+        return percentile_interval(replicates, self.level, units=len(self.sequences))
+
+    def describe(self) -> dict:
+        return {"unit": "sequence", "sequences": len(self.sequences), "resamples": self.resamples, "seed": self.seed,
+                "level": self.level, "method": "expanded percentile (Hesterberg 2015)"}
+
+
+def ap_replicates(matched: pd.DataFrame, truth: pd.DataFrame, resamples: Resamples) -> np.ndarray:
+    """AP of every resample from a :func:`~dogma_bench.metrics.match` table and its truth."""
+    return bootstrap_ap(matched["score"].to_numpy(np.float64), matched["matched"].to_numpy(bool),
+                        resamples.codes(matched["sequence"]), resamples.per_sequence(truth["sequence"]),
+                        resamples.weights)
+
+
+def rmse_intervals(pairs: pd.DataFrame, truth: pd.DataFrame, resamples: Resamples) -> dict:
+    """``{"width_interval": [lo, hi], ...}`` of the box RMSEs over the matched ``pairs``
+    (the operating point's: rows of a match table with ``matched`` and ``truth_index``)."""
+    t = truth.loc[pairs["truth_index"].to_numpy()]
+    errors = {
+        "width": pairs["width"].to_numpy(np.float64) - t["width"].to_numpy(np.float64),
+        "length": pairs["length"].to_numpy(np.float64) - t["length"].to_numpy(np.float64),
+        "position": np.hypot(pairs["x"].to_numpy(np.float64) - t["x"].to_numpy(np.float64),
+                             pairs["y"].to_numpy(np.float64) - t["y"].to_numpy(np.float64)),
+        "orientation_deg": np.degrees(orientation_error(pairs["yaw"].to_numpy(np.float64), t["yaw"].to_numpy(np.float64))),
+    }
+    n = resamples.per_sequence(pairs["sequence"])
+    return {f"{key}_interval": resamples.interval(bootstrap_rmse(resamples.per_sequence(pairs["sequence"], e ** 2), n,
+                                                                 resamples.weights))
+            for key, e in errors.items()}
+
+
+def auc_replicates(dynamic_counts: dict[str, np.ndarray], static_counts: dict[str, np.ndarray],
+                   resamples: Resamples) -> np.ndarray:
+    """AUC of every resample from per-sequence binned counts (a sequence without cells: zeros)."""
+    bins = len(next(iter(dynamic_counts.values())))
+    dyn = np.zeros((len(resamples.sequences), bins))
+    sta = np.zeros_like(dyn)
+    for seq, counts in dynamic_counts.items():
+        dyn[resamples.code[str(seq)]] += counts
+        sta[resamples.code[str(seq)]] += static_counts[seq]
+    return bootstrap_auc(dyn, sta, resamples.weights)
