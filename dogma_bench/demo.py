@@ -221,33 +221,6 @@ def _predict(name: str, checkpoint: Path | None, store, split: str, advance) -> 
     return prediction_meta(config["model"], file_sha256(checkpoint), store, split, ms), boxes, dynamic
 
 
-COMPACT_COLUMNS = [("model", "Model"), ("ap", "AP"), ("auc", "AUC"), ("position", "Position [m]"), ("mota", "MOTA"),
-                   ("idf1", "IDF1"), ("hota", "HOTA")]
-
-
-def _print_table(console, results: dict, against: str, full_table: str) -> None:
-    """The side-by-side table; on a console too narrow for every column, the main ones."""
-    from rich.markup import escape
-    from rich.measure import Measurement
-    from rich.table import Table
-
-    from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
-
-    def make(columns) -> Table:
-        table = Table(title=f"scored against the {against}")
-        for _, title in columns:
-            table.add_column(escape(title), no_wrap=True)  # "[m]" is not markup
-        for row in table_rows(results):
-            table.add_row(*[_fmt(k, row[k]) for k, _ in columns])
-        return table
-
-    table = make(TABLE_COLUMNS)
-    if Measurement.get(console, console.options.update(max_width=100_000), table).maximum > console.width:
-        table = make(COMPACT_COLUMNS)
-        table.caption = f"every column: {full_table}"
-    console.print(table)
-
-
 def run_demo(out: Path | str = Path("dogma-bench-demo"), sequences: int = 3, checkpoints: dict | None = None,
              workers: int | None = None, console=None, recipe=None) -> dict:
     """Build a seed-1 data set, predict with the naive reference and both shipped baselines,
@@ -360,7 +333,9 @@ def run_demo(out: Path | str = Path("dogma-bench-demo"), sequences: int = 3, che
         steps["report"] = report_key
         _write_marker(out, marker)
         console.print(f"[green]✓[/] scored {len(sources)} prediction sets → {rel(report)}/")
-    _print_table(console, results, against, rel(report / "table.md"))
+    from dogma_bench.evaluate.console import print_scores
+
+    print_scores(console, results, against, rel(report / "table.md"))
     seconds["report"] = time.perf_counter() - t0
 
     # 4. the recording ------------------------------------------------------------------------

@@ -1,5 +1,6 @@
 """The harness end to end: naive predictions scored, reports written, the leaderboard."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ from dogma_bench.evaluate import evaluate, write_predictions
 from dogma_bench.evaluate.naive import naive_predict
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation
 from dogma_bench.leaderboard import LeaderboardError, add_entry, load_entries
+from dogma_bench.sim import load_recipe
 from dogma_bench.store import build_store, open_store
 from tests.conftest import DATASETS
 
@@ -19,7 +21,9 @@ from tests.conftest import DATASETS
 def setup(tmp_path_factory):
     work = tmp_path_factory.mktemp("eval")
     store_path = work / "tiny.zarr"
-    build_store(DATASETS / "tiny.toml", store_path, sequences=4, workers=1, progress=False)
+    recipe = load_recipe(DATASETS / "tiny.toml")  # two test sequences: enough to resample for intervals
+    recipe = dataclasses.replace(recipe, splits=dataclasses.replace(recipe.splits, val=0.25, test=0.5))
+    build_store(recipe, store_path, sequences=4, workers=1, progress=False)
     store = open_store(store_path)
     boxes, dynamic = naive_predict(store, "test")
     meta = {"model": "naive", "team": "us", "code": "https://example.org/naive", "checkpoint_sha256": "c" * 64,
@@ -33,23 +37,51 @@ def setup(tmp_path_factory):
 
 def test_evaluate_two_prediction_sets_side_by_side(setup):
     work, store_path, first, second = setup
-    results, against = evaluate([first, second], store_path, split="test", out=work / "report")
+    results, against = evaluate([first, second], store_path, split="test", out=work / "report", against="labels")
     assert against == "labels"  # the build labelled the store
     assert set(results) == {"naive", "naive shifted"}
     for r in results.values():
         det = r["detection"]
         assert 0 <= det["ap"] <= 1 and 0 <= r["segmentation"]["auc"] <= 1
-        assert set(det["rmse"]) == {"width", "length", "position", "orientation_deg"}
+        assert {k for k in det["rmse"] if not k.endswith("_interval")} == {"width", "length", "position", "orientation_deg"}
         assert det["by_range"] and "by_class" not in det  # label boxes carry no class or visibility
+        assert "paper_protocol" not in r
     assert results["naive"]["segmentation"]["auc"] > 0.6  # filter speed says something about motion
     for name in ("metrics.json", "table.md", "table.csv", "table.tex", "pr.png", "roc.png"):
         assert (work / "report" / name).stat().st_size > 100
     table = (work / "report" / "table.md").read_text()
-    assert "naive shifted" in table and "Orientation [deg]" in table
+    assert "naive shifted" in table and "Orientation [deg]" in table and table.startswith("Scored against the labels")
     assert json.loads((work / "report" / "metrics.json").read_text())["against"] == "labels"
-    truth, used = evaluate([first], store_path, split="test", against="truth")
+    # auto: the truth on a simulated set, the labels beside it as the paper protocol
+    truth, used = evaluate([first, second], store_path, split="test", out=work / "auto")
     det = truth["naive"]["detection"]
     assert used == "truth" and det["by_visibility"] and set(det["by_class"]) == {"pedestrian", "cyclist", "car"}
+    assert truth["naive"]["paper_protocol"]["ap"] == results["naive"]["detection"]["ap"]
+    assert truth["naive"]["paper_protocol"]["auc"] == results["naive"]["segmentation"]["auc"]
+    saved = json.loads((work / "auto" / "metrics.json").read_text())
+    assert saved["against"] == "truth" and "ground truth" in saved["caption"] and "paper protocol" in saved["caption"]
+    interval = saved["models"]["naive"]["detection"]["ap_interval"]
+    assert len(interval) == 2 and interval[0] <= interval[1]
+    assert "paper protocol" in (work / "auto" / "table.md").read_text()
+    assert "paper protocol" in (work / "auto" / "table.tex").read_text()
+    csv = pd.read_csv(work / "auto" / "table.csv")
+    assert {"ap", "ap_low", "ap_high", "paper_ap", "auc_low"} <= set(csv.columns)
+    assert csv.loc[0, "ap"] == pytest.approx(det["ap"]) and csv.loc[0, "ap_low"] == pytest.approx(interval[0])
+
+
+def test_auto_is_the_labels_on_a_recorded_set(setup):
+    import shutil
+
+    import zarr
+
+    from dogma_bench.evaluate.run import resolve_against
+
+    work, store_path, _, _ = setup
+    recorded = work / "recorded.zarr"
+    shutil.copytree(store_path, recorded)
+    zarr.open_group(str(recorded), mode="r+").attrs["source"] = "kitti"
+    assert resolve_against(open_store(recorded), "test", "auto") == "labels"
+    assert resolve_against(open_store(store_path), "test", "auto") == "truth"
 
 
 def test_evaluate_cli_and_its_refusals(setup, capsys):
@@ -177,3 +209,38 @@ def test_intervals_iou_03_and_distance_view():
     # one sequence: no interval (nothing to resample)
     single = score_detections(pred, truth)
     assert "ap_interval" not in single and "bootstrap" not in single
+
+
+def test_console_table_fits_80_columns_with_every_number_whole(setup, capsys, monkeypatch):
+    from dogma_bench.evaluate.report import format_value
+
+    work, store_path, first, second = setup
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["evaluate", str(first), str(second), "--data", str(store_path), "--out", str(work / "narrow")]) == 0
+    out = capsys.readouterr().out
+    table = [line for line in out.splitlines() if line[:1] in "┏┃┡│└┌├"]
+    assert table and "…" not in out and max(len(line) for line in table) <= 80
+    saved = json.loads((work / "narrow" / "metrics.json").read_text())["models"]
+    for name, r in saved.items():
+        det, seg = r["detection"], r["segmentation"]
+        assert name in out
+        assert format_value(det["ap"], det.get("ap_interval")) in out
+        assert format_value(seg["auc"], seg.get("auc_interval")) in out
+    assert "every column:" in out and "table.md" in out
+
+
+def test_console_table_goes_vertical_for_long_names():
+    import io
+
+    from rich.console import Console
+
+    from dogma_bench.evaluate.console import print_scores
+
+    r = {"detection": {"ap": 0.2617, "ap_interval": [0.2112, 0.3101], "ap_iou_0.3": 0.4}, "segmentation": {"auc": 0.9},
+         "tracking": {"hota": {"hota": 0.25}}}
+    names = ["a-model-with-a-very-long-descriptive-name-v2", "another-model-with-a-long-name-and-more"]
+    buf = io.StringIO()
+    print_scores(Console(file=buf, width=80), {n: r for n in names}, "truth", "report/table.md")
+    out = buf.getvalue()
+    assert "0.262 [0.21, 0.31]" in out and all(n in out for n in names) and "…" not in out
+    assert max(len(line) for line in out.splitlines()) <= 80

@@ -7,26 +7,10 @@ from pathlib import Path
 from typing import List
 
 import typer
-from rich.console import Console
-from rich.table import Table
-
 from dogma_bench.cli.app import app
 
 leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, show the table.", no_args_is_help=True)
 app.add_typer(leaderboard_app, name="leaderboard")
-
-
-def _summary(results: dict, against: str) -> None:
-    from rich.markup import escape
-
-    from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
-
-    table = Table(title=f"scored against the {against}")
-    for _, title in TABLE_COLUMNS:
-        table.add_column(escape(title))  # "[m]" is a unit, not markup
-    for row in table_rows(results):
-        table.add_row(*[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS])
-    Console().print(table)
 
 
 @app.command()
@@ -35,13 +19,17 @@ def evaluate(
     data: str = typer.Option(..., "--data", help="The data set store the predictions are for."),
     split: str = typer.Option("test", "--split", help="Split to score: train, val or test."),
     out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png."),
-    against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (labels where present)."),
+    against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (the truth where the store has it: simulated sets; the labels otherwise)."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
 
+    from rich.console import Console
+
+    from dogma_bench.evaluate.console import print_scores
+
     results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against)
-    _summary(results, used)
+    print_scores(Console(), results, used, full_table=str(Path(out) / "table.md"))
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
 

@@ -1,9 +1,15 @@
-"""Reports: metrics.json, the side-by-side table (Markdown, CSV, LaTeX), ROC, PR and HOTA plots."""
+"""Reports: metrics.json, the side-by-side table (Markdown, CSV, LaTeX), ROC, PR and HOTA plots.
+
+The table is one pandas DataFrame (:func:`score_table`): Markdown by ``DataFrame.to_markdown``
+(tabulate), CSV by ``to_csv`` (plain numbers, ``<column>_low`` / ``<column>_high`` for the
+intervals), LaTeX by ``to_latex`` (which escapes the text). A value with a bootstrap interval
+reads ``0.262 [0.21, 0.31]`` (``docs/scoring-protocol.md``).
+"""
 
 from __future__ import annotations
 
-import csv
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -11,16 +17,132 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
 
-__all__ = ["TABLE_COLUMNS", "table_rows", "write_report", "paper_curves"]
+__all__ = ["Column", "TABLE_COLUMNS", "COMPACT_COLUMNS", "table_rows", "score_table", "caption", "format_value",
+           "write_report", "paper_curves"]
 
-# the paper's Table I (width, length, position, orientation RMSE, AP), then AUC and occlusion, then tracking
+
+@dataclass(frozen=True)
+class Column:
+    """One column of the score table: where its value (and interval) sit in a model's results."""
+
+    key: str
+    title: str
+    path: tuple = ()
+    interval: tuple | None = None
+    digits: int = 3
+
+
+def _rmse(key: str, title: str, digits: int = 3) -> Column:
+    return Column(key, title, ("detection", "rmse", key), ("detection", "rmse", f"{key}_interval"), digits)
+
+
+# the ranking columns first (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion,
+# tracking, then the paper protocol (against the labels) where the headline is the truth
 TABLE_COLUMNS = [
-    ("model", "Model"), ("width", "Width [m]"), ("length", "Length [m]"), ("position", "Position [m]"),
-    ("orientation_deg", "Orientation [deg]"), ("ap", "AP"), ("auc", "AUC"), ("occluded_recall", "Occluded recall"),
-    ("mota", "MOTA"), ("idf1", "IDF1"), ("hota", "HOTA"), ("id_switches", "ID switches"),
-    ("occlusion_survival", "Occlusion survival"),
+    Column("model", "Model"),
+    Column("ap", "AP", ("detection", "ap"), ("detection", "ap_interval")),
+    Column("ap_iou_0.3", "AP@IoU0.3", ("detection", "ap_iou_0.3"), ("detection", "ap_iou_0.3_interval")),
+    Column("auc", "AUC", ("segmentation", "auc"), ("segmentation", "auc_interval")),
+    _rmse("width", "Width [m]"), _rmse("length", "Length [m]"), _rmse("position", "Position [m]"),
+    _rmse("orientation_deg", "Orientation [deg]", 1),
+    Column("nd_map", "mAP (centre dist.)", ("detection", "distance", "map")),
+    Column("ate", "ATE [m]", ("detection", "distance", "ate")),
+    Column("ase", "ASE", ("detection", "distance", "ase")),
+    Column("aoe_deg", "AOE [deg]", ("detection", "distance", "aoe_deg"), digits=1),
+    Column("occluded_recall", "Occluded recall", ("detection", "occluded_recall")),
+    Column("mota", "MOTA", ("tracking", "clear_mot", "mota")),
+    Column("idf1", "IDF1", ("tracking", "clear_mot", "idf1")),
+    Column("hota", "HOTA", ("tracking", "hota", "hota")),
+    Column("id_switches", "ID switches", ("tracking", "clear_mot", "id_switches"), digits=0),
+    Column("occlusion_survival", "Occlusion survival", ("tracking", "occlusion", "survival")),
+    Column("paper_ap", "AP (labels, paper protocol)", ("paper_protocol", "ap"), ("paper_protocol", "ap_interval")),
+    Column("paper_auc", "AUC (labels, paper protocol)", ("paper_protocol", "auc"), ("paper_protocol", "auc_interval")),
 ]
+_BY_KEY = {c.key: c for c in TABLE_COLUMNS}
+# what a narrow console shows (every column: table.md); AP at IoU 0.3 without its interval
+COMPACT_COLUMNS = [_BY_KEY["model"], _BY_KEY["ap"], _BY_KEY["auc"],
+                   Column("ap_iou_0.3", "AP@0.3", ("detection", "ap_iou_0.3")), _BY_KEY["hota"]]
+
+
+def _get(result: dict, path: tuple):
+    value = result
+    for key in path:
+        if not isinstance(value, dict):
+            return None
+        value = value.get(key)
+    return value
+
+
+def format_value(value, interval=None, digits: int = 3) -> str:
+    """``0.262 [0.21, 0.31]``: the value to ``digits`` decimals, the interval to one fewer (at least
+    one: ``27.0 [24.1, 30.2]``); ``-`` for none."""
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and digits == 0:
+        return str(int(value))
+    text = f"{value:.{digits}f}"
+    if interval and all(v is not None for v in interval):
+        d = max(digits - 1, 1)
+        text += f" [{interval[0]:.{d}f}, {interval[1]:.{d}f}]"
+    return text
+
+
+def table_rows(results: dict[str, dict], columns=None) -> list[dict]:
+    """Per model: ``{column key: (value, interval or None)}`` (``model``: the name)."""
+    columns = TABLE_COLUMNS if columns is None else columns
+    rows = []
+    for name, r in results.items():
+        row = {}
+        for c in columns:
+            row[c.key] = (name, None) if c.key == "model" else (_get(r, c.path), _get(r, c.interval) if c.interval else None)
+        rows.append(row)
+    return rows
+
+
+def _used_columns(results: dict[str, dict], columns) -> list[Column]:
+    """The columns some model has a value for (the paper protocol only where it was scored)."""
+    rows = table_rows(results, columns)
+    return [c for c in columns if c.key == "model" or any(row[c.key][0] is not None for row in rows)]
+
+
+def score_table(results: dict[str, dict], columns=None, numeric: bool = False) -> pd.DataFrame:
+    """The side-by-side table, one row per model: formatted text (``numeric=False``, column
+    titles as headers) or plain numbers with ``<key>_low`` / ``<key>_high`` (``numeric=True``,
+    column keys as headers)."""
+    columns = _used_columns(results, TABLE_COLUMNS if columns is None else columns)
+    rows = table_rows(results, columns)
+    if numeric:
+        data = []
+        for row in rows:
+            out = {}
+            for c in columns:
+                value, interval = row[c.key]
+                out[c.key] = value
+                if c.interval:
+                    out[f"{c.key}_low"], out[f"{c.key}_high"] = interval if interval else (None, None)
+            data.append(out)
+        return pd.DataFrame(data)
+    return pd.DataFrame([[format_value(*row[c.key], c.digits) for c in columns] for row in rows],
+                        columns=[c.title for c in columns])
+
+
+def caption(results: dict[str, dict], against: str) -> str:
+    """What the numbers are scored against, and how the intervals were made."""
+    boot = next((((r.get("detection") or {}).get("bootstrap")) for r in results.values()
+                 if (r.get("detection") or {}).get("bootstrap")), None)
+    what = {"truth": "the simulator's ground truth", "labels": "the data set's automatic labels"}.get(against, against)
+    text = f"Scored against the {against} ({what})"
+    if against == "truth" and any(r.get("paper_protocol") for r in results.values()):
+        text += "; the paper protocol columns score the same predictions against the automatic labels"
+    text += "."
+    if boot:
+        text += (f" In brackets: {100 * boot['level']:.0f} % bootstrap intervals over the {boot['sequences']} test "
+                 f"sequences ({boot['resamples']} resamples, seed {boot['seed']}).")
+    return text
 
 
 def paper_curves() -> dict[str, np.ndarray]:
@@ -38,60 +160,24 @@ def paper_curves() -> dict[str, np.ndarray]:
     return {}
 
 
-def table_rows(results: dict[str, dict]) -> list[dict]:
-    rows = []
-    for name, r in results.items():
-        det, seg = r["detection"], r["segmentation"]
-        trk = r.get("tracking") or {}
-        mot, hota = trk.get("clear_mot") or {}, trk.get("hota") or {}
-        rows.append({"model": name, **det["rmse"], "ap": det["ap"], "auc": seg["auc"], "occluded_recall": det.get("occluded_recall"),
-                     "mota": mot.get("mota"), "idf1": mot.get("idf1"), "hota": hota.get("hota"), "id_switches": mot.get("id_switches"),
-                     "occlusion_survival": (trk.get("occlusion") or {}).get("survival")})
-    return rows
-
-
-def _fmt(key: str, value) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, str):
-        return value
-    if isinstance(value, int):
-        return str(value)
-    return f"{value:.1f}" if key == "orientation_deg" else f"{value:.3f}" if key not in ("ap", "auc") else f"{value:.4f}"
-
-
-def _latex_escape(text: str) -> str:
-    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("$", r"\$"), ("#", r"\#"), ("_", r"\_"),
-                 ("{", r"\{"), ("}", r"\}"), ("~", r"\textasciitilde{}"), ("^", r"\textasciicircum{}")):
-        text = text.replace(a, b)
-    return text
-
-
 def write_report(results: dict[str, dict], out: str | Path, against: str) -> dict[str, Path]:
     """Write every report file into folder ``out``; returns their paths by kind."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     paths["json"] = out / "metrics.json"
-    paths["json"].write_text(json.dumps({"against": against, "models": results}, indent=2, sort_keys=True) + "\n")
-    rows = table_rows(results)
-    header = [title for _, title in TABLE_COLUMNS]
-    cells = [[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS] for row in rows]
-    md = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(c) + " |" for c in cells]
+    paths["json"].write_text(json.dumps({"against": against, "caption": caption(results, against), "models": results},
+                                        indent=2, sort_keys=True) + "\n")
+    text = caption(results, against)
+    table = score_table(results)
     paths["markdown"] = out / "table.md"
-    paths["markdown"].write_text(f"Scored against the {against}.\n\n" + "\n".join(md) + "\n")
+    paths["markdown"].write_text(f"{text}\n\n" + table.to_markdown(index=False, disable_numparse=True) + "\n")
     paths["csv"] = out / "table.csv"
-    with paths["csv"].open("w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow([k for k, _ in TABLE_COLUMNS])
-        for row in rows:
-            writer.writerow([row[k] if row[k] is not None else "" for k, _ in TABLE_COLUMNS])
-    tex = [r"\begin{tabular}{l" + "r" * (len(header) - 1) + "}", r"\hline",
-           " & ".join(_latex_escape(h) for h in header) + r" \\", r"\hline"]
-    tex += [" & ".join(_latex_escape(c) for c in row) + r" \\" for row in cells]
-    tex += [r"\hline", r"\end{tabular}"]
+    score_table(results, numeric=True).to_csv(paths["csv"], index=False)
     paths["latex"] = out / "table.tex"
-    paths["latex"].write_text("\n".join(tex) + "\n")
+    # pandas escapes the cells and headers; the caption is ours, and its only LaTeX special is "%"
+    paths["latex"].write_text(table.to_latex(index=False, escape=True, caption=text.replace("%", r"\%"),
+                                             column_format="l" + "r" * (table.shape[1] - 1)))
     paper = paper_curves()
     fig, ax = plt.subplots(figsize=(6, 5))
     for key, label in (("precision_recall_convlstm", "paper CNN+ConvLSTM (Ulm data)"), ("precision_recall_cnn", "paper CNN (Ulm data)")):
@@ -168,7 +254,8 @@ def _occlusion_timeline(results: dict[str, dict], against: str, path: Path, most
     ax.invert_yaxis()
     ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < 0.3), frames lost (hatched: not found again), "
                                  f"dot: same id after; against the {against}")
-    ax.legend(fontsize=7, loc="lower right")
+    if ax.get_legend_handles_labels()[0]:  # no model lost a found object: nothing to label
+        ax.legend(fontsize=7, loc="lower right")
     fig.savefig(path, dpi=140, bbox_inches="tight")
     plt.close(fig)
     return path

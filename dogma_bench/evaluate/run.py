@@ -14,7 +14,7 @@ from dogma_bench.evaluate.scoring import score_detections, score_segmentation, s
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST"]
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "AGAINST"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
@@ -24,12 +24,18 @@ def _labelled(store: Store, seqs: list[str]) -> bool:
     return all(store.labels_status(s) == "generated" for s in seqs)
 
 
+def has_truth(store: Store) -> bool:
+    """The store's truth is the world's (simulated sets), not a recording's annotations."""
+    return store.attrs.get("source", "simulation") == "simulation"
+
+
 def resolve_against(store: Store, split: str, against: str) -> str:
+    """``auto``: the truth where the store has it (simulated sets), else the labels (recorded sets)."""
     if against not in AGAINST:
         raise DogmaBenchError(f"--against {against!r}: choose one of {', '.join(AGAINST)}")
     seqs = store.split(split)
     if against == "auto":
-        return "labels" if _labelled(store, seqs) else "truth"
+        return "truth" if has_truth(store) or not _labelled(store, seqs) else "labels"
     if against == "labels" and not _labelled(store, seqs):
         raise DogmaBenchError(f"the {split} split of {store.path!r} has no labels yet; score --against truth, or label the store first")
     return against
@@ -41,9 +47,29 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
+def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,
+                         paper_reference: pd.DataFrame | None = None) -> dict:
+    """Every score of one prediction set against ``against``; against the truth on a labelled
+    split, also the paper protocol (detection and segmentation against the labels) as
+    ``paper_protocol``."""
     validate_predictions(pred, store, split)
     reference = reference_tables(store, split, against) if reference is None else reference
+    detection, segmentation = _detection_and_segmentation(pred, store, split, against, reference)
+    # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
+    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
+    out = {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": segmentation,
+           "tracking": tracking}
+    if against == "truth" and _labelled(store, store.split(split)):
+        labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
+        det, seg = _detection_and_segmentation(pred, store, split, "labels", labels)
+        out["paper_protocol"] = {"against": "labels", "ap": det["ap"], "ap_interval": det.get("ap_interval"),
+                                 "ap_iou_0.3": det.get("ap_iou_0.3"), "auc": seg["auc"],
+                                 "auc_interval": seg.get("auc_interval"), "rmse": det["rmse"],
+                                 "truth_boxes": det["truth_boxes"], "matched_pairs": det["matched_pairs"]}
+    return out
+
+
+def _detection_and_segmentation(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame):
     sequences = store.split(split)
     detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2, sequences=sequences)
 
@@ -57,10 +83,7 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
                 yield seq, pred.dynamic(seq, sl), labels
 
-    # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
-    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks(), sequences),
-            "tracking": tracking}
+    return detection, score_segmentation(blocks(), sequences)
 
 
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
@@ -73,13 +96,14 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     store.split(split)
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
+    paper = reference_tables(store, split, "labels") if against == "truth" and _labelled(store, store.split(split)) else None
     results: dict[str, dict] = {}
     for path in predictions:
         pred = read_predictions(path)
         name = pred.meta["model"]
         if name in results:
             name = f"{name} ({Path(str(path)).name})"
-        results[name] = score_prediction_set(pred, store, split, against, reference)
+        results[name] = score_prediction_set(pred, store, split, against, reference, paper)
     if out is not None:
         write_report(results, out, against)
     return results, against
