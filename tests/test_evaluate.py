@@ -124,6 +124,41 @@ def test_leaderboard_recomputes_refuses_and_renders(setup, capsys):
     assert render_markdown(load_entries(board)) == before  # deterministic
     assert main(["leaderboard", "show", "--board", str(board)]) == 0
     assert "naive shifted" in capsys.readouterr().out
+    # the headline is the truth, with intervals; the labels beside it as the paper protocol
+    assert entry["against"] == "truth" and entry["metrics"]["ap"] == scored["naive"]["detection"]["ap"]
+    assert entry["metrics"]["paper_protocol"]["ap"] == scored["naive"]["paper_protocol"]["ap"]
+    low, high = entry["metrics"]["ap_interval"]
+    assert f"{entry['metrics']['ap']:.3f} [{low:.2f}, {high:.2f}]" in before and "paper protocol" in before
+    assert len(entry["metrics"]["bootstrap"]["ap"]) == 1000
+    # the compare page carries the paired bootstrap of every ordered pair
+    import re
+
+    compare = (board / "site" / "compare.html").read_text()
+    data = json.loads(re.search(r'id="entries-data">(.*?)</script>', compare, re.S).group(1))
+    pair = data["paired"]["0-1"]
+    assert 0.0 <= pair["ap"]["probability_b_better"] <= 1.0 and len(pair["ap"]["interval"]) == 2
+    back = data["paired"]["1-0"]["ap"]
+    assert back["difference"] == pytest.approx(-pair["ap"]["difference"], abs=1e-6)
+    assert "paper protocol" in (board / "site" / "index.html").read_text()
+
+
+def test_leaderboard_rescore_recomputes_existing_entries(setup, capsys):
+    work, store_path, first, second = setup
+    store = open_store(store_path)
+    board = work / "board-rescore"
+    entry = add_entry(first, store_path, board=board, date="2026-12-13", required_fingerprint=store.fingerprint)
+    path = next((board / "entries").glob("*.json"))
+    stale = json.loads(path.read_text())
+    stale["metrics"] = {"ap": 0.5, "auc": 0.5, "rmse": {"width": 1, "length": 1, "position": 1, "orientation_deg": 1}}
+    stale["against"] = "labels"
+    path.write_text(json.dumps(stale))
+    from dogma_bench.leaderboard import rescore_entries
+
+    (updated,) = rescore_entries([first], store_path, board=board, required_fingerprint=store.fingerprint)
+    assert updated["metrics"] == json.loads(json.dumps(entry["metrics"])) and updated["against"] == "truth"
+    assert updated["date"] == "2026-12-13" and updated["ms_per_frame"] == entry["ms_per_frame"]
+    with pytest.raises(LeaderboardError, match="not the prediction set of any entry"):
+        rescore_entries([second], store_path, board=board, required_fingerprint=store.fingerprint)
 
 
 def _synthetic():

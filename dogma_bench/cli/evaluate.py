@@ -72,6 +72,23 @@ def leaderboard_add(
     typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md regenerated")
 
 
+@leaderboard_app.command("rescore")
+def leaderboard_rescore(
+    predictions: List[Path] = typer.Argument(..., help="Prediction sets of entries already on the board."),
+    data: str = typer.Option(..., "--data", help="The benchmark-small store (its fingerprint is checked)."),
+    board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
+) -> None:
+    """Recompute the scores of existing entries with this toolkit's harness (entries found by
+    prediction content); model, team, date and timing stay. Regenerates README.md and the site."""
+    from dogma_bench.leaderboard import rescore_entries
+
+    for entry in rescore_entries(predictions, data, board=board):
+        m = entry["metrics"]
+        typer.echo(f"rescored {entry['model']} ({entry['team']}) against the {entry['against']}: AP {m['ap']:.4f}, "
+                   f"AUC {m['auc']:.4f}")
+    typer.echo(f"{board}/README.md and {board}/site/ regenerated")
+
+
 @leaderboard_app.command("show")
 def leaderboard_show(board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder.")) -> None:
     """Print the leaderboard."""

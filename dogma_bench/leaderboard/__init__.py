@@ -6,6 +6,8 @@ from dogma_bench.leaderboard.entries import (
     add_entry,
     load_entries,
     render_markdown,
+    rescore_entries,
 )
 
-__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "load_entries", "render_markdown"]
+__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "load_entries", "render_markdown",
+           "rescore_entries"]

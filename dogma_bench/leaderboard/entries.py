@@ -21,7 +21,8 @@ from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
 from dogma_bench.store.read import open_store
 
-__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "load_entries", "render_markdown", "predictions_digest"]
+__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "rescore_entries", "load_entries", "render_markdown",
+           "predictions_digest"]
 
 # benchmark-small (datasets/benchmark-small.toml, seed 0), as published in the README
 BENCHMARK_SMALL_FINGERPRINT = "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
@@ -74,26 +75,43 @@ def _sort_key(e: dict):
 
 def render_markdown(entries: list[dict]) -> str:
     """The leaderboard table (best AP first), deterministic for the same entries."""
+    from dogma_bench.evaluate.report import format_value
+
+    against = sorted({str(e.get("against")) for e in entries}) or ["truth"]
     lines = [
         "# dogma-bench leaderboard",
         "",
         f"Data set: benchmark-small (`{BENCHMARK_SMALL_FINGERPRINT}`), test split. Every number is recomputed from the",
         "submitted predictions by `dogma-bench leaderboard add`. Baselines shipped with the toolkit are marked *(baseline)*.",
         "",
-        "| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | HOTA | IDF1 | MOTA | ms/frame | Hardware | Scored against |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"Ranked by AP against the {' / '.join(against)} "
+        "(the simulator's ground truth: the headline); the *paper protocol* columns score the same predictions",
+        "against the automatic labels, as the paper did. In brackets: 95 % bootstrap intervals over the test sequences",
+        "(1000 seeded resamples; `docs/scoring-protocol.md`).",
+        "",
+        "| # | Model | Team | Date | AP | AUC | AP@IoU0.3 | Width [m] | Length [m] | Position [m] | Orientation [deg] | "
+        "mAP (centre dist.) | Occluded recall | HOTA | IDF1 | MOTA | AP (labels, paper protocol) | "
+        "AUC (labels, paper protocol) | ms/frame | Hardware | Scored against |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    def num(value, digits):
-        return "-" if value is None else f"{value:.{digits}f}"
+
+    def num(value, digits, interval=None):
+        return format_value(value, interval, digits)
 
     for i, e in enumerate(sorted(entries, key=_sort_key), start=1):
         m, r = e["metrics"], e["metrics"]["rmse"]
+        paper = m.get("paper_protocol") or {}
         name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "")
         lines.append(
-            f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 4)} | {num(m['auc'], 4)} | "
-            f"{num(r['width'], 3)} | {num(r['length'], 3)} | {num(r['position'], 3)} | {num(r['orientation_deg'], 1)} | "
-            f"{num(m.get('occluded_recall'), 3)} | {num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | "
-            f"{num(_track(e, 'mota'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
+            f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 3, m.get('ap_interval'))} | "
+            f"{num(m['auc'], 3, m.get('auc_interval'))} | {num(m.get('ap_iou_0.3'), 3)} | "
+            f"{num(r['width'], 3, r.get('width_interval'))} | {num(r['length'], 3, r.get('length_interval'))} | "
+            f"{num(r['position'], 3, r.get('position_interval'))} | "
+            f"{num(r['orientation_deg'], 1, r.get('orientation_deg_interval'))} | "
+            f"{num((m.get('distance') or {}).get('map'), 3)} | {num(m.get('occluded_recall'), 3)} | "
+            f"{num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | {num(_track(e, 'mota'), 3)} | "
+            f"{num(paper.get('ap'), 3, paper.get('ap_interval'))} | {num(paper.get('auc'), 3, paper.get('auc_interval'))} | "
+            f"{num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -121,6 +139,65 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _scored(result: dict) -> dict:
+    """The parts of an entry that come from scoring: what it was scored against, metrics, curves."""
+    det, seg = result["detection"], result["segmentation"]
+    keep = ("ap", "ap_interval", "ap_iou_0.3", "ap_iou_0.3_interval", "rmse", "occluded_recall", "by_class", "by_range",
+            "by_visibility", "tracks", "truth_boxes", "predicted_boxes", "distance")
+    boot_det, boot_seg = det.get("bootstrap") or {}, seg.get("bootstrap") or {}
+    return {
+        "against": result["against"],
+        "metrics": {
+            **{k: det.get(k) for k in keep}, "auc": seg["auc"], "auc_interval": seg.get("auc_interval"),
+            "tracking": _tracking_summary(result.get("tracking")),
+            "paper_protocol": result.get("paper_protocol"),
+            # the replicates on the fixed resamples: the compare page's paired bootstrap
+            "bootstrap": ({**{k: v for k, v in boot_det.items() if k != "ap_replicates"},
+                           "ap": boot_det.get("ap_replicates"), "auc": boot_seg.get("auc_replicates")}
+                          if boot_det else None),
+        },
+        "curves": {
+            "pr": _thin(det["pr_curve"]["recall"], det["pr_curve"]["precision"]),
+            "roc": _thin(seg["roc_curve"]["fpr"], seg["roc_curve"]["tpr"]),
+        },
+    }
+
+
+def _write_board(board: str | Path) -> None:
+    _write_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
+    from dogma_bench.leaderboard.site import build_site  # here: the site module imports this one
+
+    build_site(Path(board), Path(board) / "site")
+
+
+def rescore_entries(predictions: list[str | Path], data: str | Path, board: str | Path = "leaderboard",
+                    required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> list[dict]:
+    """Recompute the scores of entries already on the board from their prediction sets (found by
+    content digest), keeping everything else (model, team, date, timing); regenerate the table and the site.
+
+    For a change of the scoring harness: the entries' numbers come from the harness of this toolkit.
+    """
+    store = open_store(data)
+    if store.fingerprint != required_fingerprint:
+        raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
+                               f"expected {required_fingerprint[:12]}…)")
+    folder = Path(board) / "entries"
+    files = {json.loads(f.read_text()).get("predictions_sha256"): f for f in sorted(folder.glob("*.json"))} if folder.is_dir() else {}
+    updated = []
+    for path in predictions:
+        pred = read_predictions(path)
+        digest = predictions_digest(pred)
+        if digest not in files:
+            raise LeaderboardError(f"{str(path)!r} is not the prediction set of any entry on {board}/ (content sha256 "
+                                   f"{digest[:12]}…); add it with `dogma-bench leaderboard add`")
+        entry = json.loads(files[digest].read_text())
+        entry.update(_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto"))))
+        _write_atomic(files[digest], json.dumps(entry, indent=2, sort_keys=True) + "\n")
+        updated.append(entry)
+    _write_board(board)
+    return updated
+
+
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
               date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
     """Score ``predictions`` on the benchmark's test split and add the entry; regenerate the table and the site."""
@@ -142,32 +219,18 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
             raise LeaderboardError(f"these predictions are already on the leaderboard as {e['model']!r}")
     against = resolve_against(store, SPLIT, "auto")
     result = score_prediction_set(pred, store, SPLIT, against)
-    det, seg = result["detection"], result["segmentation"]
     entry = {
         **{k: pred.meta[k] for k in ("model", "team", "code", "checkpoint_sha256", "hardware", "ms_per_frame")},
         "date": date or _dt.date.today().isoformat(),
         "data_fingerprint": store.fingerprint,
         "split": SPLIT,
-        "against": against,
         "baseline": bool(baseline),
         "predictions_sha256": digest,
-        "metrics": {
-            "ap": det["ap"], "auc": seg["auc"], "rmse": det["rmse"], "occluded_recall": det.get("occluded_recall"),
-            "by_class": det.get("by_class"), "by_range": det.get("by_range"), "by_visibility": det.get("by_visibility"),
-            "tracks": det.get("tracks"), "truth_boxes": det["truth_boxes"], "predicted_boxes": det["predicted_boxes"],
-            "tracking": _tracking_summary(result.get("tracking")),
-        },
-        "curves": {
-            "pr": _thin(det["pr_curve"]["recall"], det["pr_curve"]["precision"]),
-            "roc": _thin(seg["roc_curve"]["fpr"], seg["roc_curve"]["tpr"]),
-        },
+        **_scored(result),
     }
     folder = Path(board) / "entries"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{_slug(entry['team'])}--{_slug(entry['model'])}.json"
     _write_atomic(path, json.dumps(entry, indent=2, sort_keys=True) + "\n")
-    _write_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
-    from dogma_bench.leaderboard.site import build_site  # here: the site module imports this one
-
-    build_site(Path(board), Path(board) / "site")
+    _write_board(board)
     return entry

@@ -32,8 +32,9 @@ TABLE_COLUMNS = [
     ("model", "Model", lambda e: e.get("model"), None, None),
     ("team", "Team", lambda e: e.get("team"), None, None),
     ("date", "Date", lambda e: e.get("date"), None, None),
-    ("ap", "AP", lambda e: _metric(e, "ap"), 4, "high"),
-    ("auc", "AUC", lambda e: _metric(e, "auc"), 4, "high"),
+    ("ap", "AP", lambda e: _metric(e, "ap"), 3, "high"),
+    ("auc", "AUC", lambda e: _metric(e, "auc"), 3, "high"),
+    ("ap_iou_0.3", "AP@IoU 0.3", lambda e: _metric(e, "ap_iou_0.3"), 3, "high"),
     ("width", "Width RMSE [m]", lambda e: _rmse(e, "width"), 3, "low"),
     ("length", "Length RMSE [m]", lambda e: _rmse(e, "length"), 3, "low"),
     ("position", "Position RMSE [m]", lambda e: _rmse(e, "position"), 3, "low"),
@@ -42,11 +43,25 @@ TABLE_COLUMNS = [
     ("hota", "HOTA", lambda e: (e["metrics"].get("tracking") or {}).get("hota"), 3, "high"),
     ("idf1", "IDF1", lambda e: (e["metrics"].get("tracking") or {}).get("idf1"), 3, "high"),
     ("mota", "MOTA", lambda e: (e["metrics"].get("tracking") or {}).get("mota"), 3, "high"),
+    ("nd_map", "mAP (centre distance)", lambda e: (_metric(e, "distance") or {}).get("map"), 3, "high"),
+    ("paper_ap", "AP (labels, paper protocol)", lambda e: (_metric(e, "paper_protocol") or {}).get("ap"), 3, "high"),
+    ("paper_auc", "AUC (labels, paper protocol)", lambda e: (_metric(e, "paper_protocol") or {}).get("auc"), 3, "high"),
     ("ms_per_frame", "ms/frame", lambda e: e.get("ms_per_frame"), 1, "low"),
     ("hardware", "Hardware", lambda e: e.get("hardware"), None, None),
     ("data_fingerprint", "Data set", lambda e: e.get("data_fingerprint"), None, None),
 ]
 METRIC_COLUMNS = [c for c in TABLE_COLUMNS if c[4] is not None]
+# the bootstrap interval shown beside a column's value, where the entry has one
+INTERVALS = {
+    "ap": lambda e: _metric(e, "ap_interval"),
+    "auc": lambda e: _metric(e, "auc_interval"),
+    "width": lambda e: _rmse(e, "width_interval"),
+    "length": lambda e: _rmse(e, "length_interval"),
+    "position": lambda e: _rmse(e, "position_interval"),
+    "orientation_deg": lambda e: _rmse(e, "orientation_deg_interval"),
+    "paper_ap": lambda e: (_metric(e, "paper_protocol") or {}).get("ap_interval"),
+    "paper_auc": lambda e: (_metric(e, "paper_protocol") or {}).get("auc_interval"),
+}
 
 PAPER_LABELS = {"precision_recall_convlstm": "paper: ConvLSTM (real Ulm data)",
                 "precision_recall_cnn": "paper: CNN (real Ulm data)",
@@ -91,6 +106,18 @@ def _is_number(value) -> bool:
 
 def _num(value, digits: int) -> str:
     return f"{value:.{digits}f}" if _is_number(value) else "\u2013"
+
+
+def _shown(entry: dict, key: str, value, digits: int) -> str:
+    """The value, with its bootstrap interval where there is one: ``0.262 [0.21, 0.31]``."""
+    from dogma_bench.evaluate.report import format_value
+
+    interval = INTERVALS[key](entry) if key in INTERVALS else None
+    if not _is_number(value):
+        return "\u2013"
+    if not (isinstance(interval, list) and len(interval) == 2 and all(_is_number(v) for v in interval)):
+        interval = None
+    return format_value(value, interval, digits)
 
 
 def _rank_key(entry: dict):
@@ -154,7 +181,7 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
         return f'<td data-value="{_text(value)}">{_text(value)}</td>'
     if not _is_number(value):
         return '<td class="num" data-value="">\u2013</td>'
-    shown = _num(value, digits)
+    shown = _text(_shown(entry, key, value, digits))
     if key in best and value == best[key]:
         return f'<td class="num best" data-value="{value!r}"><strong>{shown}</strong></td>'
     return f'<td class="num" data-value="{value!r}">{shown}</td>'
@@ -176,7 +203,10 @@ def _index_page(entries: list[dict], slugs: list[str]) -> str:
                  "<code>dogma-bench leaderboard add PRED --data benchmark-small.zarr</code>.</p>")
     body = f"""<h1>dogma-bench leaderboard</h1>
 <p class="note">Object tracking on Dynamic Occupancy Grid Maps, benchmark-small data set, test split. Every number is
-recomputed from the submitted predictions by <code>dogma-bench leaderboard add</code>. Click a column header to sort
+recomputed from the submitted predictions by <code>dogma-bench leaderboard add</code>. Ranked by AP against the
+simulator's <strong>truth</strong> (the headline); the <em>paper protocol</em> columns score the same predictions
+against the automatic labels, as the paper did. In brackets: 95&nbsp;% bootstrap intervals over the test sequences
+(1000 seeded resamples); the Compare page says how likely one entry beats another. Click a column header to sort
 (click again to reverse); the best value of each column is <strong>bold</strong> (highest AP, AUC and recall; lowest
 errors and time). <span class="tag">baseline</span> marks the baselines shipped with the toolkit.</p>
 {table}"""
@@ -264,7 +294,7 @@ def _model_card(entry: dict) -> str:
 def _entry_page(entry: dict, paper: dict) -> str:
     m = entry.get("metrics") or {}
     summary = _table([_text(t) for _, t, _, _, _ in METRIC_COLUMNS],
-                     [[_num(read(entry), digits) for _, _, read, digits, _ in METRIC_COLUMNS]],
+                     [[_text(_shown(entry, key, read(entry), digits)) for key, _, read, digits, _ in METRIC_COLUMNS]],
                      numeric=set(range(len(METRIC_COLUMNS))))
     counts = _table(["Truth boxes", "Predicted boxes"],
                     [[_cell("n", m.get("truth_boxes")), _cell("n", m.get("predicted_boxes"))]], numeric={0, 1})
@@ -322,12 +352,15 @@ def _compare_page(entries: list[dict], paper: dict) -> str:
                     for e in entries],
         "metrics": [{"key": key, "title": title, "digits": digits, "higher": better == "high"}
                     for key, title, _, digits, better in METRIC_COLUMNS],
+        "paired": _paired(entries),
     }
     body = f"""<h1>Compare two entries</h1>
 <p><label>A <select id="pick-a"></select></label> <label>B <select id="pick-b"></select></label></p>
 <p><span class="swatch" style="background:#1f77b4"></span>A: <span id="name-0"></span>
 &nbsp; <span class="swatch" style="background:#e6550d"></span>B: <span id="name-1"></span></p>
 {_curve_plots([], paper, ids=("plot-pr", "plot-roc"))}
+<h2>Is B better than A?</h2>
+<p id="paired" class="note"></p>
 <h2>Metrics (difference B &minus; A; green: B is better)</h2>
 <table id="deltas">
 <thead><tr><th>Metric</th><th>A</th><th>B</th><th>B &minus; A</th></tr></thead>
@@ -335,6 +368,36 @@ def _compare_page(entries: list[dict], paper: dict) -> str:
 </table>
 <script type="application/json" id="entries-data">{_embedded_json(data)}</script>"""
     return _page("Compare - dogma-bench leaderboard", body, script=COMPARE_JS)
+
+
+def _paired(entries: list[dict]) -> dict:
+    """Paired bootstrap of AP and AUC for every ordered pair of entries scored on the same
+    resamples (same seed, sequences and count): ``{"i-j": {"ap": {...}, "auc": {...}}}`` with
+    :func:`~dogma_bench.metrics.bootstrap.paired_difference`'s fields, B = entry j, A = entry i."""
+    from dogma_bench.metrics.bootstrap import paired_difference
+
+    def plan(e):
+        b = (e.get("metrics") or {}).get("bootstrap") or {}
+        return (b.get("seed"), b.get("resamples"), b.get("sequences"), str(e.get("against")), b.get("level")), b
+
+    out = {}
+    for i, a in enumerate(entries):
+        for j, b in enumerate(entries):
+            (key_a, boot_a), (key_b, boot_b) = plan(a), plan(b)
+            if i == j or key_a != key_b or not boot_a.get("ap") or not boot_b.get("ap"):
+                continue
+            pair = {}
+            for metric in ("ap", "auc"):
+                if boot_a.get(metric) and boot_b.get(metric) and len(boot_a[metric]) == len(boot_b[metric]):
+                    r = paired_difference([v if v is not None else math.nan for v in boot_a[metric]],
+                                          [v if v is not None else math.nan for v in boot_b[metric]],
+                                          level=boot_a.get("level") or 0.95, units=boot_a.get("sequences"))
+                    pair[metric] = {k: (round(v, 6) if isinstance(v, float) else
+                                        [round(x, 6) for x in v] if isinstance(v, list) else v) for k, v in r.items()}
+            pair["sequences"], pair["resamples"] = boot_a.get("sequences"), boot_a.get("resamples")
+            pair["against"] = str(a.get("against"))
+            out[f"{i}-{j}"] = pair
+    return out
 
 
 # ---------------------------------------------------------------- dataset.html

@@ -109,6 +109,18 @@ COMPARE_JS = """
     });
     draw("plot-pr", [a.curves.pr, b.curves.pr]);
     draw("plot-roc", [a.curves.roc, b.curves.roc]);
+    var paired = data.paired[pick[0].value + "-" + pick[1].value], note = document.getElementById("paired");
+    if (!paired || !paired.ap) {
+      note.textContent = pick[0].value === pick[1].value ? "Pick two different entries." :
+        "No paired bootstrap: the two entries were not scored on the same resamples.";
+    } else {
+      var ap = paired.ap, sign = function (v) { return (v > 0 ? "+" : "") + v.toFixed(3); };
+      note.textContent = "Paired bootstrap over the " + paired.sequences + " test sequences (" + paired.resamples +
+        " resamples, against the " + paired.against + "): AP of B \u2212 A = " + sign(ap.difference) + " [" +
+        ap.interval[0].toFixed(3) + ", " + ap.interval[1].toFixed(3) + "]; B has the higher AP in " +
+        (100 * ap.probability_b_better).toFixed(1) + " %% of the resamples" +
+        (paired.auc ? "; the higher AUC in " + (100 * paired.auc.probability_b_better).toFixed(1) + " %%" : "") + ".";
+    }
     var body = document.getElementById("deltas").tBodies[0];
     body.textContent = "";
     data.metrics.forEach(function (m) {
