@@ -25,6 +25,7 @@ import pandas as pd
 import zarr
 from zarr.codecs import ZstdCodec
 
+from dogma_bench import damage
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
@@ -60,8 +61,20 @@ class PredictionSet:
     def sequences(self) -> list[str]:
         return sorted(self.group["dynamic"].keys()) if "dynamic" in self.group else []
 
+    def array(self, name: str) -> zarr.Array:
+        """``boxes/<column>`` or ``dynamic/<sequence>``; a broken ``zarr.json`` is a :class:`~dogma_bench.damage.DamagedFileError`."""
+        group, key = name.split("/", 1)
+        return damage.node(damage.node(self.group, group, *self._blame()), key, *self._blame())
+
+    def read(self, name: str, selection=Ellipsis) -> np.ndarray:
+        """Values of :meth:`array` ``name``; a damaged chunk is a :class:`~dogma_bench.damage.DamagedFileError` naming its file."""
+        return damage.read(self.array(name), selection, *self._blame())
+
+    def _blame(self) -> tuple[str, str]:
+        return f"prediction set {self.path!r}", "write the prediction set again (dogma-bench predict)"
+
     def dynamic(self, seq: str, frames=slice(None)) -> np.ndarray:
-        return np.asarray(self.group["dynamic"][check_sequence_id(seq)][frames], dtype=np.float32)
+        return np.asarray(self.read(f"dynamic/{check_sequence_id(seq)}", frames), dtype=np.float32)
 
 
 def check_meta(meta) -> dict:
@@ -142,25 +155,31 @@ def read_predictions(path: str | Path) -> PredictionSet:
     meta = check_meta(attrs.get("meta"))
     if "boxes" not in root or "dynamic" not in root:
         raise PredictionError(f"{path!r} lacks the 'boxes' or 'dynamic' group")
-    group = root["boxes"]
+    blame = (f"prediction set {path!r}", "write the prediction set again (dogma-bench predict)")
+    group = damage.node(root, "boxes", *blame)
     gattrs = dict(group.attrs)
     seqs = gattrs.get("sequences")
     if not isinstance(seqs, list) or not all(isinstance(s, str) for s in seqs):
         raise PredictionError("boxes: the 'sequences' attribute must list the sequence ids")
     data = {}
     for col, dtype in {"sequence": "int32", **BOX_COLUMNS}.items():
-        if col not in group:
-            raise PredictionError(f"boxes: column '{col}' is missing")
-        arr = group[col]
+        try:
+            arr = damage.node(group, col, *blame)
+        except KeyError:
+            raise PredictionError(f"boxes: column '{col}' is missing") from None
         if arr.ndim != 1:
             raise PredictionError(f"boxes: column '{col}' must be 1-D, has shape {arr.shape}")
         if arr.dtype.kind != np.dtype(dtype).kind:
             raise PredictionError(f"boxes: column '{col}' has dtype {arr.dtype}, expected {dtype}")
-        data[col] = arr[...]
-    if "track_id" in group:
-        if group["track_id"].dtype.kind not in "iu":
-            raise PredictionError(f"boxes: column 'track_id' has dtype {group['track_id'].dtype}, expected int64")
-        data["track_id"] = group["track_id"][...]
+        data[col] = damage.read(arr, Ellipsis, *blame)
+    try:
+        track = damage.node(group, "track_id", *blame)
+    except KeyError:
+        track = None
+    if track is not None:
+        if track.dtype.kind not in "iu":
+            raise PredictionError(f"boxes: column 'track_id' has dtype {track.dtype}, expected int64")
+        data["track_id"] = damage.read(track, Ellipsis, *blame)
     lengths = {c: len(v) for c, v in data.items()}
     if len(set(lengths.values())) > 1:
         raise PredictionError(f"boxes: columns have different lengths {lengths}")
@@ -200,7 +219,7 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
         raise PredictionError(f"{len(extra)} sequence(s) are not in the {split} split: {', '.join(extra[:5])}")
     grid = store.grid
     for seq in expected:
-        arr = pred.group["dynamic"][seq]
+        arr = pred.array(f"dynamic/{seq}")
         frames = store.frames(seq)
         if arr.dtype.kind != "f":
             raise PredictionError(f"dynamic/{seq} has dtype {arr.dtype}; expected float16 or float32 probabilities")
@@ -210,7 +229,7 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
             word = "missing" if arr.shape[0] < frames else "too many"
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
         for t in range(0, frames, 25):
-            block = arr[t : t + 25].astype(np.float32)
+            block = pred.read(f"dynamic/{seq}", slice(t, t + 25)).astype(np.float32)
             if not np.isfinite(block).all():
                 raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(block))} NaN or inf cells (frames {t}..{t + 24})")
             if block.min() < 0 or block.max() > 1:

@@ -78,7 +78,7 @@ def _detection_and_segmentation(pred: PredictionSet, store: Store, split: str, a
             frames = store.frames(seq)
             for t in range(0, frames, _BLOCK):
                 sl = slice(t, t + _BLOCK)
-                m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
+                m_occ = store.dogma(seq, (sl, 0)) if against == "truth" else None
                 labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
                 yield seq, pred.dynamic(seq, sl), labels

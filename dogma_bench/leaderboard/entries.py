@@ -39,9 +39,9 @@ def predictions_digest(pred) -> str:
     cols = ["sequence", "frame", "x", "y", "width", "length", "yaw", "score"]
     h.update(pred.boxes[cols].sort_values(cols[:2], kind="stable").to_csv(index=False).encode())
     for seq in pred.sequences:
-        arr = pred.group["dynamic"][seq]
+        arr = pred.array(f"dynamic/{seq}")
         for t in range(0, arr.shape[0], 25):
-            h.update(np.ascontiguousarray(arr[t : t + 25]).tobytes())
+            h.update(np.ascontiguousarray(pred.read(f"dynamic/{seq}", slice(t, t + 25))).tobytes())
     return h.hexdigest()
 
 

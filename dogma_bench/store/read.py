@@ -8,6 +8,8 @@ import numpy as np
 import pandas as pd
 import zarr
 
+from dogma_bench import damage
+
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, SEQUENCES, StoreError, check_sequence_id
 from dogma_bench.store.tables import read_table
@@ -98,28 +100,39 @@ class Store:
             return False
 
     def frames(self, seq: str) -> int:
-        return int(self.group(seq)["dogma"].shape[0])
+        return int(self.array(seq, "dogma").shape[0])
+
+    def array(self, seq: str, name: str) -> zarr.Array:
+        """Array (or group) ``name`` of a sequence; a broken ``zarr.json`` is a ``DamagedFileError`` naming it."""
+        return damage.node(self.group(seq), name, *self._blame())
+
+    def read(self, seq: str, name: str, selection=Ellipsis) -> np.ndarray:
+        """Values of array ``name`` of a sequence; a damaged chunk is a ``DamagedFileError`` naming its file."""
+        return damage.read(self.array(seq, name), selection, *self._blame())
+
+    def _blame(self) -> tuple[str, str]:
+        return f"store {self.path!r}", "rebuild the store (dogma-bench check names every damaged sequence)"
 
     def dogma(self, seq: str, frames=slice(None), dtype=np.float32) -> np.ndarray:
         """DOGMa frames ``[t, 7, rows, cols]`` (float32 by default; float16 on disk)."""
-        return np.asarray(self.group(seq)["dogma"][frames], dtype=dtype)
+        return np.asarray(self.read(seq, "dogma", frames), dtype=dtype)
 
     def ego_pose(self, seq: str) -> np.ndarray:
-        return self.group(seq)["ego_pose"][...]
+        return self.read(seq, "ego_pose")
 
     def truth_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
-        return self.group(seq)["truth/cells"][frames].astype(bool)
+        return self.read(seq, "truth/cells", frames).astype(bool)
 
     def label_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
-        return self.group(seq)["labels/cells"][frames]
+        return self.read(seq, "labels/cells", frames)
 
     def truth_boxes(self, seq: str) -> pd.DataFrame:
-        df = read_table(self.group(seq)["truth/boxes"])
+        df = read_table(self.array(seq, "truth/boxes"), self._blame())
         df.insert(0, "sequence", seq)
         return df
 
     def label_boxes(self, seq: str) -> pd.DataFrame:
-        df = read_table(self.group(seq)["labels/boxes"])
+        df = read_table(self.array(seq, "labels/boxes"), self._blame())
         df.insert(0, "sequence", seq)
         return df
 

@@ -40,12 +40,15 @@ def write_table(parent: zarr.Group, name: str, df: pd.DataFrame, columns: dict[s
     return arrays
 
 
-def read_table(group: zarr.Group) -> pd.DataFrame:
-    """Read a table group back into a DataFrame (``cls`` as a categorical of the class names)."""
+def read_table(group: zarr.Group, blame: tuple[str, str] = ("", "")) -> pd.DataFrame:
+    """Read a table group back into a DataFrame (``cls`` as a categorical of the class names);
+    a damaged column is a ``DamagedFileError`` naming its file (``blame``: whose and what to do)."""
+    from dogma_bench import damage
+
     columns = group.attrs["columns"]
     data = {}
     for col in columns:
-        values = group[col][...]
+        values = damage.read(damage.node(group, col, *blame), Ellipsis, *blame)
         if col == "cls":
             values = pd.Categorical.from_codes(values.astype(np.int64), categories=group[col].attrs["categories"])
         data[col] = values
