@@ -141,6 +141,8 @@ def _scoring(r: _Rows) -> None:
     frames = _get(r.result, ("frames",))
     r.add(f"evaluate a {frames}-frame test split" if frames else "evaluate a test split", "seconds", "s",
           target="<= 10 s")
+    r.add("bootstrap intervals within it", "bootstrap_s", "s", "evaluate without intervals", "without_intervals_s",
+          kind="of baseline", target="<= 2 s added")
 
 
 def _tracking(r: _Rows) -> None:

@@ -76,8 +76,9 @@ def _get(result: dict, path: tuple):
 
 
 def format_value(value, interval=None, digits: int = 3) -> str:
-    """``0.262 [0.21, 0.31]``: the value to ``digits`` decimals, the interval to one fewer (at least
-    one: ``27.0 [24.1, 30.2]``); ``-`` for none."""
+    """``0.262 [0.21, 0.31]``: the value to ``digits`` decimals, the interval to one fewer (at
+    least one: ``27.0 [24.1, 30.2]``), or as many as the value where fewer would print bounds
+    that exclude the printed value (``0.009 [0.005, 0.016]``, not ``[0.01, 0.02]``); ``-`` for none."""
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "-"
     if isinstance(value, str):
@@ -87,6 +88,9 @@ def format_value(value, interval=None, digits: int = 3) -> str:
     text = f"{value:.{digits}f}"
     if interval and all(v is not None for v in interval):
         d = max(digits - 1, 1)
+        shown = float(text)
+        while d < digits and not (round(interval[0], d) <= shown <= round(interval[1], d)):
+            d += 1
         text += f" [{interval[0]:.{d}f}, {interval[1]:.{d}f}]"
     return text
 

@@ -192,6 +192,7 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
                                    f"{digest[:12]}…); add it with `dogma-bench leaderboard add`")
         entry = json.loads(files[digest].read_text())
         entry.update(_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto"))))
+        entry["data_fingerprint"] = store.fingerprint
         _write_atomic(files[digest], json.dumps(entry, indent=2, sort_keys=True) + "\n")
         updated.append(entry)
     _write_board(board)

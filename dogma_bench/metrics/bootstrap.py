@@ -19,7 +19,8 @@ copying tables, so 1 000 resamples cost well under a second:
   matrix product ``weights [B, S] @ counts [S, TP]``. With all weights 1 it is
   :func:`~dogma_bench.metrics.ap.average_precision` exactly.
 - **AUC** (:func:`bootstrap_auc`): from each sequence's binned dynamic / static cell counts
-  (:class:`~dogma_bench.metrics.auc.StreamingAUC`).
+  (:class:`~dogma_bench.metrics.auc.StreamingAUC`); the U statistic of a resample is a quadratic
+  form of its sequence weights in an ``[S, S]`` matrix of pair counts computed once.
 - **RMSE** (:func:`bootstrap_rmse`): from each sequence's sum of squared errors and pair count;
   the operating point (score threshold) stays the one chosen on the whole split.
 
@@ -148,19 +149,34 @@ def bootstrap_ap(scores, matched, sequence, truth_per_sequence, weights) -> np.n
     if tp_pos.size == 0:
         return out
     tp_seq = seq[tp_pos]
-    block = max(1, min(_BLOCK, _CELLS // max(len(order), 1)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for start in range(0, len(w), block):
-            wb = w[start:start + block]
-            per_prediction = wb[:, seq]  # [block, N]: how often each prediction counts
-            n_seen = np.cumsum(per_prediction, axis=1)[:, tp_pos]
-            n_found = np.cumsum(per_prediction * hit, axis=1)[:, tp_pos]
-            precision = np.where(n_seen > 0, n_found / np.where(n_seen > 0, n_seen, 1.0), 0.0)
-            envelope = np.maximum.accumulate(precision[:, ::-1], axis=1)[:, ::-1]
-            total = truth_total[start:start + block]
-            steps = wb[:, tp_seq] / np.where(total > 0, total, 1.0)[:, None]
-            out[start:start + block] = np.where(total > 0, np.sum(steps * envelope, axis=1), np.nan)
+    if S * len(tp_pos) <= _CELLS:
+        # per sequence: its predictions and its true positives up to each true positive (inclusive),
+        # [S, TP]; then every resample's cumulative counts are one matrix product
+        seen = np.stack([np.searchsorted(np.flatnonzero(seq == s), tp_pos, side="right") for s in range(S)]).astype(np.float64)
+        found = np.zeros((S, len(tp_pos)))
+        found[tp_seq, np.arange(len(tp_pos))] = 1.0
+        found = np.cumsum(found, axis=1)
+        for start in range(0, len(w), _BLOCK):
+            wb = w[start:start + _BLOCK]
+            out[start:start + _BLOCK] = _ap_block(wb, wb @ seen, wb @ found, tp_seq, truth_total[start:start + _BLOCK])
+        return out
+    block = max(1, min(_BLOCK, _CELLS // max(len(order), 1)))  # many sequences: [block, N] at a time
+    for start in range(0, len(w), block):
+        wb = w[start:start + block]
+        per_prediction = wb[:, seq]  # [block, N]: how often each prediction counts
+        n_seen = np.cumsum(per_prediction, axis=1)[:, tp_pos]
+        n_found = np.cumsum(per_prediction * hit, axis=1)[:, tp_pos]
+        out[start:start + block] = _ap_block(wb, n_seen, n_found, tp_seq, truth_total[start:start + block])
     return out
+
+
+def _ap_block(wb, n_seen, n_found, tp_seq, total) -> np.ndarray:
+    """AP of a block of resamples from the weighted counts at the true positives ([block, TP])."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        precision = np.where(n_seen > 0, n_found / np.where(n_seen > 0, n_seen, 1.0), 0.0)
+        envelope = np.maximum.accumulate(precision[:, ::-1], axis=1)[:, ::-1]
+        steps = wb[:, tp_seq] / np.where(total > 0, total, 1.0)[:, None]
+        return np.where(total > 0, np.sum(steps * envelope, axis=1), np.nan)
 
 
 def bootstrap_auc(dynamic_counts, static_counts, weights) -> np.ndarray:
@@ -179,18 +195,15 @@ def bootstrap_auc(dynamic_counts, static_counts, weights) -> np.ndarray:
     if dyn.shape != sta.shape or dyn.ndim != 2:
         raise ValueError(f"dynamic_counts and static_counts must both be [S, K], got {dyn.shape} and {sta.shape}")
     w = _check_weights(weights, dyn.shape[0])
-    used = (dyn.sum(axis=0) + sta.sum(axis=0)) > 0  # empty bins change nothing
-    dyn, sta = dyn[:, used], sta[:, used]
-    out = np.empty(len(w))
-    for start in range(0, len(w), _BLOCK):
-        wb = w[start:start + _BLOCK]
-        d, s = wb @ dyn, wb @ sta
-        below = np.cumsum(s, axis=1) - s
-        twice_u = np.sum(d * (2.0 * below + s), axis=1)
-        n_d, n_s = d.sum(axis=1), s.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out[start:start + _BLOCK] = np.where((n_d > 0) & (n_s > 0), twice_u / (2.0 * n_d * n_s), np.nan)
-    return out
+    # twice the Mann-Whitney U of a resample with sequence weights w is a quadratic form in w:
+    # sum_k d_k (2 s_below_k + s_k) with d = w @ dyn, s = w @ sta, so 2U = w^T (2 M + N) w with
+    # the [S, S] pair counts M = dyn @ cumsum_below(sta)^T and N = dyn @ sta^T, computed once
+    below = np.cumsum(sta, axis=1) - sta
+    pairs = 2.0 * (dyn @ below.T) + dyn @ sta.T
+    twice_u = np.einsum("ba,ac,bc->b", w, pairs, w)
+    n_d, n_s = w @ dyn.sum(axis=1), w @ sta.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((n_d > 0) & (n_s > 0), twice_u / (2.0 * n_d * n_s), np.nan)
 
 
 def bootstrap_rmse(squared_error_sum, pairs, weights) -> np.ndarray:

@@ -1,0 +1,146 @@
+"""Re-score the shipped baselines and the leaderboard with this toolkit's harness, in one command.
+
+    .venv/bin/python docs/tools/rescore.py --data benchmark-small.zarr --work /tmp/rescore
+
+1. predicts the test split with the naive reference and both shipped checkpoints into WORK/
+   (reused when WORK/<name>.zarr is already a prediction set for this store's fingerprint);
+2. ``dogma-bench leaderboard rescore`` on them: the entries with the same prediction content get
+   fresh metrics (model, team, date, timing kept); ``leaderboard/README.md`` and the site regenerate;
+3. ``dogma-bench evaluate`` of the three side by side into WORK/report/;
+4. rewrites the score tables of ``README.md`` and ``baselines/*/MODEL_CARD.md`` (between their
+   ``<!-- scores:begin -->`` / ``<!-- scores:end -->`` marks) from WORK/report/metrics.json.
+
+Run it after any change of the harness or of the data set (a relabelled store gets a new
+fingerprint: the predictions are made again, their content, and so the entries they belong to,
+stay the same).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = [str(Path(sys.executable).parent / "dogma-bench")]  # the console script of this environment
+NAMES = {"naive-velocity": "naive velocity clustering (no learning)", "cnn": "`cnn` (Hoermann 2018)",
+         "convlstm": "`convlstm` (Engel 2018)"}
+
+
+def _run(args: list[str]) -> None:
+    print("$ dogma-bench " + " ".join(args), flush=True)
+    subprocess.run(CLI + args, check=True, cwd=ROOT)
+
+
+def _current(path: Path, fingerprint: str) -> bool:
+    from dogma_bench.evaluate import read_predictions
+
+    try:
+        return read_predictions(path).meta["data_fingerprint"] == fingerprint
+    except Exception:  # noqa: BLE001 - anything unreadable is made again
+        return False
+
+
+def predict(data: str, work: Path) -> dict[str, Path]:
+    import shutil
+
+    from dogma_bench.store import open_store
+
+    fingerprint = open_store(data).fingerprint
+    work.mkdir(parents=True, exist_ok=True)
+    paths = {"naive-velocity": work / "naive.zarr", "cnn": work / "cnn.zarr", "convlstm": work / "convlstm.zarr"}
+    for name, path in paths.items():
+        if _current(path, fingerprint):
+            print(f"reusing {path}")
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        if name == "naive-velocity":
+            _run(["predict-naive", "--data", data, "--out", str(path)])
+        else:
+            _run(["predict", "--checkpoint", str(ROOT / "baselines" / name / "model.pt"), "--data", data,
+                  "--split", "test", "--out", str(path), "--threads", "1"])
+    return paths
+
+
+def _cell(value, interval=None, digits=3, unit="") -> str:
+    from dogma_bench.evaluate.report import format_value
+
+    text = format_value(value, interval, digits)
+    return "–" if text == "-" else text + unit
+
+
+def readme_table(models: dict) -> str:
+    best = max(models, key=lambda n: models[n]["detection"]["ap"])
+    lines = ["| model | AP | AUC | AP@IoU0.3 | width / length / position RMSE | orient. RMSE | mAP (centre dist.) | "
+             "HOTA | AP (labels, paper protocol) | AUC (labels, paper protocol) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in models.items():
+        d, s, p = r["detection"], r["segmentation"], r.get("paper_protocol") or {}
+        rm = d["rmse"]
+        ap = _cell(d["ap"], d.get("ap_interval"))
+        lines.append(
+            f"| {NAMES.get(name, name)} | {'**' + ap + '**' if name == best else ap} | {_cell(s['auc'], s.get('auc_interval'))} | "
+            f"{_cell(d.get('ap_iou_0.3'))} | {_cell(rm['width'], digits=2)} / {_cell(rm['length'], digits=2)} / "
+            f"{_cell(rm['position'], digits=2)} m | {_cell(rm['orientation_deg'], digits=1)}° | "
+            f"{_cell((d.get('distance') or {}).get('map'))} | {_cell(((r.get('tracking') or {}).get('hota') or {}).get('hota'))} | "
+            f"{_cell(p.get('ap'), p.get('ap_interval'))} | {_cell(p.get('auc'), p.get('auc_interval'))} |")
+    return "\n".join(lines)
+
+
+def card_table(r: dict) -> str:
+    d, s, p = r["detection"], r["segmentation"], r.get("paper_protocol") or {}
+    trk = r.get("tracking") or {}
+    mot, hota = trk.get("clear_mot") or {}, trk.get("hota") or {}
+    rm, prm = d["rmse"], p.get("rmse") or {}
+    lines = ["| against | AP | AP@IoU0.3 | AUC | width RMSE | length RMSE | position RMSE | orient. RMSE | "
+             "mAP (centre dist.) | ATE / ASE / AOE | occluded recall | MOTA | IDF1 | HOTA |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    nd = d.get("distance") or {}
+    lines.append(
+        f"| truth (headline) | {_cell(d['ap'], d.get('ap_interval'))} | {_cell(d.get('ap_iou_0.3'), d.get('ap_iou_0.3_interval'))} | "
+        f"{_cell(s['auc'], s.get('auc_interval'))} | {_cell(rm['width'], rm.get('width_interval'), unit=' m')} | "
+        f"{_cell(rm['length'], rm.get('length_interval'), unit=' m')} | {_cell(rm['position'], rm.get('position_interval'), unit=' m')} | "
+        f"{_cell(rm['orientation_deg'], rm.get('orientation_deg_interval'), 1, '°')} | {_cell(nd.get('map'))} | "
+        f"{_cell(nd.get('ate'), unit=' m')} / {_cell(nd.get('ase'))} / {_cell(nd.get('aoe_deg'), digits=1, unit='°')} | "
+        f"{_cell(d.get('occluded_recall'))} | {_cell(mot.get('mota'))} | {_cell(mot.get('idf1'))} | {_cell(hota.get('hota'))} |")
+    if p:
+        lines.append(
+            f"| labels (paper protocol) | {_cell(p['ap'], p.get('ap_interval'))} | {_cell(p.get('ap_iou_0.3'))} | "
+            f"{_cell(p['auc'], p.get('auc_interval'))} | {_cell(prm.get('width'), prm.get('width_interval'), unit=' m')} | "
+            f"{_cell(prm.get('length'), prm.get('length_interval'), unit=' m')} | "
+            f"{_cell(prm.get('position'), prm.get('position_interval'), unit=' m')} | "
+            f"{_cell(prm.get('orientation_deg'), prm.get('orientation_deg_interval'), 1, '°')} | – | – | – | – | – | – |")
+    return "\n".join(lines)
+
+
+def replace_marked(path: Path, table: str) -> None:
+    text = path.read_text()
+    pattern = re.compile(r"(<!-- scores:begin -->\n).*?(\n<!-- scores:end -->)", re.S)
+    if not pattern.search(text):
+        raise SystemExit(f"{path}: no <!-- scores:begin --> / <!-- scores:end --> marks")
+    path.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), text))
+    print(f"rewrote the score table of {path.relative_to(ROOT)}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True, help="the benchmark-small store")
+    parser.add_argument("--work", required=True, type=Path, help="folder for the prediction sets and the report")
+    parser.add_argument("--board", default=str(ROOT / "leaderboard"), help="leaderboard folder")
+    args = parser.parse_args(argv)
+    paths = predict(args.data, args.work)
+    _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
+    report = args.work / "report"
+    _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report)])
+    models = json.loads((report / "metrics.json").read_text())["models"]
+    replace_marked(ROOT / "README.md", readme_table(models))
+    for name in ("cnn", "convlstm"):
+        replace_marked(ROOT / "baselines" / name / "MODEL_CARD.md", card_table(models[name]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
