@@ -118,10 +118,10 @@ def card_table(r: dict) -> str:
 
 def replace_marked(path: Path, table: str) -> None:
     text = path.read_text()
-    pattern = re.compile(r"(<!-- scores:begin -->\n).*?(\n<!-- scores:end -->)", re.S)
+    pattern = re.compile(r"(<!-- scores:begin -->\n).*?(<!-- scores:end -->)", re.S)
     if not pattern.search(text):
         raise SystemExit(f"{path}: no <!-- scores:begin --> / <!-- scores:end --> marks")
-    path.write_text(pattern.sub(lambda m: m.group(1) + table + m.group(2), text))
+    path.write_text(pattern.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text))
     print(f"rewrote the score table of {path.relative_to(ROOT)}")
 
 

@@ -15,9 +15,8 @@ copying tables, so 1 000 resamples cost well under a second:
   frame, so resampling sequences does not change it). With sequence weights ``w``, every
   prediction counts ``w`` times; the precision–recall curve of the resampled set has its steps at
   the true positives, and the monotone envelope there is the largest precision at that or a
-  later true positive, so only the cumulative counts at the true positives are needed: one
-  matrix product ``weights [B, S] @ counts [S, TP]``. With all weights 1 it is
-  :func:`~dogma_bench.metrics.ap.average_precision` exactly.
+  later true positive, so one pass over the predictions in score order per resample gives it
+  (compiled). With all weights 1 it is :func:`~dogma_bench.metrics.ap.average_precision`.
 - **AUC** (:func:`bootstrap_auc`): from each sequence's binned dynamic / static cell counts
   (:class:`~dogma_bench.metrics.auc.StreamingAUC`); the U statistic of a resample is a quadratic
   form of its sequence weights in an ``[S, S]`` matrix of pair counts computed once.
@@ -33,6 +32,7 @@ from __future__ import annotations
 
 import numbers
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -50,8 +50,6 @@ __all__ = [
 RESAMPLES = 1000
 SEED = 0
 LEVEL = 0.95
-_BLOCK = 100  # resamples per block: bounds the memory of the [block, N] and [block, bins] arrays
-_CELLS = 4_000_000  # at most this many entries in a [block, N] array (32 MB of float64)
 
 
 def resample_weights(n_sequences: int, resamples: int = RESAMPLES, seed: int = SEED) -> np.ndarray:
@@ -140,43 +138,50 @@ def bootstrap_ap(scores, matched, sequence, truth_per_sequence, weights) -> np.n
     if len(sequence) and (sequence.min() < 0 or sequence.max() >= S):
         raise ValueError(f"sequence indices must lie in 0..{S - 1}")
     truth_total = w @ n_truth
-    out = np.zeros(len(w))
-    out[truth_total == 0] = np.nan
     order = np.argsort(-scores, kind="stable")
-    seq = sequence[order]
-    hit = matched[order]
-    tp_pos = np.flatnonzero(hit)
-    if tp_pos.size == 0:
-        return out
-    tp_seq = seq[tp_pos]
-    if S * len(tp_pos) <= _CELLS:
-        # per sequence: its predictions and its true positives up to each true positive (inclusive),
-        # [S, TP]; then every resample's cumulative counts are one matrix product
-        seen = np.stack([np.searchsorted(np.flatnonzero(seq == s), tp_pos, side="right") for s in range(S)]).astype(np.float64)
-        found = np.zeros((S, len(tp_pos)))
-        found[tp_seq, np.arange(len(tp_pos))] = 1.0
-        found = np.cumsum(found, axis=1)
-        for start in range(0, len(w), _BLOCK):
-            wb = w[start:start + _BLOCK]
-            out[start:start + _BLOCK] = _ap_block(wb, wb @ seen, wb @ found, tp_seq, truth_total[start:start + _BLOCK])
-        return out
-    block = max(1, min(_BLOCK, _CELLS // max(len(order), 1)))  # many sequences: [block, N] at a time
-    for start in range(0, len(w), block):
-        wb = w[start:start + block]
-        per_prediction = wb[:, seq]  # [block, N]: how often each prediction counts
-        n_seen = np.cumsum(per_prediction, axis=1)[:, tp_pos]
-        n_found = np.cumsum(per_prediction * hit, axis=1)[:, tp_pos]
-        out[start:start + block] = _ap_block(wb, n_seen, n_found, tp_seq, truth_total[start:start + block])
+    return _ap_resamples(sequence[order], matched[order], w, truth_total)
+
+
+@numba.njit(cache=True)
+def _ap_resamples(seq, hit, weights, truth_total):
+    """AP of every resample: one pass over the predictions in score order per resample.
+
+    Hand-written in numba: the per-resample cumulative counts at the true positives could be one
+    matrix product ``weights @ counts``, but at 1 000 resamples x thousands of true positives that
+    is several times slower than this loop (and at the mercy of BLAS threads on a busy machine).
+    """
+    n_resamples = weights.shape[0]
+    n_hits = 0
+    for i in range(hit.shape[0]):
+        n_hits += hit[i]
+    precision = np.empty(n_hits)
+    step = np.empty(n_hits)
+    out = np.empty(n_resamples)
+    for b in range(n_resamples):
+        if truth_total[b] <= 0.0:
+            out[b] = np.nan
+            continue
+        seen = 0.0
+        found = 0.0
+        k = 0
+        for i in range(seq.shape[0]):
+            w = weights[b, seq[i]]
+            seen += w
+            if hit[i]:
+                found += w
+                # a prediction of an undrawn sequence (w = 0) repeats the precision of the last
+                # drawn one, a point of the resampled curve: the envelope is unchanged
+                precision[k] = found / seen if seen > 0.0 else 0.0
+                step[k] = w
+                k += 1
+        best = 0.0
+        total = 0.0
+        for j in range(n_hits - 1, -1, -1):  # the monotone envelope, from the highest recall down
+            if precision[j] > best:
+                best = precision[j]
+            total += step[j] * best
+        out[b] = total / truth_total[b]
     return out
-
-
-def _ap_block(wb, n_seen, n_found, tp_seq, total) -> np.ndarray:
-    """AP of a block of resamples from the weighted counts at the true positives ([block, TP])."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        precision = np.where(n_seen > 0, n_found / np.where(n_seen > 0, n_seen, 1.0), 0.0)
-        envelope = np.maximum.accumulate(precision[:, ::-1], axis=1)[:, ::-1]
-        steps = wb[:, tp_seq] / np.where(total > 0, total, 1.0)[:, None]
-        return np.where(total > 0, np.sum(steps * envelope, axis=1), np.nan)
 
 
 def bootstrap_auc(dynamic_counts, static_counts, weights) -> np.ndarray:
