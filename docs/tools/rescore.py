@@ -74,6 +74,7 @@ def _cell(value, interval=None, digits=3, unit="") -> str:
 
 def readme_table(models: dict) -> str:
     best = max(models, key=lambda n: models[n]["detection"]["ap"])
+    models = {n: models[n] for n in sorted(models, key=lambda n: (list(NAMES).index(n) if n in NAMES else len(NAMES), n))}
     lines = ["| model | AP | AUC | AP@IoU0.3 | width / length / position RMSE | orient. RMSE | mAP (centre dist.) | "
              "HOTA | AP (labels, paper protocol) | AUC (labels, paper protocol) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -130,11 +131,13 @@ def main(argv=None) -> int:
     parser.add_argument("--data", required=True, help="the benchmark-small store")
     parser.add_argument("--work", required=True, type=Path, help="folder for the prediction sets and the report")
     parser.add_argument("--board", default=str(ROOT / "leaderboard"), help="leaderboard folder")
+    parser.add_argument("--tables-only", action="store_true", help="only step 4, from an existing WORK/report/")
     args = parser.parse_args(argv)
-    paths = predict(args.data, args.work)
-    _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
     report = args.work / "report"
-    _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report)])
+    if not args.tables_only:
+        paths = predict(args.data, args.work)
+        _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
+        _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report)])
     models = json.loads((report / "metrics.json").read_text())["models"]
     replace_marked(ROOT / "README.md", readme_table(models))
     for name in ("cnn", "convlstm"):
