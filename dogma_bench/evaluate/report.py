@@ -78,7 +78,8 @@ def _get(result: dict, path: tuple):
 def format_value(value, interval=None, digits: int = 3) -> str:
     """``0.262 [0.21, 0.31]``: the value to ``digits`` decimals, the interval to one fewer (at
     least one: ``27.0 [24.1, 30.2]``), or as many as the value where fewer would print bounds
-    that exclude the printed value (``0.009 [0.005, 0.016]``, not ``[0.01, 0.02]``); ``-`` for none."""
+    that exclude the printed value or lie one step apart (``0.009 [0.005, 0.016]``, not
+    ``[0.01, 0.02]``; ``0.937 [0.927, 0.945]``, not ``[0.93, 0.94]``); ``-`` for none."""
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "-"
     if isinstance(value, str):
@@ -89,7 +90,9 @@ def format_value(value, interval=None, digits: int = 3) -> str:
     if interval and all(v is not None for v in interval):
         d = max(digits - 1, 1)
         shown = float(text)
-        while d < digits and not (round(interval[0], d) <= shown <= round(interval[1], d)):
+        # more digits where fewer would print bounds that exclude the value or hardly differ
+        while d < digits and not (round(interval[0], d) <= shown <= round(interval[1], d)
+                                  and round(interval[1], d) - round(interval[0], d) > 1.5 * 10.0 ** -d):
             d += 1
         text += f" [{interval[0]:.{d}f}, {interval[1]:.{d}f}]"
     return text
