@@ -244,7 +244,25 @@ def test_browser_compare_page_draws_two_entries(browser, served_site):
         return ap.find_elements("tag name", "td")[3].text
 
     assert browser.find_element("id", "name-1").text == f"{EVIL_NAME} (mallory)"  # A: best AP, B: the second
-    assert ap_delta() == "-0.3000"  # 0.30 - 0.60
+    assert ap_delta() == "-0.300"  # 0.30 - 0.60 (AP to 3 decimals since the intervals came)
+    # these hand-made entries carry no bootstrap replicates: nothing to pair
+    assert "No paired bootstrap" in browser.find_element("id", "paired").text
     Select(browser.find_element("id", "pick-b")).select_by_visible_text("naive-velocity (dogma-bench)")
     assert browser.find_element("id", "name-1").text == "naive-velocity (dogma-bench)"
-    assert ap_delta() == "-0.5000"  # 0.10 - 0.60
+    assert ap_delta() == "-0.500"  # 0.10 - 0.60
+
+
+def test_browser_compare_page_says_which_baseline_is_better(browser, tmp_path):
+    # the shipped leaderboard: entries with bootstrap replicates on the same resamples
+    from selenium.webdriver.support.ui import Select
+
+    board = Path(__file__).resolve().parents[1] / "leaderboard"
+    site = build_site(board, tmp_path / "site")
+    browser.get((site / "compare.html").as_uri())
+    names = [o.text for o in Select(browser.find_element("id", "pick-a")).options]
+    Select(browser.find_element("id", "pick-a")).select_by_visible_text(names[names.index("cnn (dogma-bench)")])
+    Select(browser.find_element("id", "pick-b")).select_by_visible_text("convlstm (dogma-bench)")
+    text = browser.find_element("id", "paired").text
+    assert "Paired bootstrap over the 10 test sequences" in text and "B has the higher AP in" in text
+    share = float(text.split("B has the higher AP in ")[1].split(" %")[0])
+    assert 0.0 <= share <= 100.0
