@@ -47,6 +47,7 @@ TABLE_COLUMNS = [
     Column("auc", "AUC", ("segmentation", "auc"), ("segmentation", "auc_interval")),
     _rmse("width", "Width [m]"), _rmse("length", "Length [m]"), _rmse("position", "Position [m]"),
     _rmse("orientation_deg", "Orientation [deg]", 1),
+    *[Column(f"nd_ap_{d}", f"AP@{d}m (centre dist.)", ("detection", "distance", "ap", d)) for d in ("0.5", "1", "2", "4")],
     Column("nd_map", "mAP (centre dist.)", ("detection", "distance", "map")),
     Column("ate", "ATE [m]", ("detection", "distance", "ate")),
     Column("ase", "ASE", ("detection", "distance", "ase")),

@@ -278,6 +278,16 @@ def _breakdown(title: str, groups) -> str:
     return f"<h2>{_text(title)}</h2>\n" + _table(headers, rows, numeric=set(range(1, len(headers))))
 
 
+def _distance_rows(distance) -> dict | None:
+    """The nuScenes view of an entry (``docs/scoring-protocol.md``) as breakdown rows."""
+    if not isinstance(distance, dict):
+        return None
+    rows = {f"AP at {d} m": v for d, v in (distance.get("ap") or {}).items()}
+    rows.update({"mean AP": distance.get("map"), "ATE [m]": distance.get("ate"), "ASE (1 - IoU)": distance.get("ase"),
+                 "AOE [deg]": distance.get("aoe_deg")})
+    return rows
+
+
 def _model_card(entry: dict) -> str:
     items = [("Model", _text(entry.get("model"))), ("Team", _text(entry.get("team"))),
              ("Date", _text(entry.get("date"))), ("Code", _link(entry.get("code"))),
@@ -314,6 +324,7 @@ def _entry_page(entry: dict, paper: dict) -> str:
 {_breakdown("By class", m.get("by_class"))}
 {_breakdown("By range", m.get("by_range"))}
 {_breakdown("By visibility", m.get("by_visibility"))}
+{_breakdown("nuScenes style: matched by centre distance", _distance_rows(m.get("distance")))}
 <h2>Tracks</h2>
 {tracks_html}
 <h2>Model card</h2>
