@@ -10,7 +10,7 @@ import pandas as pd
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
-from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
+from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
@@ -53,15 +53,19 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     split, also the paper protocol (detection and segmentation against the labels) as
     ``paper_protocol``."""
     validate_predictions(pred, store, split)
+    sequences = store.split(split)
+    half = store.grid.width / 2
     reference = reference_tables(store, split, against) if reference is None else reference
-    detection, segmentation = _detection_and_segmentation(pred, store, split, against, reference)
+    paper = against == "truth" and _labelled(store, sequences)
+    segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against])
+    detection = score_detections(pred.boxes, reference, grid_half_extent=half, sequences=sequences)
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
-    out = {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": segmentation,
-           "tracking": tracking}
-    if against == "truth" and _labelled(store, store.split(split)):
+    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=half)
+    out = {"meta": pred.meta, "against": against, "split": split, "detection": detection,
+           "segmentation": segmentation[against], "tracking": tracking}
+    if paper:
         labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
-        det, seg = _detection_and_segmentation(pred, store, split, "labels", labels)
+        det, seg = score_detections(pred.boxes, labels, grid_half_extent=half, sequences=sequences), segmentation["labels"]
         out["paper_protocol"] = {"against": "labels", "ap": det["ap"], "ap_interval": det.get("ap_interval"),
                                  "ap_iou_0.3": det.get("ap_iou_0.3"), "auc": seg["auc"],
                                  "auc_interval": seg.get("auc_interval"), "rmse": det["rmse"],
@@ -69,21 +73,20 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     return out
 
 
-def _detection_and_segmentation(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame):
-    sequences = store.split(split)
-    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2, sequences=sequences)
-
-    def blocks():
-        for seq in store.split(split):
-            frames = store.frames(seq)
-            for t in range(0, frames, _BLOCK):
-                sl = slice(t, t + _BLOCK)
-                m_occ = store.dogma(seq, (sl, 0)) if against == "truth" else None
-                labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
-                                             store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
-                yield seq, pred.dynamic(seq, sl), labels
-
-    return detection, score_segmentation(blocks(), sequences)
+def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str]) -> dict[str, dict]:
+    """The segmentation scores against each of ``kinds`` ("truth", "labels") in one pass over the
+    predicted scores (each block read once)."""
+    scores = {kind: SegmentationScores() for kind in kinds}
+    for seq in store.split(split):
+        for t in range(0, store.frames(seq), _BLOCK):
+            sl = slice(t, t + _BLOCK)
+            dynamic = pred.dynamic(seq, sl)
+            m_occ = store.dogma(seq, (sl, 0)) if "truth" in kinds else None
+            truth = store.truth_cells(seq, sl) if "truth" in kinds else None
+            labels = store.label_cells(seq, sl) if "labels" in kinds else None
+            for kind, acc in scores.items():
+                acc.update(seq, dynamic, segmentation_labels(kind, labels, truth, m_occ))
+    return {kind: acc.result(store.split(split)) for kind, acc in scores.items()}
 
 
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,

@@ -25,8 +25,8 @@ from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match
 from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
 from dogma_bench.metrics.distance_ap import DISTANCES, TP_DISTANCE, _tp_errors, distance_average_precision, match_by_distance
 
-__all__ = ["IGNORE_VISIBILITY", "IOU_THRESHOLDS", "RANGE_RINGS", "VISIBILITY_BINS", "score_detections", "score_segmentation",
-           "segmentation_labels"]
+__all__ = ["IGNORE_VISIBILITY", "IOU_THRESHOLDS", "RANGE_RINGS", "VISIBILITY_BINS", "SegmentationScores", "score_detections",
+           "score_segmentation", "segmentation_labels"]
 
 IGNORE_VISIBILITY = 0.3
 RANGE_RINGS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, np.inf))
@@ -226,32 +226,45 @@ def segmentation_labels(kind: str, label_cells: np.ndarray, truth_cells: np.ndar
     return out
 
 
-def score_segmentation(blocks, sequences=None) -> dict:
-    """AUC and ROC from an iterable of blocks, in constant memory (per sequence: two count arrays).
+class SegmentationScores:
+    """AUC and ROC accumulated block by block, in constant memory (per sequence: two count arrays)."""
 
-    A block is ``(dynamic_score, labels)`` or ``(sequence, dynamic_score, labels)``; with
-    sequence ids (at least two, or ``sequences`` naming the split's), the AUC's bootstrap
-    interval over sequences is given as ``auc_interval``.
-    """
-    auc = StreamingAUC(bins=AUC_BINS)
-    dynamic: dict[str, np.ndarray] = {}
-    static: dict[str, np.ndarray] = {}
-    cells = {"static": 0, "dynamic": 0}
-    for block in blocks:
-        seq, scores, labels = block if len(block) == 3 else (None, *block)
-        before_d, before_s = auc.dynamic.copy(), auc.static.copy()
-        auc.update(scores, labels)
+    def __init__(self) -> None:
+        self.auc = StreamingAUC(bins=AUC_BINS)
+        self.dynamic: dict[str, np.ndarray] = {}
+        self.static: dict[str, np.ndarray] = {}
+        self.cells = {"static": 0, "dynamic": 0}
+
+    def update(self, seq: str | None, scores: np.ndarray, labels: np.ndarray) -> None:
+        """Add a block of cells (``labels``: 0 ignored, 1 static, 2 dynamic) of sequence ``seq``."""
+        before_d, before_s = self.auc.dynamic.copy(), self.auc.static.copy()
+        self.auc.update(scores, labels)
         if seq is not None:
-            dynamic[seq] = dynamic.get(seq, 0) + (auc.dynamic - before_d)
-            static[seq] = static.get(seq, 0) + (auc.static - before_s)
-        cells["static"] += int((labels == 1).sum())
-        cells["dynamic"] += int((labels == 2).sum())
-    fpr, tpr, thresholds = auc.roc_curve()
-    out = {"auc": float(auc.compute()), "bins": AUC_BINS, "cells": cells,
-           "roc_curve": {"fpr": np.asarray(fpr).tolist(), "tpr": np.asarray(tpr).tolist()}}
-    resamples = Resamples(sequences if sequences is not None else dynamic.keys())
-    if dynamic and resamples.usable:
-        replicates = auc_replicates(dynamic, static, resamples)
-        out["auc_interval"] = resamples.interval(replicates)
-        out["bootstrap"] = {**resamples.describe(), "auc_replicates": np.round(replicates, REPLICATE_DIGITS).tolist()}
-    return out
+            self.dynamic[seq] = self.dynamic.get(seq, 0) + (self.auc.dynamic - before_d)
+            self.static[seq] = self.static.get(seq, 0) + (self.auc.static - before_s)
+        self.cells["static"] += int((labels == 1).sum())
+        self.cells["dynamic"] += int((labels == 2).sum())
+
+    def result(self, sequences=None) -> dict:
+        """AUC, ROC and cell counts; with sequence ids (at least two, or ``sequences`` naming the
+        split's), the AUC's bootstrap interval over sequences as ``auc_interval``."""
+        fpr, tpr, _ = self.auc.roc_curve()
+        out = {"auc": float(self.auc.compute()), "bins": AUC_BINS, "cells": dict(self.cells),
+               "roc_curve": {"fpr": np.asarray(fpr).tolist(), "tpr": np.asarray(tpr).tolist()}}
+        resamples = Resamples(sequences if sequences is not None else self.dynamic.keys())
+        if self.dynamic and resamples.usable:
+            replicates = auc_replicates(self.dynamic, self.static, resamples)
+            out["auc_interval"] = resamples.interval(replicates)
+            out["bootstrap"] = {**resamples.describe(), "auc_replicates": np.round(replicates, REPLICATE_DIGITS).tolist()}
+        return out
+
+
+def score_segmentation(blocks, sequences=None) -> dict:
+    """AUC and ROC from an iterable of blocks (:class:`SegmentationScores`).
+
+    A block is ``(dynamic_score, labels)`` or ``(sequence, dynamic_score, labels)``.
+    """
+    scores = SegmentationScores()
+    for block in blocks:
+        scores.update(*(block if len(block) == 3 else (None, *block)))
+    return scores.result(sequences)
