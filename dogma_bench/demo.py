@@ -196,33 +196,6 @@ def _predict(name: str, checkpoint: Path | None, store, split: str, advance, out
     return predict_checkpoint(checkpoint, store, split, out=out, progress=lambda seq, frames: advance(frames), overwrite=True)
 
 
-COMPACT_COLUMNS = [("model", "Model"), ("ap", "AP"), ("auc", "AUC"), ("position", "Position [m]"), ("mota", "MOTA"),
-                   ("idf1", "IDF1"), ("hota", "HOTA")]
-
-
-def _print_table(console, results: dict, against: str, full_table: str) -> None:
-    """The side-by-side table; on a console too narrow for every column, the main ones."""
-    from rich.markup import escape
-    from rich.measure import Measurement
-    from rich.table import Table
-
-    from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
-
-    def make(columns) -> Table:
-        table = Table(title=f"scored against the {against}")
-        for _, title in columns:
-            table.add_column(escape(title), no_wrap=True)  # "[m]" is not markup
-        for row in table_rows(results):
-            table.add_row(*[_fmt(k, row[k]) for k, _ in columns])
-        return table
-
-    table = make(TABLE_COLUMNS)
-    if Measurement.get(console, console.options.update(max_width=100_000), table).maximum > console.width:
-        table = make(COMPACT_COLUMNS)
-        table.caption = f"every column: {full_table}"
-    console.print(table)
-
-
 @dataclass
 class _Run:
     """What every step of a demo run shares: its folder, console, marker and bookkeeping."""
@@ -329,7 +302,9 @@ def _step_report(run: _Run, store, store_path: Path, split: str, shas: dict[str,
         run.steps["report"] = report_key
         run.save_marker()
         run.console.print(f"[green]✓[/] scored {len(pred_paths)} prediction sets → {run.rel(report)}/")
-    _print_table(run.console, results, against, run.rel(report / "table.md"))
+    from dogma_bench.evaluate.console import print_scores
+
+    print_scores(run.console, results, against, run.rel(report / "table.md"))
     run.seconds["report"] = time.perf_counter() - t0
     return report, results, against
 

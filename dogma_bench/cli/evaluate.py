@@ -6,9 +6,6 @@ from pathlib import Path
 from typing import List
 
 import typer
-from rich.console import Console
-from rich.table import Table
-
 from dogma_bench.cli.app import app
 from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, PredictSplit, Team
 from dogma_bench.conventions import NAIVE_MODEL
@@ -17,35 +14,26 @@ leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, sh
 app.add_typer(leaderboard_app, name="leaderboard")
 
 
-def _summary(results: dict, against: str) -> None:
-    from rich.markup import escape
-
-    from dogma_bench.evaluate.report import TABLE_COLUMNS, _fmt, table_rows
-
-    table = Table(title=f"scored against the {against}")
-    for _, title in TABLE_COLUMNS:
-        table.add_column(escape(title))  # "[m]" is a unit, not markup
-    for row in table_rows(results):
-        table.add_row(*[_fmt(k, row[k]) for k, _ in TABLE_COLUMNS])
-    Console().print(table)
-
-
 @app.command()
 def evaluate(
     predictions: List[Path] = typer.Argument(..., help="One or more prediction sets (.zarr)."),
     data: str = typer.Option(..., "--data", help="The data set store the predictions are for."),
     split: str = typer.Option("test", "--split", help="Split to score: train, val or test."),
     out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png (report/ is ignored by git)."),
-    against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (labels where present)."),
+    against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (the truth where the store has it: simulated sets; the labels otherwise)."),
     overwrite_tracked: bool = typer.Option(False, "--overwrite-tracked",
                                            help="Write the report even into a folder holding files tracked by git."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
 
+    from rich.console import Console
+
+    from dogma_bench.evaluate.console import print_scores
+
     results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against,
                         overwrite_tracked=overwrite_tracked)
-    _summary(results, used)
+    print_scores(Console(), results, used, full_table=str(Path(out) / "table.md"))
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
 
@@ -81,6 +69,23 @@ def leaderboard_add(
     entry = submit(predictions, data, board=board, baseline=baseline)
     m = entry["metrics"]
     typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md and {board}/site/ regenerated")
+
+
+@leaderboard_app.command("rescore")
+def leaderboard_rescore(
+    predictions: List[Path] = typer.Argument(..., help="Prediction sets of entries already on the board."),
+    data: str = typer.Option(..., "--data", help="The benchmark-small store (its fingerprint is checked)."),
+    board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
+) -> None:
+    """Recompute the scores of existing entries with this toolkit's harness (entries found by
+    prediction content); model, team, date and timing stay. Regenerates README.md and the site."""
+    from dogma_bench.leaderboard.board import rescore
+
+    for entry in rescore(predictions, data, board=board):
+        m = entry["metrics"]
+        typer.echo(f"rescored {entry['model']} ({entry['team']}) against the {entry['against']}: AP {m['ap']:.4f}, "
+                   f"AUC {m['auc']:.4f}")
+    typer.echo(f"{board}/README.md and {board}/site/ regenerated")
 
 
 @leaderboard_app.command("show")

@@ -12,11 +12,12 @@ from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
-from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
+from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST", "check_report_folder", "tracked_files"]
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "AGAINST",
+           "check_report_folder", "tracked_files"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
@@ -26,12 +27,18 @@ def _labelled(store: Store, seqs: list[str]) -> bool:
     return all(store.is_labelled(s) for s in seqs)
 
 
+def has_truth(store: Store) -> bool:
+    """The store's truth is the world's (simulated sets), not a recording's annotations."""
+    return store.attrs.get("source", "simulation") == "simulation"
+
+
 def resolve_against(store: Store, split: str, against: str) -> str:
+    """``auto``: the truth where the store has it (simulated sets), else the labels (recorded sets)."""
     if against not in AGAINST:
         raise DogmaBenchError(f"--against {against!r}: choose one of {', '.join(AGAINST)}")
     seqs = store.split(split)
     if against == "auto":
-        return "labels" if _labelled(store, seqs) else "truth"
+        return "truth" if has_truth(store) or not _labelled(store, seqs) else "labels"
     if against == "labels" and not _labelled(store, seqs):
         raise DogmaBenchError(f"the {split} split of {store.path!r} has no labels yet; score --against truth, or label the store first")
     return against
@@ -43,32 +50,55 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
+def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,
+                         paper_reference: pd.DataFrame | None = None) -> dict:
+    """Every score of one prediction set against ``against``; against the truth on a labelled
+    split, also the paper protocol (detection and segmentation against the labels) as
+    ``paper_protocol``."""
     validate_predictions(pred, store, split)
+    sequences = store.split(split)
+    half = store.grid.width / 2
     reference = reference_tables(store, split, against) if reference is None else reference
-    boxes, seqs = pred.boxes, store.split(split)
-    care = against == "truth" and has_care(store, seqs)
+    boxes = pred.boxes
+    care = against == "truth" and has_care(store, sequences)
     if care:  # recorded drives: only where truth was annotated (dogma_bench/evaluate/care.py)
-        boxes, reference = where_annotated(boxes, store, seqs), where_annotated(reference, store, seqs)
-    detection = score_detections(boxes, reference, grid_half_extent=store.grid.width / 2)
-
-    def blocks():
-        for seq in store.split(split):
-            frames = store.frames(seq)
-            for t in range(0, frames, _BLOCK):
-                sl = slice(t, t + _BLOCK)
-                m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
-                labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
-                                             store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
-                annotated = store.truth_care(seq, sl) if care else None
-                if annotated is not None:
-                    labels[~annotated] = 0
-                yield pred.dynamic(seq, sl), labels
-
+        boxes, reference = where_annotated(boxes, store, sequences), where_annotated(reference, store, sequences)
+    paper = against == "truth" and _labelled(store, sequences)
+    segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against], care)
+    detection = score_detections(boxes, reference, grid_half_extent=half, sequences=sequences)
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
-    return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks()),
-            "tracking": tracking}
+    tracking = tracking_scores(boxes, reference, dt=store.dt, grid_half_extent=half)
+    out = {"meta": pred.meta, "against": against, "split": split, "detection": detection,
+           "segmentation": segmentation[against], "tracking": tracking}
+    if paper:
+        labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
+        det, seg = score_detections(pred.boxes, labels, grid_half_extent=half, sequences=sequences), segmentation["labels"]
+        out["paper_protocol"] = {"against": "labels", "ap": det["ap"], "ap_interval": det.get("ap_interval"),
+                                 "ap_iou_0.3": det.get("ap_iou_0.3"), "auc": seg["auc"],
+                                 "auc_interval": seg.get("auc_interval"), "rmse": det["rmse"],
+                                 "truth_boxes": det["truth_boxes"], "matched_pairs": det["matched_pairs"]}
+    return out
+
+
+def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str], care: bool = False) -> dict[str, dict]:
+    """The segmentation scores against each of ``kinds`` ("truth", "labels") in one pass over the
+    predicted scores (each block read once); with ``care``, truth cells outside the annotated
+    region are left out of the truth's scores."""
+    scores = {kind: SegmentationScores() for kind in kinds}
+    for seq in store.split(split):
+        for t in range(0, store.frames(seq), _BLOCK):
+            sl = slice(t, t + _BLOCK)
+            dynamic = pred.dynamic(seq, sl)
+            m_occ = store.dogma(seq, (sl, 0)) if "truth" in kinds else None
+            truth = store.truth_cells(seq, sl) if "truth" in kinds else None
+            labels = store.label_cells(seq, sl) if "labels" in kinds else None
+            annotated = store.truth_care(seq, sl) if care else None
+            for kind, acc in scores.items():
+                cells = segmentation_labels(kind, labels, truth, m_occ)
+                if annotated is not None and kind == "truth":
+                    cells[~annotated] = 0
+                acc.update(seq, dynamic, cells)
+    return {kind: acc.result(store.split(split)) for kind, acc in scores.items()}
 
 
 def tracked_files(folder: str | Path) -> list[str]:
@@ -107,13 +137,14 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     store.split(split)
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
+    paper = reference_tables(store, split, "labels") if against == "truth" and _labelled(store, store.split(split)) else None
     results: dict[str, dict] = {}
     for path in predictions:
         pred = read_predictions(path)
         name = pred.meta["model"]
         if name in results:
             name = f"{name} ({Path(str(path)).name})"
-        results[name] = score_prediction_set(pred, store, split, against, reference)
+        results[name] = score_prediction_set(pred, store, split, against, reference, paper)
     if out is not None:
         write_report(results, out, against)
     return results, against

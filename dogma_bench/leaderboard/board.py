@@ -7,10 +7,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, add_entry
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, add_entry, rescore_entries
 from dogma_bench.leaderboard.site import build_site
 
-__all__ = ["submit"]
+__all__ = ["submit", "rescore"]
 
 
 def submit(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
@@ -19,3 +19,11 @@ def submit(predictions: str | Path, data: str | Path, board: str | Path = "leade
     entry = add_entry(predictions, data, board=board, baseline=baseline, date=date, required_fingerprint=required_fingerprint)
     build_site(Path(board), Path(board) / "site")
     return entry
+
+
+def rescore(predictions: list[str | Path], data: str | Path, board: str | Path = "leaderboard",
+            required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> list[dict]:
+    """:func:`~dogma_bench.leaderboard.entries.rescore_entries`, then ``board/site/`` rebuilt; returns the entries."""
+    entries = rescore_entries(predictions, data, board=board, required_fingerprint=required_fingerprint)
+    build_site(Path(board), Path(board) / "site")
+    return entries
