@@ -136,3 +136,55 @@ def test_model_parameters_are_checked():
         SensorModel(p_occupied=1.2)
     with pytest.raises(ValueError, match="p_free_near"):
         SensorModel(p_free_near=-0.1)
+
+
+# --- the coverage-table form against the original per-frame form, bit for bit --------------
+
+def _three_times(scans, grid, **kw):
+    """The first call of a geometry takes the reference path, the second builds its coverage
+    table, the third reads it: all three must equal the reference."""
+    from dogma_bench.dogma.sensor_model import measurement_grid_reference
+
+    ref = measurement_grid_reference(scans, grid, **kw)
+    for _ in range(3):
+        got = measurement_grid(scans, grid, **kw)
+        assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    return ref
+
+
+@pytest.mark.parametrize("preset_name", ["tiny", "small"])
+def test_coverage_tables_reproduce_the_reference_on_the_presets(preset_name):
+    from dogma_bench.grid import preset
+    from dogma_bench.sim import load_recipe, simulate
+    from pathlib import Path
+
+    recipe = load_recipe(Path(__file__).resolve().parents[1] / "datasets" / f"{preset_name}.toml")
+    seq = simulate(recipe, seed=3, frames=3)
+    for t in range(seq.frames):  # new ranges on the same geometry: the table is reused
+        _three_times(seq.scan(t), preset(preset_name), ego_pose=seq.ego_poses[t])
+
+
+@pytest.mark.slow
+def test_coverage_tables_reproduce_the_reference_at_paper_scale():
+    from dogma_bench.grid import preset
+    from dogma_bench.sim import load_recipe, simulate
+    from pathlib import Path
+
+    seq = simulate(load_recipe(Path(__file__).resolve().parents[1] / "datasets" / "paper.toml"), seed=0, frames=2)
+    for t in range(seq.frames):
+        _three_times(seq.scan(t), preset("paper"), ego_pose=seq.ego_poses[t])
+
+
+def test_coverage_tables_reproduce_the_reference_for_recorded_scans_and_a_limited_field_of_view():
+    from dogma_bench.recorded.scan import RecordedScan
+
+    rng = np.random.default_rng(5)
+    for fov, step in ((90.0, 0.5), (360.0, 1.0), (200.0, 0.25)):
+        s = sensor(fov_deg=fov, azimuth_step_deg=step, layers=2, max_range=15.0)
+        ranges = rng.uniform(1.0, 14.0, (s.layers, s.beams)).astype(np.float32)
+        ranges[rng.random(ranges.shape) < 0.4] = np.inf
+        reach = np.where(rng.random(s.beams) < 0.5, 0.0, rng.uniform(0.0, 20.0, s.beams))
+        scans = [RecordedScan(sensor=s, pose=np.array([1.3, -0.7, 0.4]), ranges=ranges, free_reach=reach),
+                 scan_of(sensor(name="t", max_range=12.0), rng.uniform(2, 9, 1).astype(np.float32), pose=(-2.0, 1.0, -1.0))]
+        occ, free = _three_times(scans, GRID, ego_pose=(0.2, 0.1, 0.0))
+        assert (occ > 0.5).any() and (free > 0.5).any()  # the case exercises both kinds of evidence

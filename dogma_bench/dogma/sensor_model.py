@@ -36,7 +36,7 @@ import numpy as np
 from dogma_bench.grid import GridSpec
 from dogma_bench.sim.sensors import ScanFrame
 
-__all__ = ["SensorModel", "measurement_grid", "dempster_combine", "MASS_EPS"]
+__all__ = ["SensorModel", "measurement_grid", "measurement_grid_reference", "dempster_combine", "clear_coverage_cache", "MASS_EPS"]
 
 MASS_EPS = 1e-5
 
@@ -222,6 +222,344 @@ def measurement_grid(
     ego_pose=None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Measurement grid of one frame's scans.
+
+    Args:
+        scan: one sensor's :class:`ScanFrame`, or a list of them (all sensors of a frame).
+        grid: the grid; it is centred on ``ego_pose`` with axes east and north.
+        model: inverse sensor model parameters (defaults: the published form).
+        ego_pose: world pose ``(x, y, yaw)`` of the ego the grid is centred on (default origin).
+
+    Returns:
+        ``(m_occ, m_free)``: float32 ``[rows, cols]`` masses in ``[1e-5, 1 − 1e-5]`` with
+        ``m_occ + m_free <= 1``; unknown cells carry ``(1e-5, 1e-5)``.
+
+    The cell/beam coverage (which beams cross which cell, and where) depends only on the sensors'
+    poses in the grid and their beam azimuths, so once a frame's geometry has been seen before
+    (a parked ego, a rig that does not turn) it is read from a table built the second time it
+    occurs (:class:`CoverageTable`, kept for the last few geometries) and only the range-dependent
+    evidence is computed; a geometry seen once takes :func:`measurement_grid_reference`. Both give
+    the same arrays bit for bit (docs/dogma.md, "Inverse sensor model").
+    """
+    model = model or SensorModel()
+    scans = [scan] if isinstance(scan, ScanFrame) else list(scan)
+    ex, ey = (0.0, 0.0) if ego_pose is None else (float(ego_pose[0]), float(ego_pose[1]))
+    geometry = []
+    for s in scans:
+        angles = s.angles()
+        geometry.append((float(s.pose[0]) - ex, float(s.pose[1]) - ey, angles.tobytes(), bool(s.sensor.full_circle),
+                         float(s.sensor.max_range)))
+    key = (grid.rows, grid.cols, float(grid.resolution), tuple(geometry))
+    table = _COVERAGE.get(key, scans, grid, (ex, ey))
+    if table is None:
+        return measurement_grid_reference(scans, grid, model, ego_pose)
+    hits = np.concatenate([nearest_returns(s) for s in scans])
+    reach = np.concatenate([beam_free_reach(s) for s in scans])
+    sigma = np.array([max(float(s.sensor.range_sigma), model.min_sigma) for s in scans])
+    occ = np.empty(grid.shape, np.float32)
+    free = np.empty(grid.shape, np.float32)
+    _apply_coverage(table.starts, table.beam, table.t_in, table.t_out, table.beam_offset, table.ox, table.oy,
+                    table.max_range, hits, reach, sigma, model.p_occupied, model.p_free_near, grid.rows, grid.cols,
+                    grid.resolution, occ, free)
+    return occ, free
+
+
+@numba.njit(inline="always")
+def _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, max_range, rows, cols, res):
+    """The beam index range ``[b_lo, b_hi]`` over a cell, and its centre distance ``rho``
+    (``b_hi < b_lo``: out of range or the sensor's own cell). The arithmetic of
+    ``_sensor_evidence``, operation for operation, so that the tables reproduce it exactly."""
+    x_left = -cols * res / 2.0
+    y_bottom = -rows * res / 2.0
+    reach = res * 0.7072
+    ya = y_bottom + r * res
+    yb = ya + res
+    xa = x_left + c * res
+    xb = xa + res
+    cx = 0.5 * (xa + xb) - ox
+    cy = 0.5 * (ya + yb) - oy
+    rho = np.sqrt(cx * cx + cy * cy)
+    if rho - reach > max_range or rho < reach:
+        return 0, -1, rho
+    phi_c = np.arctan2(cy, cx)
+    lo = 0.0
+    hi = 0.0
+    for k in range(4):
+        d = corner_angle[r + (k % 2), c + (k // 2)] - phi_c
+        if d > np.pi:
+            d -= 2 * np.pi
+        elif d < -np.pi:
+            d += 2 * np.pi
+        lo = min(lo, d)
+        hi = max(hi, d)
+    shift = 0.0
+    if not full_circle:
+        rel = phi_c - a0
+        if rel < half - np.pi:
+            shift = 2 * np.pi
+        elif rel >= half + np.pi:
+            shift = -2 * np.pi
+    f_lo = (phi_c + lo - a0 + shift) / step
+    f_hi = (phi_c + hi - a0 + shift) / step
+    b_lo = int(np.ceil(f_lo))
+    b_hi = int(np.floor(f_hi))
+    if b_hi < b_lo:
+        b_lo = int(np.floor((phi_c - a0 + shift) / step + 0.5))
+        b_hi = b_lo
+    return b_lo, b_hi, rho
+
+
+@numba.njit(inline="always")
+def _beam_index(b, n_beams, full_circle):
+    """The beam of range index ``b`` (-1: outside a limited field of view)."""
+    if full_circle:
+        return b % n_beams
+    if b < 0 or b >= n_beams:
+        return -1
+    return b
+
+
+@numba.njit(inline="always")
+def _slab(r, c, ox, oy, dx, dy, rho, rows, cols, res):
+    """Range interval ``(t_in, t_out)`` of the ray through cell (r, c), as ``_sensor_evidence``."""
+    x_left = -cols * res / 2.0
+    y_bottom = -rows * res / 2.0
+    ya = y_bottom + r * res
+    yb = ya + res
+    xa = x_left + c * res
+    xb = xa + res
+    t_in = -np.inf
+    t_out = np.inf
+    if dx != 0.0:
+        t1 = (xa - ox) / dx
+        t2 = (xb - ox) / dx
+        t_in = max(t_in, min(t1, t2))
+        t_out = min(t_out, max(t1, t2))
+    elif not (xa - ox <= 0.0 <= xb - ox):
+        t_in, t_out = 1.0, 0.0
+    if dy != 0.0:
+        t1 = (ya - oy) / dy
+        t2 = (yb - oy) / dy
+        t_in = max(t_in, min(t1, t2))
+        t_out = min(t_out, max(t1, t2))
+    elif not (ya - oy <= 0.0 <= yb - oy):
+        t_in, t_out = 1.0, 0.0
+    if t_out < t_in or t_out <= 0.0:
+        t_in = rho
+        t_out = rho
+    return t_in, t_out
+
+
+@numba.njit(cache=True, parallel=True)
+def _count_pairs(ox, oy, a0, step, full_circle, n_beams, corner_angle, max_range, rows, cols, res, counts):
+    half = 0.5 * (n_beams - 1) * step
+    for r in numba.prange(rows):
+        for c in range(cols):
+            b_lo, b_hi, rho = _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, max_range,
+                                               rows, cols, res)
+            n = 0
+            for b in range(b_lo, b_hi + 1):
+                if _beam_index(b, n_beams, full_circle) >= 0:
+                    n += 1
+            counts[r * cols + c] = n
+
+
+@numba.njit(cache=True, parallel=True)
+def _fill_pairs(ox, oy, a0, step, full_circle, n_beams, corner_angle, cos_b, sin_b, max_range, rows, cols, res,
+                starts, beam, t_in, t_out):
+    half = 0.5 * (n_beams - 1) * step
+    for r in numba.prange(rows):
+        for c in range(cols):
+            b_lo, b_hi, rho = _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, max_range,
+                                               rows, cols, res)
+            j = starts[r * cols + c]
+            for b in range(b_lo, b_hi + 1):
+                idx = _beam_index(b, n_beams, full_circle)
+                if idx < 0:
+                    continue
+                a, z = _slab(r, c, ox, oy, cos_b[idx], sin_b[idx], rho, rows, cols, res)
+                beam[j] = idx
+                t_in[j] = a
+                t_out[j] = z
+                j += 1
+
+
+@numba.njit(cache=True, parallel=True)
+def _apply_coverage(starts, beam, t_in, t_out, beam_offset, oxs, oys, max_ranges, hits, reach, sigmas, p_occ,
+                    p_free_near, rows, cols, res, out_occ, out_free):
+    """Per cell: each sensor's evidence from its (beam, t_in, t_out) pairs, exactly as
+    ``_sensor_evidence`` decides it, Dempster's rule over the sensors in order (as
+    :func:`dempster_combine`), then the float32 clamp of :func:`_clamp`."""
+    n_sensors = starts.shape[0]
+    x_left = -cols * res / 2.0
+    y_bottom = -rows * res / 2.0
+    lo32 = np.float32(MASS_EPS)
+    hi32 = np.float32(1.0 - MASS_EPS)
+    one32 = np.float32(1.0)
+    for r in numba.prange(rows):
+        ya = y_bottom + r * res
+        yb = ya + res
+        for c in range(cols):
+            xa = x_left + c * res
+            xb = xa + res
+            cell = r * cols + c
+            occ = 0.0
+            free = 0.0
+            for s in range(n_sensors):
+                first = starts[s, cell]
+                last = starts[s, cell + 1]
+                o = 0.0
+                f = 0.0
+                if last > first:
+                    ox = oxs[s]
+                    oy = oys[s]
+                    max_range = max_ranges[s]
+                    sigma = sigmas[s]
+                    cut = 6.0 * sigma * (1.0 + 1e-9)
+                    off = beam_offset[s]
+                    p_o_max = 0.0
+                    free_pass = False
+                    for j in range(first, last):
+                        idx = off + beam[j]
+                        hit = hits[idx]
+                        if np.isfinite(hit):
+                            a = t_in[j]
+                            z = t_out[j]
+                            if hit < a:
+                                dist = a - hit
+                            elif hit > z:
+                                dist = hit - z
+                                free_pass = True
+                            else:
+                                dist = 0.0
+                            if dist < cut:  # else dist / sigma >= 6 for sure: skip the division
+                                zz = dist / sigma
+                                if zz < 6.0:
+                                    p_o = p_occ * np.exp(-0.5 * zz * zz)
+                                    if p_o > p_o_max:
+                                        p_o_max = p_o
+                        elif t_in[j] < min(max_range, reach[idx]):
+                            free_pass = True
+                    cx = 0.5 * (xa + xb) - ox
+                    cy = 0.5 * (ya + yb) - oy
+                    rho = np.sqrt(cx * cx + cy * cy)
+                    p_f = p_free_near + (1.0 - p_free_near) * min(rho / max_range, 1.0)
+                    if p_o_max > p_f or (not free_pass and p_o_max > 0.5):
+                        o = p_o_max
+                    elif free_pass:
+                        f = 1.0 - p_f
+                if s == 0 or (occ == 0.0 and free == 0.0):
+                    occ = o  # Dempster's rule with no evidence on one side returns the other side exactly
+                    free = f
+                elif o != 0.0 or f != 0.0:
+                    theta_a = 1.0 - occ - free
+                    theta_b = 1.0 - o - f
+                    conflict = occ * f + free * o
+                    norm = 1.0 - conflict
+                    occ, free = ((occ * o + occ * theta_b + theta_a * o) / norm,
+                                 (free * f + free * theta_b + theta_a * f) / norm)
+            o32 = min(max(np.float32(occ), lo32), hi32)
+            f32 = min(max(np.float32(free), lo32), hi32)
+            out_occ[r, c] = min(o32, one32 - f32)
+            out_free[r, c] = f32
+
+
+class CoverageTable:
+    """Which beams of which sensor cross which cell, and over which range interval.
+
+    For sensors ``s`` and flattened cells ``c``, the pairs of ``(s, c)`` are
+    ``starts[s, c] : starts[s, c + 1]`` of ``beam`` (int32, the sensor's beam index),
+    ``t_in``/``t_out`` (float64, metres along the beam). Paper rig on the paper grid: about
+    7·10⁶ pairs, 0.15 GB (``nbytes``).
+    """
+
+    def __init__(self, scans: Sequence[ScanFrame], grid: GridSpec, ego_xy: tuple[float, float]):
+        n_cells = grid.rows * grid.cols
+        self.ox = np.array([float(s.pose[0]) - ego_xy[0] for s in scans])
+        self.oy = np.array([float(s.pose[1]) - ego_xy[1] for s in scans])
+        self.max_range = np.array([float(s.sensor.max_range) for s in scans])
+        beams = [s.ranges.shape[-1] for s in scans]
+        self.beam_offset = np.concatenate([[0], np.cumsum(beams)[:-1]]).astype(np.int64)
+        counts = np.zeros((len(scans), n_cells), np.int64)
+        layouts = []
+        for i, s in enumerate(scans):
+            angles = s.angles()
+            a0 = float(angles[0])
+            step = float(angles[1] - angles[0]) if len(angles) > 1 else s.sensor.azimuth_step
+            cx = np.arange(grid.cols + 1) * grid.resolution - grid.width / 2 - self.ox[i]
+            cy = np.arange(grid.rows + 1) * grid.resolution - grid.height / 2 - self.oy[i]
+            corner_angle = np.arctan2(cy[:, None], cx[None, :])
+            layouts.append((a0, step, corner_angle, np.cos(angles), np.sin(angles)))
+            _count_pairs(self.ox[i], self.oy[i], a0, step, bool(s.sensor.full_circle), len(angles), corner_angle,
+                         self.max_range[i], grid.rows, grid.cols, grid.resolution, counts[i])
+        self.starts = np.zeros((len(scans), n_cells + 1), np.int64 if counts.sum() >= 2**31 else np.int32)
+        flat = np.cumsum(counts.ravel())
+        self.starts[:, 1:] = flat.reshape(len(scans), n_cells)
+        self.starts[1:, 0] = self.starts[:-1, -1]
+        total = int(flat[-1]) if flat.size else 0
+        self.beam = np.empty(total, np.int32)
+        self.t_in = np.empty(total)
+        self.t_out = np.empty(total)
+        for i, s in enumerate(scans):
+            a0, step, corner_angle, cos_b, sin_b = layouts[i]
+            _fill_pairs(self.ox[i], self.oy[i], a0, step, bool(s.sensor.full_circle), len(cos_b), corner_angle, cos_b,
+                        sin_b, self.max_range[i], grid.rows, grid.cols, grid.resolution, self.starts[i], self.beam,
+                        self.t_in, self.t_out)
+
+    @property
+    def nbytes(self) -> int:
+        return self.starts.nbytes + self.beam.nbytes + self.t_in.nbytes + self.t_out.nbytes
+
+
+class _CoverageCache:
+    """The coverage tables of the last ``size`` geometries; a table is built the second time its
+    geometry occurs (a geometry seen once, e.g. every frame of a turning ego, costs no table)."""
+
+    def __init__(self, size: int = 2, seen: int = 64):
+        self.size, self.seen_size = size, seen
+        self.tables: dict = {}
+        self.seen: dict = {}
+
+    def get(self, key, scans, grid: GridSpec, ego_xy: tuple[float, float]):
+        table = self.tables.get(key)
+        if table is not None:
+            self.tables[key] = self.tables.pop(key)  # most recently used last
+            return table
+        if key not in self.seen:
+            self.seen[key] = True
+            while len(self.seen) > self.seen_size:
+                self.seen.pop(next(iter(self.seen)))
+            return None
+        table = CoverageTable(scans, grid, ego_xy)
+        self.tables[key] = table
+        while len(self.tables) > self.size:
+            self.tables.pop(next(iter(self.tables)))
+        return table
+
+    def clear(self) -> None:
+        self.tables.clear()
+        self.seen.clear()
+
+
+_COVERAGE = _CoverageCache()
+
+
+def clear_coverage_cache() -> None:
+    """Forget every cached coverage table (they hold ~0.15 GB each at the paper scale)."""
+    _COVERAGE.clear()
+
+
+def measurement_grid_reference(
+    scan: ScanFrame | Sequence[ScanFrame],
+    grid: GridSpec,
+    model: SensorModel | None = None,
+    ego_pose=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Measurement grid of one frame's scans, computed directly per sensor (the original form).
+
+    Every frame recomputes each cell's beams and their slab intersections, then fuses the
+    sensors with NumPy. :func:`measurement_grid` returns the same arrays bit for bit (tested)
+    from coverage tables reused across frames; this form is its benchmark baseline and the
+    path it takes for a sensor geometry seen only once.
 
     Args:
         scan: one sensor's :class:`ScanFrame`, or a list of them (all sensors of a frame).
