@@ -226,3 +226,61 @@ def test_uncovered_structure_moves_under_the_papers_single_wide_prior(simulated_
     settled_peak = speed[30:33, always].max(axis=0)
     assert fresh.sum() > 20
     assert (fresh_peak > 2.0).mean() > 2 * (settled_peak > 2.0).mean(), ((fresh_peak > 2).mean(), (settled_peak > 2).mean())
+
+
+def test_parallel_counting_sort_equals_the_sequential_one_for_any_chunking():
+    from dogma_bench.dogma import kernels
+
+    rng = np.random.default_rng(1)
+    n, cells = 50_001, 997
+    cell = rng.integers(-1, cells, n).astype(np.int64)
+    x, y, vx, vy = (rng.random(n).astype(np.float32) for _ in range(4))
+    ref = [np.empty(n, np.float32) for _ in range(4)]
+    ref_offsets = np.zeros(cells + 1, np.int64)
+    kept = kernels.counting_sort(cell, x, y, vx, vy, cells, *ref, ref_offsets)
+    for chunks in (1, 2, 3, 7):
+        out = [np.zeros(n, np.float32) for _ in range(4)]
+        offsets = np.zeros(cells + 1, np.int64)
+        got = kernels.counting_sort_parallel(cell, x, y, vx, vy, cells, *out, offsets, np.empty((chunks, cells), np.int32))
+        assert got == kept and np.array_equal(offsets, ref_offsets)
+        assert all(np.array_equal(a[:kept], b[:kept]) for a, b in zip(out, ref))
+
+
+def test_inverse_cdf_normals_are_the_normal_quantile():
+    from scipy.special import ndtri
+
+    from dogma_bench.dogma import kernels
+
+    u = ((np.arange(2**16, dtype=np.float64) + 0.5) / 2**16).astype(np.float32)
+    u = np.concatenate([u, np.float32([2.0**-25, 1e-6, 0.02425, 0.5, 1 - 2.0**-24])])
+    got = kernels.quantile32(u)
+    assert np.abs(got - ndtri(u.astype(np.float64))).max() < 1e-6
+
+
+def test_inverse_cdf_normals_track_the_block_and_keep_the_wall_still_and_are_thread_independent():
+    params = FilterParams(particles=150_000, birth_particles=15_000, normals="inverse-cdf")
+    threads = numba.get_num_threads()
+
+    def run(n_threads, steps=15):
+        numba.set_num_threads(n_threads)
+        f = DogmaFilter(GRID, params, seed=0)
+        for t in range(steps):
+            occ, free, block, wall = block_and_wall(t)
+            state = f.step(occ, free, 0.1)
+        return state, block, wall
+
+    try:
+        state, block, wall = run(1)
+        again = run(threads)[0]
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(state, again)
+    assert state[2][block].mean() == pytest.approx(5.0, abs=0.5)
+    assert np.hypot(state[2][wall], state[3][wall]).mean() < 0.3
+    default = run_block(DogmaFilter)[1]
+    assert not np.array_equal(default, state)  # a different generator: different numbers
+
+
+def test_unknown_normal_generator_is_named():
+    with pytest.raises(ValueError, match="FilterParams.normals"):
+        FilterParams(normals="ziggurat")

@@ -22,6 +22,9 @@ cell and the moments are plain means; the births are drawn inside the resampling
 
 from __future__ import annotations
 
+import time
+
+import numba
 import numpy as np
 from scipy import ndimage
 
@@ -134,6 +137,18 @@ class DogmaFilter:
         self._rho_p = np.empty(g)
         self._cum_p = np.empty(g)
         self._cum_b = np.empty(g)
+        self._hist: np.ndarray | None = None  # counting-sort work space, [chunks, cells]
+        #: set to a dict to have ``step`` add each stage's ``[wall, cpu]`` seconds to it (cpu: the
+        #: process's CPU time over all threads, which a busy machine inflates far less than wall)
+        self.stage_times: dict[str, list[float]] | None = None
+
+    def _lap(self, stage: str, t0: tuple[float, float]) -> tuple[float, float]:
+        t1 = (time.perf_counter(), time.process_time())
+        if self.stage_times is not None:
+            acc = self.stage_times.setdefault(stage, [0.0, 0.0])
+            acc[0] += t1[0] - t0[0]
+            acc[1] += t1[1] - t0[1]
+        return t1
 
     # --- one step ---------------------------------------------------------------------------
 
@@ -149,36 +164,50 @@ class DogmaFilter:
         Returns:
             float32 ``[7, rows, cols]`` in the order of :data:`CHANNELS`.
         """
+        t = (time.perf_counter(), time.process_time())
         motion = check_step_args(dt, ego_motion)
         meas_occ, meas_free = validate_measurement(m_occ, m_free, self.grid)
+        t = self._lap("validate", t)
         if motion is not None:
             self.free = compensate_ego_motion(self.x, self.y, self.vx, self.vy, self.free, self.grid, motion)
+        t = self._lap("1 ego motion", t)
         p, g = self.params, self.grid
         n_cells = g.rows * g.cols
         key = np.uint64(kernels.step_key(self.seed, self.steps))
         sqrt_dt = np.sqrt(dt)
+        normals = kernels.NORMALS.index(p.normals)
         # 2, 3: predict, assign, sort
         kernels.predict(self.x, self.y, self.vx, self.vy, key, float(dt), p.noise_position * sqrt_dt,
-                        p.noise_velocity * sqrt_dt, g.rows, g.cols, g.resolution, self._cell)
+                        p.noise_velocity * sqrt_dt, g.rows, g.cols, g.resolution, self._cell, normals)
+        t = self._lap("2 predict", t)
         sx, sy, svx, svy = self._sorted
-        kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy, self._offsets)
+        chunks = max(1, min(numba.get_num_threads(), 8))  # the order is the same for any count
+        if self._hist is None or self._hist.shape[0] != chunks:
+            self._hist = np.empty((chunks, n_cells), np.int32)
+        kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy,
+                                       self._offsets, self._hist)
+        t = self._lap("3 sort by cell", t)
         state = np.empty((len(CHANNELS), n_cells), np.float32)
         # 4, 5: occupancy update and the persistent / new-born split
         kernels.update_cells(self._offsets, self.particle_weight * p.p_s, self.free, p.free_discount**dt,
                              meas_occ, meas_free, p.p_b, self._occ, self._free_new, self._rho_b, self._rho_p,
                              state[0], state[1])
+        t = self._lap("4-5 update, split", t)
         # 7: moments of the persistent particles, straight into the output
         kernels.cell_moments(self._offsets, svx, svy, p.birth_prior_variance, *state[2:])
+        t = self._lap("7 moments", t)
         # 6, 8: births and resampling
         total_p = kernels.prefix_sum(self._rho_p, self._cum_p)
         total_b = kernels.prefix_sum(self._rho_b, self._cum_b)
         total = total_p + total_b
+        t = self._lap("prefix sums", t)
         if total > 0:
             u0 = kernels._uniform(key, np.uint64(2**62))  # the systematic offset of this step
             kernels.resample(self._offsets, self._cum_p, total_p, self._rho_p, self._cum_b, total_b,
                              p.birth_particles, sx, sy, svx, svy, key, u0, g.rows, g.cols, g.resolution,
                              p.birth_static_fraction, p.birth_sigma_static, p.birth_sigma_wide,
-                             self.x, self.y, self.vx, self.vy)
+                             self.x, self.y, self.vx, self.vy, normals)
+        t = self._lap("6, 8 births, resample", t)
         self.particle_weight = total / p.particles
         self.free, self._free_new = self._free_new, self.free
         self.steps += 1

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dogma_bench.dogma.params import NORMALS  # the generators' codes are their index here
+
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -45,7 +47,8 @@ def _mix(z):
 def _uniform(key, counter):
     """Uniform in (0, 1) from the splitmix64 sequence ``key`` at position ``counter``."""
     z = _mix(key + (counter + np.uint64(1)) * _GOLDEN)
-    return (np.float64(z >> _S11) + 0.5) * _INV53
+    # through int64 (exact below 2**53): x86 has no unsigned 64-bit to float conversion
+    return (np.float64(np.int64(z >> _S11)) + 0.5) * _INV53
 
 
 _S40 = np.uint64(40)
@@ -58,7 +61,7 @@ _TWO_PI32 = _F32(2.0 * np.pi)
 def _uniform32(key, counter):
     """float32 uniform in (0, 1): the top 24 bits of the hash (all a float32 holds)."""
     z = _mix(key + (counter + np.uint64(1)) * _GOLDEN)
-    return (_F32(z >> _S40) + _F32(0.5)) * _INV24
+    return (_F32(np.int64(z >> _S40)) + _F32(0.5)) * _INV24
 
 
 @numba.njit(inline="always")
@@ -73,6 +76,54 @@ def _normal_pair(key, counter):
     radius = np.sqrt(_F32(-2.0) * np.log(u1))
     angle = _TWO_PI32 * u2
     return radius * np.cos(angle), radius * np.sin(angle)
+
+
+# Acklam's rational approximation of the standard normal quantile (relative error < 1.2e-9), in
+# float64 (scalar float64 multiply-adds cost what float32 ones do, and float32 loses 3e-4 to
+# cancellation near the central region's edge): a normal from one uniform with ~12 multiply-adds
+# and one division for 95 % of draws, a log and a square root in the 2.4 % tails on either side.
+_A = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02, 1.383577518672690e+02,
+      -3.066479806614716e+01, 2.506628277459239e+00)
+_B = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02, 6.680131188771972e+01,
+      -1.328068155288572e+01)
+_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
+      4.374664141464968e+00, 2.938163982698783e+00)
+_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
+_P_LOW = 0.02425
+
+
+@numba.njit(inline="always")
+def _quantile32(u32):
+    """Standard normal quantile of ``u`` in (0, 1) as float32 (Acklam's approximation)."""
+    u = np.float64(u32)
+    if u < _P_LOW or u > 1.0 - _P_LOW:
+        tail = u if u < _P_LOW else 1.0 - u
+        q = np.sqrt(-2.0 * np.log(tail))
+        x = (((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C[4]) * q + _C[5]) / \
+            ((((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0)
+        return _F32(x if u < _P_LOW else -x)
+    q = u - 0.5
+    r = q * q
+    return _F32((((((_A[0] * r + _A[1]) * r + _A[2]) * r + _A[3]) * r + _A[4]) * r + _A[5]) * q /
+                (((((_B[0] * r + _B[1]) * r + _B[2]) * r + _B[3]) * r + _B[4]) * r + 1.0))
+
+
+@numba.njit(inline="always")
+def _normals(method, key, counter):
+    """Two standard normals from the hash counters ``counter`` and ``counter + 1``: Box–Muller
+    (``method`` 0) or the inverse CDF of each uniform (1)."""
+    if method == 0:
+        return _normal_pair(key, counter)
+    return _quantile32(_uniform32(key, counter)), _quantile32(_uniform32(key, counter + np.uint64(1)))
+
+
+@numba.njit(cache=True)
+def quantile32(u):
+    """Vectorised :func:`_quantile32` over a float32 array (for tests)."""
+    out = np.empty_like(u)
+    for i in range(u.shape[0]):
+        out[i] = _quantile32(u[i])
+    return out
 
 
 @numba.njit(cache=True)
@@ -104,15 +155,17 @@ def check_masses(occ, free):
 
 
 @numba.njit(cache=True, parallel=True)
-def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell):
-    """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid)."""
+def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell, normals=0):
+    """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid).
+
+    ``normals``: the normal generator's index in :data:`NORMALS`."""
     n = x.shape[0]
     half_w = cols * res / 2.0
     half_h = rows * res / 2.0
     for i in numba.prange(n):
         base = np.uint64(i) * _STREAMS + np.uint64(STREAM_PREDICT)
-        n1, n2 = _normal_pair(key, base)
-        n3, n4 = _normal_pair(key, base + np.uint64(2))
+        n1, n2 = _normals(normals, key, base)
+        n3, n4 = _normals(normals, key, base + np.uint64(2))
         nvx = vx[i] + sigma_vel * n3
         nvy = vy[i] + sigma_vel * n4
         nx = x[i] + nvx * dt + sigma_pos * n1
@@ -150,6 +203,45 @@ def counting_sort(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets):
             sy[j] = y[i]
             svx[j] = vx[i]
             svy[j] = vy[i]
+    return offsets[n_cells]
+
+
+@numba.njit(cache=True, parallel=True)
+def counting_sort_parallel(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets, hist):
+    """The stable counting sort of :func:`counting_sort`, in ``hist.shape[0]`` contiguous chunks of
+    particles at once (``hist``: int32 ``[chunks, n_cells]`` work space). A stable sort's output is
+    unique, so it equals the sequential one whatever the number of chunks or threads."""
+    chunks = hist.shape[0]
+    n = cell.shape[0]
+    size = (n + chunks - 1) // chunks
+    for k in numba.prange(chunks):
+        h = hist[k]
+        h[:] = 0
+        for i in range(k * size, min(n, (k + 1) * size)):
+            c = cell[i]
+            if c >= 0:
+                h[c] += 1
+    for c in numba.prange(n_cells):  # each chunk's first place within the cell; the cell's count
+        acc = 0
+        for k in range(chunks):
+            v = hist[k, c]
+            hist[k, c] = acc
+            acc += v
+        offsets[c + 1] = acc
+    offsets[0] = 0
+    for c in range(n_cells):
+        offsets[c + 1] += offsets[c]
+    for k in numba.prange(chunks):
+        h = hist[k]
+        for i in range(k * size, min(n, (k + 1) * size)):
+            c = cell[i]
+            if c >= 0:
+                j = offsets[c] + h[c]
+                h[c] += 1
+                sx[j] = x[i]
+                sy[j] = y[i]
+                svx[j] = vx[i]
+                svy[j] = vy[i]
     return offsets[n_cells]
 
 
@@ -253,7 +345,7 @@ def _search(cum, target):
 @numba.njit(cache=True, parallel=True)
 def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_birth, n_birth,
              sx, sy, svx, svy, key, u0, rows, cols, res, birth_static_fraction, sigma_static, sigma_wide,
-             ox, oy, ovx, ovy):
+             ox, oy, ovx, ovy, normals=0):
     """Steps 6 and 8: systematic resampling of ``n_out`` particles from the persistent particles
     (weight ``ρ_p(c) / count(c)`` each) and ``n_birth`` new-born ones (weight ``Σρ_b / n_birth``
     each, spread over cells in proportion to ``ρ_b`` by the same systematic rule, so that the
@@ -304,7 +396,7 @@ def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_
                 ux = _uniform(key, base)
                 uy = _uniform(key, base + np.uint64(1))
                 choice = _uniform(key, base + np.uint64(2))
-                n1, n2 = _normal_pair(key, base + np.uint64(3))
+                n1, n2 = _normals(normals, key, base + np.uint64(3))
                 sigma = sigma_static if choice < birth_static_fraction else sigma_wide
                 r = cb // cols
                 col = cb - r * cols

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-__all__ = ["FilterParams", "PRESET_PARAMS", "params_for_preset"]
+__all__ = ["FilterParams", "NORMALS", "PRESET_PARAMS", "params_for_preset"]
+
+NORMALS = ("box-muller", "inverse-cdf")  # FilterParams.normals; the kernels take the index
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,10 @@ class FilterParams:
         birth_static_fraction: share of new-born particles drawn from the narrow part. A single
             wide prior cannot keep a long wall still (its along-wall speed is constrained only
             through its ends); the narrow part can, while a mover still converges in ~10 steps.
+        normals: the Gaussian generator of the process noise and the birth velocities:
+            ``"box-muller"`` (the default, what every data set so far was built with) or
+            ``"inverse-cdf"`` (a rational approximation of the normal quantile of one uniform;
+            about 3x cheaper, different numbers; docs/dogma.md, "Speed").
     """
 
     particles: int = 300_000
@@ -43,6 +49,7 @@ class FilterParams:
     birth_sigma_wide: float = 6.0
     birth_sigma_static: float = 0.1
     birth_static_fraction: float = 0.2
+    normals: str = "box-muller"
 
     def __post_init__(self) -> None:
         checks = {
@@ -57,6 +64,8 @@ class FilterParams:
             "birth_sigma_static": (0.0 < self.birth_sigma_static < 100.0, "in (0, 100) m/s"),
             "birth_static_fraction": (0.0 <= self.birth_static_fraction <= 1.0, "in [0, 1]"),
         }
+        if self.normals not in NORMALS:
+            raise ValueError(f"FilterParams.normals must be one of {', '.join(map(repr, NORMALS))}, got {self.normals!r}")
         for name, (ok, words) in checks.items():
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or value != value or not ok:
