@@ -81,7 +81,7 @@ def _raycast(r: _Rows) -> None:
 
 
 def _dogma(r: _Rows) -> None:
-    for scale, target in (("small", "<= 15 ms/step"), ("paper", "<= 150 ms/step")):
+    for scale, target, ism_target in (("small", "<= 8 ms/step", "<= 3 ms/frame"), ("paper", "<= 50 ms/step", "<= 25 ms/frame")):
         res = r.result.get(scale) or {}
         grid = f"{res['grid']}, " if "grid" in res else ""
         parts = f"{res['particles']:.0e} particles".replace("e+0", "e") if "particles" in res else ""
@@ -89,7 +89,12 @@ def _dogma(r: _Rows) -> None:
               (scale, "numpy_ms_per_step"), (scale, "speedup_vs_numpy"), target=target)
         r.add(f"{scale}: filter step vs memory-bandwidth bound", (scale, "filter_ms_per_step"), "ms/step",
               "bytes moved / copy bandwidth", (scale, "bandwidth_bound_ms"), (scale, "ratio_to_bound"), kind="of baseline")
-        r.add(f"{scale}: inverse sensor model (measurement grid)", (scale, "measurement_grid_ms_per_frame"), "ms/frame")
+        r.add(f"{scale}: filter step, inverse-cdf normals", (scale, "inverse_cdf_ms_per_step"), "ms/step",
+              "Box–Muller (default)", (scale, "filter_ms_per_step"))
+        r.add(f"{scale}: inverse sensor model (measurement grid)", (scale, "measurement_grid_ms_per_frame"), "ms/frame",
+              "original per-frame form", (scale, "reference_ism_ms_per_frame"), (scale, "ism_speedup"), target=ism_target)
+        r.add(f"{scale}: counting sort by cell", (scale, "parallel_sort_ms"), "ms", "sequential sort",
+              (scale, "sequential_sort_ms"))
 
 
 def _dogma_accuracy(r: _Rows) -> None:

@@ -67,7 +67,7 @@ def test_summary_rows_of_the_committed_result_shapes():
                           "loader_2_workers": {"windows_per_s": 30.0}}}
     rows = summary_rows(results)
     step = _row(rows, "dogma", "small: filter step (")
-    assert step["ratio"] == 8.0 and step["target"] == "<= 15 ms/step" and "3e5 particles" in step["figure"]
+    assert step["ratio"] == 8.0 and step["target"] == "<= 8 ms/step" and "3e5 particles" in step["figure"]
     size = _row(rows, "store", "size on disk")
     assert (size["value"], size["baseline_value"], size["ratio_kind"]) == (2.0, 6.0, "smaller")
     assert _row(rows, "tracking", "tracker")["ratio"] == 4.0

@@ -284,3 +284,17 @@ def test_inverse_cdf_normals_track_the_block_and_keep_the_wall_still_and_are_thr
 def test_unknown_normal_generator_is_named():
     with pytest.raises(ValueError, match="FilterParams.normals"):
         FilterParams(normals="ziggurat")
+
+
+def test_parallel_sort_path_is_bit_identical_to_the_sequential_one(monkeypatch):
+    from dogma_bench.dogma import filter as filter_module
+
+    threads = numba.get_num_threads()
+    sequential = run_block(DogmaFilter, steps=4, seed=2)[1]
+    monkeypatch.setattr(filter_module, "PARALLEL_SORT_PARTICLES", 1)
+    try:
+        numba.set_num_threads(max(2, threads))
+        chunked = run_block(DogmaFilter, steps=4, seed=2)[1]
+    finally:
+        numba.set_num_threads(threads)
+    assert np.array_equal(sequential, chunked)

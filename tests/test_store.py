@@ -230,6 +230,19 @@ def test_torch_windows_with_worker_processes(serial_store):
         DogmaWindows(str(out), split="holdout")
 
 
+def test_windows_read_only_a_crop_equal_to_the_whole_item_cut(serial_store):
+    from dogma_bench.store.torch_dataset import DogmaWindows
+
+    out, _ = serial_store
+    for channels in ("all", "masses", ["v_north", "m_occ"]):
+        ds = DogmaWindows(str(out), split="train", window=5, stride=5, channels=channels, truth_cells=True)
+        whole, cut = ds[2], ds.read(2, slice(7, 40), slice(20, 52))
+        assert cut["x"].shape == (5, len(ds.channel_names), 33, 32)
+        for key in ("x", "cells", "truth_cells"):
+            assert np.array_equal(cut[key].numpy(), whole[key].numpy()[..., 7:40, 20:52])
+        assert np.array_equal(cut["boxes"].numpy(), whole["boxes"].numpy())
+
+
 def test_label_in_place_is_resumable(serial_store, tmp_path):
     from dogma_bench.labels import CellRule, LabelParams
     from dogma_bench.store.label import label_store

@@ -34,6 +34,9 @@ from dogma_bench.grid import GridSpec
 
 __all__ = ["CHANNELS", "DogmaFilter", "check_step_args", "compensate_ego_motion", "validate_measurement"]
 
+#: from this many particles on, the counting sort runs in parallel chunks (same result either way)
+PARALLEL_SORT_PARTICLES = 1_000_000
+
 CHANNELS = ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en")
 
 
@@ -181,11 +184,16 @@ class DogmaFilter:
                         p.noise_velocity * sqrt_dt, g.rows, g.cols, g.resolution, self._cell, normals)
         t = self._lap("2 predict", t)
         sx, sy, svx, svy = self._sorted
-        chunks = max(1, min(numba.get_num_threads(), 8))  # the order is the same for any count
-        if self._hist is None or self._hist.shape[0] != chunks:
-            self._hist = np.empty((chunks, n_cells), np.int32)
-        kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy,
-                                       self._offsets, self._hist)
+        # both sorts give the same order; the chunked one pays two passes over [chunks, cells]
+        # of counts, which only pays off with many particles (docs/dogma.md, "Speed")
+        chunks = max(1, min(numba.get_num_threads(), 8))
+        if chunks > 1 and p.particles >= PARALLEL_SORT_PARTICLES:
+            if self._hist is None or self._hist.shape[0] != chunks:
+                self._hist = np.empty((chunks, n_cells), np.int32)
+            kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy,
+                                           self._offsets, self._hist)
+        else:
+            kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy, self._offsets)
         t = self._lap("3 sort by cell", t)
         state = np.empty((len(CHANNELS), n_cells), np.float32)
         # 4, 5: occupancy update and the persistent / new-born split

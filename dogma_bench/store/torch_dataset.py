@@ -77,23 +77,40 @@ class DogmaWindows(Dataset):
         return len(self.items)
 
     def __getitem__(self, i: int) -> dict:
+        return self.read(i)
+
+    def read(self, i: int, rows: slice | None = None, cols: slice | None = None) -> dict:
+        """Item ``i``, optionally only the cells ``[rows, cols]`` of every frame (a crop).
+
+        A crop is selected in the zarr read itself, per channel, so that neither the window's
+        whole float16 frames nor their float32 copy is ever held in memory: at the paper scale a
+        whole 8-frame window is 0.18 GB as float32, a 96² crop of it 2 MB (``python -m benchmarks
+        loader`` measures both). Boxes stay in the whole grid's frame, as for a whole item.
+        """
         seq, start = self.items[i]
         frames = slice(start, start + self.window)
-        x = self.store.group(seq)["dogma"][frames][:, self.channel_index].astype(np.float32)
+        rows = slice(None) if rows is None else rows
+        cols = slice(None) if cols is None else cols
+        dogma = self.store.group(seq)["dogma"]
+        if len(self.channel_index) == dogma.shape[1] and self.channel_index == list(range(dogma.shape[1])):
+            x = dogma[frames, :, rows, cols].astype(np.float32)
+        else:  # one read per channel: a fancy index would read every channel
+            x = np.stack([dogma[frames, c, rows, cols] for c in self.channel_index], axis=1).astype(np.float32)
         item = {
             "x": torch.from_numpy(x),
-            "cells": torch.from_numpy(np.asarray(self.store.label_cells(seq, frames))),
+            "cells": torch.from_numpy(np.asarray(self.store.label_cells(seq, (frames, rows, cols)))),
             "sequence": seq,
             "start": start,
         }
         if seq not in self._boxes:
             self._boxes[seq] = self.store.label_boxes(seq)
         boxes = self._boxes[seq]
-        rows = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + self.window)]
-        table = np.column_stack([rows["frame"].to_numpy() - start, rows[["x", "y", "width", "length", "yaw"]].to_numpy()])
+        in_window = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + self.window)]
+        table = np.column_stack([in_window["frame"].to_numpy() - start,
+                                 in_window[["x", "y", "width", "length", "yaw"]].to_numpy()])
         item["boxes"] = torch.from_numpy(table.astype(np.float32).reshape(-1, 6))
         if self.truth_cells:
-            item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, frames))
+            item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, (frames, rows, cols)))
         return item
 
 

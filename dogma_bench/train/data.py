@@ -51,14 +51,13 @@ class TargetWindows(Dataset):
         return (int(rng.integers(0, self.grid.rows - self.crop + 1)), int(rng.integers(0, self.grid.cols - self.crop + 1)))
 
     def __getitem__(self, index: int) -> dict:
-        item = self.windows[index]
-        x, cells, boxes = item["x"], item["cells"].numpy(), item["boxes"].numpy().astype(np.float64)
         grid = self.grid
         r0, c0 = self._crop_at(index)
-        if self.crop is not None:
-            n = self.crop
-            x = x[..., r0 : r0 + n, c0 : c0 + n]
-            cells = cells[:, r0 : r0 + n, c0 : c0 + n]
+        n = self.crop
+        # only the crop is read from the store (DogmaWindows.read)
+        item = self.windows[index] if n is None else self.windows.read(index, slice(r0, r0 + n), slice(c0, c0 + n))
+        x, cells, boxes = item["x"], item["cells"].numpy(), item["boxes"].numpy().astype(np.float64)
+        if n is not None:
             # the cut grid is centred on the cut; move the boxes into its frame
             shift_x = (c0 + n / 2 - grid.cols / 2) * grid.resolution
             shift_y = (r0 + n / 2 - grid.rows / 2) * grid.resolution
