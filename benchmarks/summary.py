@@ -93,7 +93,10 @@ def _dogma(r: _Rows) -> None:
               "Box–Muller (default)", (scale, "filter_ms_per_step"))
         r.add(f"{scale}: inverse sensor model (measurement grid)", (scale, "measurement_grid_ms_per_frame"), "ms/frame",
               "original per-frame form", (scale, "reference_ism_ms_per_frame"), (scale, "ism_speedup"), target=ism_target)
-        r.add(f"{scale}: counting sort by cell", (scale, "parallel_sort_ms"), "ms", "sequential sort",
+        r.add(f"{scale}: inverse sensor model, CPU time (all threads)", (scale, "measurement_grid_cpu_ms"), "ms/frame",
+              "original per-frame form", (scale, "reference_ism_cpu_ms"), (scale, "ism_cpu_speedup"))
+        r.add(f"{scale}: filter step, CPU time (all threads)", (scale, "filter_cpu_ms_per_step"), "ms/step")
+        r.add(f"{scale}: chunked counting sort by cell", (scale, "parallel_sort_ms"), "ms", "sequential sort",
               (scale, "sequential_sort_ms"))
 
 
