@@ -3,8 +3,9 @@
 The graph is read from the source with ``ast``, every import counted wherever it stands (top
 level, inside functions, under ``if``), so a lazy import cannot hide a cycle. ``from pkg import
 name`` counts as an import of ``pkg.name`` when that is a module, else of ``pkg``. A package's
-``__init__`` re-exporting its modules is an edge from the package to them, and a module is not
-taken to import its own package.
+``__init__`` re-exporting its modules is an edge from the package to them; importing a
+submodule is also an edge to each package above it (Python runs their ``__init__`` first), but a
+module is not taken to import its own package.
 """
 
 from __future__ import annotations
@@ -47,6 +48,12 @@ def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
                         targets.add(f"{base}.{alias.name}")
                     elif base in mods:
                         targets.add(base)
+        # importing ``a.b.c`` runs ``a/__init__`` and ``a/b/__init__`` first: edges to those packages
+        # too, except the importing module's own ancestors (already being imported)
+        own = {".".join(name.split(".")[:i]) for i in range(1, len(name.split(".")) + 1)}
+        for target in list(targets):
+            parts = target.split(".")
+            targets.update(p for p in (".".join(parts[:i]) for i in range(1, len(parts))) if p in mods and p not in own)
         targets.discard(name)
         graph[name] = targets
     return graph

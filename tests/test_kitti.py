@@ -4,7 +4,10 @@ import pytest
 from dogma_bench.cli import main
 from dogma_bench.store import StoreError, open_store
 from dogma_bench.store.check import check_store
-from dogma_bench.pipeline.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
+from dogma_bench.recorded.kitti import import_kitti
+from dogma_bench.recorded.kitti_files import read_odometry_poses as read_poses
+from dogma_bench.recorded.scan import ScanConfig as KittiConfig
+from dogma_bench.recorded.scan import points_to_scan
 
 GROUND_Z = -1.73
 

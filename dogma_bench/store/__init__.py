@@ -18,13 +18,3 @@ __all__ = [
     "sequence_id",
 ]
 
-# moved to dogma_bench.pipeline (the store no longer runs the pipeline); these names still resolve
-_MOVED_TO_PIPELINE = ("BuildResult", "build_store", "make_splits", "sequence_seed")
-
-
-def __getattr__(name: str):
-    if name in _MOVED_TO_PIPELINE:
-        import dogma_bench.pipeline
-
-        return getattr(dogma_bench.pipeline, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
