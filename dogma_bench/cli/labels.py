@@ -9,40 +9,90 @@ from rich.table import Table
 from dogma_bench.cli.app import app
 
 
+def _quality_rows(q: dict) -> list[list[str]]:
+    """The per-class box table of ``label_quality`` as text rows (labels, then naive)."""
+
+    def f(v, d=2, sign=False):
+        return "-" if v is None else (f"{v:+.{d}f}" if sign else f"{v:.{d}f}")
+
+    def med_rmse(e, d=2):
+        return f"{f(e['median'], d, sign=True)} / {f(e['rmse'], d)}"
+
+    rows = []
+    for name in ("labels", "naive"):
+        b = q[name]["boxes"]
+        for cls, r in [*b["classes"].items(), ("all", b["overall"])]:
+            rows.append([name, cls, f"{r['share']:.0%}", f(r["recall@0.3"]), f(r["recall@0.5"]), f(r["precision@0.3"]),
+                         f(r["precision@0.5"]), f(r["best_iou"]), f"{f(r['centre']['median'])} / {f(r['centre']['rmse'])}",
+                         f"{f(r['centre_along']['median'], sign=True)} / {f(r['centre_across']['median'], sign=True)}",
+                         med_rmse(r["width"]), med_rmse(r["length"]), med_rmse(r["heading_deg"], 1)])
+    return rows
+
+
+QUALITY_COLUMNS = ["boxes", "class", "share of truth", "R@0.3", "R@0.5", "P@0.3", "P@0.5", "median best IoU",
+                   "centre [m] median / RMSE", "centre bias along / across [m]", "width [m] bias / RMSE",
+                   "length [m] bias / RMSE", "heading [deg] bias / RMSE"]
+
+
+def quality_markdown(q: dict) -> str:
+    """The per-class box table as Markdown (the table in docs/labels.md)."""
+    lines = ["| " + " | ".join(QUALITY_COLUMNS) + " |", "|" + "---|" * len(QUALITY_COLUMNS)]
+    lines += ["| " + " | ".join(r) + " |" for r in _quality_rows(q)]
+    return "\n".join(lines)
+
+
 @app.command("label-quality")
 def label_quality_cmd(
     path: str = typer.Argument(..., help="A store built by dogma-bench build (simulated, so it has truth)."),
     split: str = typer.Option("test", "--split", help="Split to measure."),
+    sequences: int = typer.Option(0, "--sequences", min=0, help="Only the first N sequences of the split (0: all)."),
+    json_out: str = typer.Option("", "--json", help="Also write every figure to this JSON file."),
+    markdown: bool = typer.Option(False, "--markdown", help="Print the per-class table as Markdown too."),
+    stored: bool = typer.Option(False, "--stored", help="Score the labels stored in the data set instead of making them anew."),
 ) -> None:
-    """Labels (made from the store's DOGMa) against truth, beside the naive speed-threshold alternative."""
+    """Labels (made from the store's DOGMa) against truth, per class, beside the naive speed-threshold alternative."""
+    import json
+
     from dogma_bench.errors import DogmaBenchError
-    from dogma_bench.labels.quality import label_quality
+    from dogma_bench.labels.quality import ASSOCIATION_IOU, label_quality
     from dogma_bench.store import open_store
 
     store = open_store(path)
     if store.attrs.get("source", "simulation") != "simulation":
         raise DogmaBenchError(f"{path!r} holds recorded data without truth; label quality needs a simulated store")
-    q = label_quality(store, split)
-    table = Table(title=f"label quality on the {split} split of {path} ({q['frames']} frames, {q['label_frames_per_s']:.0f} frames/s)")
-    for col in ("", "cell P", "cell R", "cell F1", "box P", "box R", "width", "length", "position", "orient. [deg]"):
-        table.add_column(col)
-
-    def f(v, d=3):
-        return "-" if v is None else f"{v:.{d}f}"
-
+    q = label_quality(store, split, sequences=sequences or None, stored=stored)
+    console = Console()
+    speed = "stored labels" if stored else f"{q['label_frames_per_s']:.0f} frames/s"
+    cells = Table(title=f"label quality on the {split} split of {path} ({q['frames']} frames, {speed})")
+    for col in ("cells", "precision", "recall", "F1"):
+        cells.add_column(col)
     for name in ("labels", "naive"):
-        c, b = q[name]["cells"], q[name]["boxes"]
-        r = b["rmse"]
-        table.add_row("labels" if name == "labels" else "naive", f(c["precision"]), f(c["recall"]),
-                      f(c["f1"]), f(b["precision"]), f(b["recall"]), f(r["width"]), f(r["length"]), f(r["position"]),
-                      f(r["orientation_deg"], 1))
-    Console().print(table)
+        c = q[name]["cells"]
+        cells.add_row(name, f"{c['precision']:.3f}", f"{c['recall']:.3f}", f"{c['f1']:.3f}")
+    console.print(cells)
+    boxes = Table(title="label boxes against the visible truth, by the class of the truth box they match")
+    for col in QUALITY_COLUMNS:
+        boxes.add_column(col)
+    for row in _quality_rows(q):
+        boxes.add_row(*row)
+    console.print(boxes)
+    for name in ("labels", "naive"):
+        fb, o = q[name]["boxes"]["false"], q[name]["boxes"]["overall"]
+        causes = ", ".join(f"{k} {v}" for k, v in fb.items() if k != "boxes")
+        typer.echo(f"{name}: {fb['boxes']} false boxes (no truth overlapped; {o['false_share']:.1%} of the label boxes): {causes}")
     tr = q["labels"].get("tracks")
     if tr:
-        typer.echo(f"label tracks against {tr['truth_tracks']} visible truth tracks: {tr['id_switches']} id switches, "
+        typer.echo(f"label tracks against {tr['truth_tracks']} visible truth tracks ({tr['library']}): {tr['id_switches']} id switches, "
                    f"{tr['fragmentations']} fragmentations, {tr['mostly_tracked']:.0%} mostly tracked (>= 80 % of visible frames)")
-    typer.echo("labels: rise-and-fall cells, tracked rectangles; naive: filter speed > 1 m/s. Boxes: rotated IoU 0.5 against truth\n"
-               "with visibility >= 0.3; cells: a dynamic label within one cell of a road user counts as right")
+    typer.echo(("labels: as stored in the data set" if stored else "labels: rise-and-fall cells, tracked rectangles") + "; naive: filter speed > 1 m/s. Boxes: greedy rotated-IoU matching\n"
+               f"against truth with visibility >= 0.3 inside the grid; errors are label - truth (median = bias) over the pairs matched\n"
+               f"at IoU >= {ASSOCIATION_IOU}; cells: a dynamic label within one cell of a road user counts as right")
+    if markdown:
+        typer.echo(quality_markdown(q))
+    if json_out:
+        with open(json_out, "w") as fh:
+            json.dump(q, fh, indent=1)
+        typer.echo(f"wrote {json_out}")
 
 
 @app.command("label")

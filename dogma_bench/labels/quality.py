@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 from scipy import ndimage
 
-__all__ = ["cell_scores", "box_scores", "label_quality", "track_scores"]
+from dogma_bench.metrics import match, orientation_error, rotated_iou
+from dogma_bench.metrics.iou import BOX_COLUMNS
+
+__all__ = ["ASSOCIATION_IOU", "QUALITY_IOUS", "FALSE_CAUSES", "box_quality", "cell_scores",
+           "false_box_causes", "label_quality", "track_scores"]
 
 
 def cell_scores(labels: np.ndarray, truth_cells: np.ndarray, tolerance_cells: int = 1) -> dict:
@@ -37,72 +42,207 @@ def cell_scores(labels: np.ndarray, truth_cells: np.ndarray, tolerance_cells: in
             "occupied_cells": int(occupied.sum())}
 
 
-def box_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
-    """Label boxes against truth boxes: precision and recall at rotated IoU ``iou_threshold``,
-    RMSE of width, length, position and orientation over the matched pairs.
+ASSOCIATION_IOU = 0.1  # the loosest overlap at which a label box is taken to measure a truth box (errors)
+QUALITY_IOUS = (0.3, 0.5)
+FALSE_CAUSES = ("split", "trail", "lead", "flicker")
 
-    Truth boxes whose centre lies outside the grid are dropped; those with visibility below
-    ``min_visibility`` are ignored (a label box matching one is neither right nor wrong).
-    ``boxes`` and ``truth`` carry ``sequence, frame, x, y, width, length, yaw``.
+
+def _frame_groups(table: pd.DataFrame) -> dict:
+    return {k: v.index.to_numpy() for k, v in table.groupby(["sequence", "frame"], sort=False)}
+
+
+def _best_overlap(pred: pd.DataFrame, truth: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """Per label box: the highest IoU with any truth box of its frame and that truth row's position (-1: none)."""
+    best = np.zeros(len(pred))
+    where = np.full(len(pred), -1, dtype=np.int64)
+    t_groups = _frame_groups(truth)
+    pb, tb = pred[list(BOX_COLUMNS)].to_numpy(np.float64), truth[list(BOX_COLUMNS)].to_numpy(np.float64)
+    for key, rows in _frame_groups(pred).items():
+        trows = t_groups.get(key)
+        if trows is None:
+            continue
+        iou = rotated_iou(pb[rows], tb[trows])
+        k = iou.argmax(axis=1)
+        best[rows] = iou[np.arange(len(rows)), k]
+        where[rows] = np.where(best[rows] > 0, trows[k], -1)
+    return best, where
+
+
+def _truth_best_iou(pred: pd.DataFrame, truth: pd.DataFrame) -> np.ndarray:
+    """Per truth box: the highest IoU of any label box of its frame (0 where none overlaps)."""
+    best = np.zeros(len(truth))
+    p_groups = _frame_groups(pred)
+    pb, tb = pred[list(BOX_COLUMNS)].to_numpy(np.float64), truth[list(BOX_COLUMNS)].to_numpy(np.float64)
+    for key, trows in _frame_groups(truth).items():
+        rows = p_groups.get(key)
+        if rows is not None:
+            best[trows] = rotated_iou(tb[trows], pb[rows]).max(axis=1)
+    return best
+
+
+def false_box_causes(false: pd.DataFrame, truth: pd.DataFrame, window: int = 15, near: float = 0.6) -> pd.Series:
+    """Why each false label box (overlapping no truth box in its frame) is there, one cause per box.
+
+    ``split``: it overlaps a truth box of its frame grown by ``near`` metres on every side (a
+    piece of an object split off its main region, or a second box on it); ``trail``: it overlaps
+    where a road user was in the ``window`` frames before (the decaying occupancy it left
+    behind); ``lead``: where one will be in the next ``window`` frames (a track extended or
+    pushed ahead of its object); ``flicker``: none of these (static structure that flickered or
+    was uncovered). Checked in this order; returns the causes indexed like ``false``.
     """
-    from dogma_bench.metrics import box_rmse, match
+    causes = pd.Series("flicker", index=false.index, dtype=object)
+    if len(false) == 0:
+        return causes
+    tb = truth[list(BOX_COLUMNS)].to_numpy(np.float64)
+    grown = tb.copy()
+    grown[:, 2:4] += 2 * near
+    by_seq = {s: g for s, g in truth.groupby("sequence", sort=False)}
+    for seq, fb in false.groupby("sequence", sort=False):
+        tg = by_seq.get(seq)
+        if tg is None:
+            continue
+        tframes = tg["frame"].to_numpy()
+        tpos = tg.index.to_numpy()
+        for idx, row in fb.iterrows():
+            box = row[list(BOX_COLUMNS)].to_numpy(np.float64)[None]
+            f = int(row["frame"])
+            same = tpos[tframes == f]
+            if len(same) and rotated_iou(box, grown[same]).max() > 0:
+                causes[idx] = "split"
+                continue
+            past = tpos[(tframes < f) & (tframes >= f - window)]
+            if len(past) and rotated_iou(box, tb[past]).max() > 0:
+                causes[idx] = "trail"
+                continue
+            future = tpos[(tframes > f) & (tframes <= f + window)]
+            if len(future) and rotated_iou(box, tb[future]).max() > 0:
+                causes[idx] = "lead"
+    return causes
 
-    truth = truth[(truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)].reset_index(drop=True)
+
+def _error_stats(e: np.ndarray) -> dict:
+    if len(e) == 0:
+        return {"median": None, "rmse": None}
+    return {"median": float(np.median(e)), "rmse": float(np.sqrt(np.mean(np.square(e))))}
+
+
+def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float, min_visibility: float = 0.3) -> dict:
+    """Label boxes against truth boxes, per class (the class of the truth box they match) and overall.
+
+    Counted truth: centre inside the grid (``|x|, |y| <= grid_half_extent``, m) and ``visibility >=
+    min_visibility``. Per IoU threshold in :data:`QUALITY_IOUS` (greedy matching,
+    :func:`dogma_bench.metrics.match`): *recall* = matched counted truth / counted truth;
+    *precision* = matched / label boxes counted. A label box matched to a hardly visible or
+    outside truth box is not counted (neither right nor wrong), nor an unmatched one whose
+    best-overlapping truth box is such; an unmatched label box takes the class of the truth box
+    it overlaps most, and one that overlaps no truth box at all in its frame is a *false* box
+    (counted in the overall precision only; ``false_share`` = false / counted label boxes; its
+    causes by :func:`false_box_causes`).
+
+    Errors (label − truth, so the median is the bias) over the pairs matched at IoU >=
+    :data:`ASSOCIATION_IOU`: centre distance (m) and its components along and across the truth
+    heading, width and length (m), heading (degrees, modulo 180). ``best_iou``: median over the
+    counted truth boxes of the highest IoU of any label box (0 where none overlaps).
+
+    ``boxes``: ``sequence, frame, x, y, width, length, yaw``; ``truth``: those and ``cls``,
+    ``visibility``. Returns ``{"classes": {cls: row}, "overall": row, "false": {...}}``.
+    """
+    from dogma_bench.store.format import CLASS_NAMES  # here: the store package imports this one
+
+    missing = [c for c in ("cls", "visibility") if c not in truth.columns]
+    if missing:
+        raise ValueError(f"truth lacks column(s) {', '.join(missing)}")
+    truth_all = truth.reset_index(drop=True)
+    inside = ((truth_all["x"].abs() <= grid_half_extent) & (truth_all["y"].abs() <= grid_half_extent)).to_numpy()
+    visible = truth_all["visibility"].to_numpy() >= min_visibility
+    counted_truth = inside & visible
+    cls = truth_all["cls"].astype(str).to_numpy()
     pred = boxes.assign(score=1.0).reset_index(drop=True)
-    m = match(pred, truth, iou_threshold)
-    visible = truth["visibility"].to_numpy() >= min_visibility
-    ignored = set(truth.index[~visible])
-    counted = ~m["truth_index"].isin(ignored)
-    tp = int((m["matched"] & counted).sum())
-    n_pred = int(counted.sum())
-    n_truth = int(visible.sum())
-    keep = pred[counted.to_numpy()]
-    errors = box_rmse(keep, truth[visible].reset_index(drop=True), iou_threshold, score_threshold=0.0) if len(keep) and n_truth else {}
-    return {
-        "precision": tp / n_pred if n_pred else 0.0, "recall": tp / n_truth if n_truth else 0.0, "matched": tp,
-        "label_boxes": n_pred, "truth_boxes": n_truth,
-        "rmse": {k: errors.get(k) for k in ("width", "length", "position", "orientation_deg")},
+    in_grid = truth_all[inside]  # match() against the truth inside the grid, whatever its visibility
+    best, where = _best_overlap(pred, truth_all)
+    pred_cls = np.where(where >= 0, cls[np.maximum(where, 0)], "")
+    false = where < 0
+    classes = [c for c in CLASS_NAMES if (cls == c).any() or (pred_cls == c).any()]
+    rows = {c: {} for c in [*classes, "overall"]}
+    n_truth = {c: int((counted_truth & (cls == c)).sum()) for c in classes}
+    n_truth["overall"] = int(counted_truth.sum())
+    for c in classes:
+        rows[c]["share"] = n_truth[c] / n_truth["overall"] if n_truth["overall"] else 0.0
+    rows["overall"]["share"] = 1.0
+    for thr in QUALITY_IOUS:
+        m = match(pred, in_grid, thr)
+        ti = m["truth_index"].to_numpy()
+        hit = ti >= 0
+        good = hit & counted_truth[np.maximum(ti, 0)]
+        # not counted: matched to a hidden/outside truth box, or unmatched on one
+        skip = (hit & ~good) | (~hit & (where >= 0) & ~counted_truth[np.maximum(where, 0)])
+        label_cls = np.where(good, cls[np.maximum(ti, 0)], pred_cls)
+        for c in [*classes, "overall"]:
+            sel = ~skip if c == "overall" else (~skip & (label_cls == c))
+            tp = int((good & sel).sum())
+            n_pred = int(sel.sum())
+            rows[c][f"recall@{thr}"] = tp / n_truth[c] if n_truth[c] else None
+            rows[c][f"precision@{thr}"] = tp / n_pred if n_pred else None
+            if c == "overall":
+                rows[c]["label_boxes"] = n_pred
+    m = match(pred, in_grid, ASSOCIATION_IOU)
+    pairs = m[m["truth_index"].to_numpy() >= 0]
+    t = truth_all.loc[pairs["truth_index"].to_numpy()]
+    keep = (t["visibility"].to_numpy() >= min_visibility)
+    pairs, t = pairs[keep], t[keep]
+    dx, dy = pairs["x"].to_numpy() - t["x"].to_numpy(), pairs["y"].to_numpy() - t["y"].to_numpy()
+    c_, s_ = np.cos(t["yaw"].to_numpy()), np.sin(t["yaw"].to_numpy())
+    errors = {
+        "centre": np.hypot(dx, dy), "centre_along": dx * c_ + dy * s_, "centre_across": -dx * s_ + dy * c_,
+        "width": pairs["width"].to_numpy() - t["width"].to_numpy(),
+        "length": pairs["length"].to_numpy() - t["length"].to_numpy(),
+        "heading_deg": np.degrees(orientation_error(pairs["yaw"].to_numpy(), t["yaw"].to_numpy())),
     }
+    pair_cls = t["cls"].astype(str).to_numpy()
+    truth_best = _truth_best_iou(pred, truth_all)
+    for c in [*classes, "overall"]:
+        sel = np.ones(len(pair_cls), bool) if c == "overall" else pair_cls == c
+        rows[c]["pairs"] = int(sel.sum())
+        for name, e in errors.items():
+            rows[c][name] = _error_stats(e[sel])
+        tsel = counted_truth if c == "overall" else counted_truth & (cls == c)
+        rows[c]["best_iou"] = float(np.median(truth_best[tsel])) if tsel.any() else None
+        rows[c]["truth_boxes"] = n_truth[c]
+    n_counted = rows["overall"]["label_boxes"]
+    causes = false_box_causes(pred[false], truth_all)
+    rows["overall"]["false_share"] = int(false.sum()) / n_counted if n_counted else 0.0
+    return {"classes": {c: rows[c] for c in classes}, "overall": rows["overall"],
+            "false": {"boxes": int(false.sum()), **{k: int((causes == k).sum()) for k in FALSE_CAUSES}}}
 
 
 def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
-    """How the label tracks follow the truth tracks (CLEAR-MOT style counts).
+    """How the label tracks follow the truth tracks: CLEAR-MOT counts computed by py-motmetrics.
 
-    Over the frames where a truth track is visible (``visibility >= min_visibility``, inside the
-    grid): an *id switch* is a change of the matched label track id between two consecutive
-    matched frames; a *fragmentation* is a run of matched frames resuming after unmatched ones.
-    ``boxes`` needs ``track_id``; ``truth`` needs ``track_id`` and ``visibility``.
+    Through :func:`dogma_bench.tracking.clear_mot` (the scoring harness's own tracking metrics):
+    truth outside the grid is dropped; truth with ``visibility < min_visibility`` is dropped with
+    the label boxes matched to it. ``mostly_tracked`` is the *share* of the visible truth tracks
+    matched in at least 80 % of their frames (motmetrics' definition). ``boxes`` needs
+    ``sequence, frame, track_id`` and the box columns; ``truth`` also ``visibility``.
     """
-    from dogma_bench.metrics import match
+    from dogma_bench.tracking.metrics import clear_mot
 
-    truth = truth[(truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)
-                  & (truth["visibility"] >= min_visibility)].reset_index(drop=True)
-    pred = boxes.assign(score=1.0).reset_index(drop=True)
-    m = match(pred, truth, iou_threshold)
-    label_id = np.full(len(truth), -1, dtype=np.int64)
-    hit = m[m["matched"]]
-    label_id[hit["truth_index"].to_numpy(dtype=np.int64)] = pred.loc[hit.index, "track_id"].to_numpy()
-    t = truth.assign(label_id=label_id).sort_values(["sequence", "track_id", "frame"], kind="stable")
-    switches = fragments = tracks = mostly = 0
-    for _, g in t.groupby(["sequence", "track_id"], sort=False):
-        tracks += 1
-        ids = g["label_id"].to_numpy()
-        matched = ids >= 0
-        mostly += int(matched.mean() >= 0.8)
-        seen = ids[matched]
-        switches += int(np.count_nonzero(seen[1:] != seen[:-1]))
-        starts = np.flatnonzero(matched & ~np.concatenate([[False], matched[:-1]]))
-        fragments += max(len(starts) - 1, 0)
-    return {"truth_tracks": tracks, "id_switches": switches, "fragmentations": fragments,
-            "mostly_tracked": mostly / tracks if tracks else 0.0}
+    truth = truth[(truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)].reset_index(drop=True)
+    mot = clear_mot(boxes, truth, iou_threshold=iou_threshold, ignore_visibility=min_visibility)
+    tracks = mot["truth_tracks"]
+    return {"truth_tracks": tracks, "id_switches": mot["id_switches"], "fragmentations": mot["fragmentations"],
+            "mostly_tracked": mot["mostly_tracked"] / tracks if tracks else 0.0, "mota": mot["mota"], "idf1": mot["idf1"],
+            "library": mot["library"]}
 
 
-def label_quality(store, split: str = "test", params=None, progress=None) -> dict:
-    """Labels made from the store's DOGMa (in memory) against its simulator truth, with the naive
-    alternative beside them: cell precision/recall/F1, box precision/recall and RMSE, frames/s."""
+def label_quality(store, split: str = "test", params=None, progress=None, sequences: int | None = None,
+                  stored: bool = False) -> dict:
+    """Labels made from the store's DOGMa (in memory, with its ego poses) against its simulator
+    truth, with the naive alternative beside them: cell precision/recall/F1, the per-class box
+    table of :func:`box_quality`, the label tracks (:func:`track_scores`) and frames/s.
+
+    ``sequences``: only the first this many sequences of the split. ``stored``: score the labels
+    stored in the store instead of making them anew (``label_frames_per_s`` is then None)."""
     import time
-
-    import pandas as pd
 
     from dogma_bench.evaluate.naive import naive_frame
     from dogma_bench.labels.cells import naive_cells
@@ -113,11 +253,14 @@ def label_quality(store, split: str = "test", params=None, progress=None) -> dic
     boxes, naive_boxes, truth = [], [], []
     seconds = 0.0
     frames = 0
-    for seq in store.split(split):
+    for seq in store.split(split)[:sequences]:
         dogma = store.dogma(seq)
-        t0 = time.perf_counter()
-        cells, b = generate_labels(dogma, grid, store.dt, params=params)
-        seconds += time.perf_counter() - t0
+        if stored:
+            cells, b = store.label_cells(seq), store.label_boxes(seq).drop(columns="sequence")
+        else:
+            t0 = time.perf_counter()
+            cells, b = generate_labels(dogma, grid, store.dt, ego_poses=store.ego_pose(seq), params=params)
+            seconds += time.perf_counter() - t0
         frames += dogma.shape[0]
         tc = store.truth_cells(seq)
         for name, lab in (("labels", cells), ("naive", naive_cells(dogma))):
@@ -130,13 +273,13 @@ def label_quality(store, split: str = "test", params=None, progress=None) -> dic
             progress(seq)
     truth_df = pd.concat(truth, ignore_index=True)
     naive_df = pd.DataFrame(naive_boxes, columns=["sequence", "frame", "x", "y", "width", "length", "yaw"])
-    out = {"split": split, "frames": frames, "label_frames_per_s": frames / seconds if seconds else None}
+    out = {"split": split, "frames": frames, "label_frames_per_s": frames / seconds if seconds else None, "stored": stored}
     for name, counts, b in (("labels", cell_counts["labels"], pd.concat(boxes, ignore_index=True)), ("naive", cell_counts["naive"], naive_df)):
         tp, fp, fn = counts
         p = tp / (tp + fp) if tp + fp else 0.0
         r = tp / (tp + fn) if tp + fn else 0.0
         out[name] = {"cells": {"precision": p, "recall": r, "f1": 2 * p * r / (p + r) if p + r else 0.0},
-                     "boxes": box_scores(b, truth_df, grid.width / 2)}
+                     "boxes": box_quality(b, truth_df, grid.width / 2)}
         if "track_id" in b.columns:
             out[name]["tracks"] = track_scores(b, truth_df, grid.width / 2)
     return out
