@@ -3,13 +3,25 @@
 Connected regions of dynamic cells (8-neighbourhood, ``scipy.ndimage.label``) whose occupancy
 is high (``P_O > min_occupancy``: the filter leaves a decaying trail behind movers) become one
 rectangle each. Orientation from shapely's minimum-area rotated rectangle of the region's cell
-centres; extents from the spread of the cell centres along and across that orientation plus one
-cell (a cell count would make a one-cell pedestrian a third of its size).
+centres. Extents come from the region's *footprint*, each cell taken as the 0.2 m square it is
+(the spread of the cell centres is not an object's size: a pedestrian is 2-3 cells across):
+
+- :func:`footprint_extent` — the second moment of the cells' area along an axis, as the length
+  of the uniform bar with that moment, ``sqrt(12 var(centres) + 0.6 res**2)``. For a filled region
+  this is unbiased at any heading (the extremes of the cells are not: along a diagonal they
+  overshoot by up to ``res * (sqrt(2) - 1)``), so it is the size of a region seen whole;
+- :func:`footprint_span` — from the outermost cell edge to the other, what a region seen as one
+  or two faces (an I or an L) spans.
+
+The DOGMa draws an object wider than it is (the particles' spread and the inverse sensor model
+mark cells beyond the outline): ``BoxRule.blur`` is taken off each side, a measured figure
+(``docs/labels.md``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import shapely
@@ -17,7 +29,7 @@ from scipy import ndimage
 
 from dogma_bench.grid import GridSpec
 
-__all__ = ["BoxRule", "frame_boxes"]
+__all__ = ["BoxRule", "frame_boxes", "frame_regions", "footprint_extent", "footprint_span", "region_box"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -29,17 +41,26 @@ class BoxRule:
     Attributes:
         min_occupancy: ``P_O`` a dynamic cell needs to join a region (0.8).
         min_cells: smallest region (2 cells).
-        pad_cells: added to the spread of the cell centres along each axis, in cells (a region's
-            outer cells hold its edges somewhere inside them).
+        blur: metres taken off each side of a footprint's second-moment extent (the DOGMa's
+            occupied region reaches beyond an object's outline; 0 for an ideal raster).
+        near_blur: metres the outermost occupied cell edge lies beyond the object's face toward
+            the sensor (taken off that side when placing a box, and off a span);
+        far_blur: the same on the side away from the sensor (taken off a span).
         join_cells: regions closer than this many cells are one object (0; joining by one cell
-            measured: box sizes and heading better, 0.17 / 0.14 m and 8.5 deg RMSE, but recall 0.45
-            instead of 0.49 as neighbouring pedestrians merge).
+            measured: box sizes and heading better but recall lower, as neighbouring pedestrians
+            merge).
     """
 
     min_occupancy: float = 0.8
     min_cells: int = 2
-    pad_cells: float = 0.0
+    blur: float = 0.08
+    near_blur: float = 0.29
+    far_blur: float = 0.07
     join_cells: int = 0
+
+    def __post_init__(self) -> None:
+        if self.blur < 0 or self.near_blur < 0 or self.min_cells < 1 or self.join_cells < 0:
+            raise ValueError(f"BoxRule needs blur >= 0, min_cells >= 1, join_cells >= 0; got {self}")
 
 
 def _orientation(px: np.ndarray, py: np.ndarray) -> float:
@@ -56,8 +77,39 @@ def _orientation(px: np.ndarray, py: np.ndarray) -> float:
     return float(np.arctan2(edge[1], edge[0]))
 
 
-def frame_boxes(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: BoxRule | None = None) -> np.ndarray:
-    """Rectangles ``[K, 6]`` rows ``(x, y, width, length, yaw, cells)`` of one frame's dynamic regions.
+CELL_VARIANCE_SHARE = 0.6
+
+
+def footprint_extent(proj: np.ndarray, resolution: float) -> float:
+    """Length (m) of the uniform bar with the second moment of the cells' area along an axis.
+
+    ``proj``: the cell centres projected on the axis (m). A square cell's own variance along any
+    axis is ``res**2 / 12``; the centres of the cells a box covers spread a little more than the
+    box's own area does (the lattice sampling), so only :data:`CELL_VARIANCE_SHARE` of it is added:
+    over random placements and headings of rasterised boxes from 0.3 to 5 m that leaves no mean
+    bias beyond 0.02 m (``tests/test_labels_boxes_tracks.py``), where the full share overshoots
+    by up to 0.03 m on 2-3 cell sides.
+    """
+    d = proj - proj.mean()
+    return float(np.sqrt(12.0 * (d @ d) / len(d) + CELL_VARIANCE_SHARE * resolution**2))
+
+
+def footprint_span(proj: np.ndarray, yaw_to_grid: float, resolution: float) -> tuple[float, float]:
+    """Outermost cell edges ``(lo, hi)`` along an axis at ``yaw_to_grid`` (rad) to the grid's axes.
+
+    A square cell of side ``res`` projects to ``res (|cos| + |sin|)`` on such an axis.
+    """
+    half = 0.5 * resolution * (abs(np.cos(yaw_to_grid)) + abs(np.sin(yaw_to_grid)))
+    return float(proj.min() - half), float(proj.max() + half)
+
+
+@lru_cache(maxsize=8)
+def _centres(grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+    return grid.cell_centers()
+
+
+def frame_regions(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: BoxRule | None = None) -> list[np.ndarray]:
+    """Cell centres ``[n, 2]`` (m) of each dynamic region of one frame with at least ``min_cells`` cells.
 
     ``labels`` uint8 ``[rows, cols]`` (2 = dynamic), ``p_occ`` float ``[rows, cols]``.
     """
@@ -67,27 +119,49 @@ def frame_boxes(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: Box
     regions, n = ndimage.label(joined, structure=_EIGHT)
     regions[~mask] = 0
     if n == 0:
-        return np.zeros((0, 6))
-    xs, ys = grid.cell_centers()
+        return []
+    xs, ys = _centres(grid)
     out = []
     for k, sl in enumerate(ndimage.find_objects(regions), start=1):
-        cells = regions[sl] == k
-        count = int(cells.sum())
-        if count < rule.min_cells:
+        if sl is None:
             continue
-        px, py = xs[sl][cells], ys[sl][cells]
+        cells = regions[sl] == k
+        if int(cells.sum()) < rule.min_cells:
+            continue
+        out.append(np.column_stack([xs[sl][cells], ys[sl][cells]]))
+    return out
+
+
+def region_box(points: np.ndarray, resolution: float, blur: float = 0.0, yaw: float | None = None) -> tuple:
+    """``(x, y, width, length, yaw)`` of one region's cell centres ``[n, 2]`` (m).
+
+    ``yaw`` (rad): the heading to measure along (default: the minimum-area rectangle's long side).
+    Centre: the middle of the footprint's span along and across; extents: the footprint's
+    second moments (:func:`footprint_extent`) less ``blur`` on each side, at least a tenth of a cell.
+    """
+    px, py = points[:, 0], points[:, 1]
+    if yaw is None:
         yaw = _orientation(px, py)
-        c, s = np.cos(yaw), np.sin(yaw)
-        along = px * c + py * s
-        across = -px * s + py * c
-        a_mid = 0.5 * (along.max() + along.min())
-        b_mid = 0.5 * (across.max() + across.min())
-        # at least one cell across: a region one cell thick still has a width
-        length = max(along.max() - along.min() + rule.pad_cells * grid.resolution, grid.resolution)
-        width = max(across.max() - across.min() + rule.pad_cells * grid.resolution, grid.resolution)
-        x = a_mid * c - b_mid * s
-        y = a_mid * s + b_mid * c
-        if width > length:  # keep length along the heading axis
-            width, length, yaw = length, width, yaw + np.pi / 2
-        out.append((x, y, width, length, yaw, count))
+    c, s = np.cos(yaw), np.sin(yaw)
+    along = px * c + py * s
+    across = -px * s + py * c
+    a_lo, a_hi = footprint_span(along, yaw, resolution)
+    b_lo, b_hi = footprint_span(across, yaw, resolution)
+    a_mid, b_mid = 0.5 * (a_lo + a_hi), 0.5 * (b_lo + b_hi)
+    length = max(footprint_extent(along, resolution) - 2 * blur, 0.1 * resolution)
+    width = max(footprint_extent(across, resolution) - 2 * blur, 0.1 * resolution)
+    x = a_mid * c - b_mid * s
+    y = a_mid * s + b_mid * c
+    if width > length:  # keep length along the heading axis
+        width, length, yaw = length, width, yaw + np.pi / 2
+    return x, y, width, length, yaw
+
+
+def frame_boxes(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: BoxRule | None = None) -> np.ndarray:
+    """Rectangles ``[K, 6]`` rows ``(x, y, width, length, yaw, cells)`` of one frame's dynamic regions.
+
+    ``labels`` uint8 ``[rows, cols]`` (2 = dynamic), ``p_occ`` float ``[rows, cols]``.
+    """
+    rule = rule or BoxRule()
+    out = [(*region_box(pts, grid.resolution, rule.blur), len(pts)) for pts in frame_regions(labels, p_occ, grid, rule)]
     return np.asarray(out, dtype=np.float64).reshape(-1, 6)

@@ -22,7 +22,9 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
-__all__ = ["TrackRule", "track_boxes", "BOX_COLUMNS"]
+from dogma_bench.labels.boxes import footprint_extent, footprint_span
+
+__all__ = ["TrackRule", "label_tracks", "BOX_COLUMNS"]
 
 BOX_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
 
@@ -36,9 +38,15 @@ class TrackRule:
     max_gap: int = 6  # frames a track may stay unseen and still be continued
     min_frames: int = 5  # detections a track needs to be kept
     min_travel: float = 0.8  # m a track must move (first to farthest position) to be kept
-    size_percentile: float = 75.0
+    min_cells: float = 4.0  # median cells of a track's regions (flicker along a wall is one to three cells)
+    size_percentile: float = 75.0  # of the per-frame spans of objects larger than small_cells
+    small_cells: float = 3.0  # cells: objects whose footprint is below this both ways are sized by the median
+    min_width: float = 0.4  # m: the narrowest road user (a face seen edge-on says nothing of its depth)
+    min_length: float = 0.25  # m: the shortest (a pedestrian's depth)
+    min_fill: float = 0.5  # share of its span's rectangle a region covers to count as seen whole
     min_heading_speed: float = 0.5  # m/s: below this the heading comes from the rectangles
     smooth_frames: int = 5  # moving-average window of the centres
+    heading_frames: int = 11  # moving-average window of the centres the heading is taken from
 
 
 def _associate(dets: list[np.ndarray], dt: float, rule: TrackRule) -> list[list[tuple[int, np.ndarray]]]:
@@ -84,10 +92,81 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
     return np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(values.shape[1])], axis=1)
 
 
-def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule) -> pd.DataFrame | None:
+def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, rule: TrackRule, blur: float,
+                 span_blur: float):
+    """One ``(width, length)`` for a track from its regions' footprints along and across ``yaw``.
+
+    Per frame, a region that fills at least ``rule.min_fill`` of its span's rectangle is seen
+    whole: its extents are the footprint's second moments less ``blur`` on each side; a sparser
+    one (one or two faces: an I or an L) gives its spans less ``span_blur``. Objects below
+    ``small_cells`` cells both ways (a pedestrian) and objects mostly seen whole take the median
+    over the track; the others the ``size_percentile`` (the largest consistent extent seen: the
+    far faces show only now and then).
+    """
+    ext = np.empty((len(points), 2))
+    moment_sq = np.empty((len(points), 2))  # squared footprint moments, pooled over the track
+    filled = np.empty(len(points), bool)
+    for i, (pts, h) in enumerate(zip(points, yaw)):
+        c, s = np.cos(h), np.sin(h)
+        proj = pts @ np.array([[c, -s], [s, c]])  # along, across
+        spans = [np.subtract(*footprint_span(proj[:, k], h, resolution)[::-1]) for k in (0, 1)]
+        filled[i] = len(pts) * resolution**2 >= rule.min_fill * spans[0] * spans[1]
+        moment_sq[i] = [footprint_extent(proj[:, k], resolution) ** 2 for k in (0, 1)]
+        ext[i] = np.sqrt(moment_sq[i]) - 2 * blur if filled[i] else [spans[0] - span_blur, spans[1] - span_blur]
+    # seen whole: the second moments pooled over the frames (the root of a mean, unbiased where a
+    # median of per-frame roots is not)
+    whole = filled if filled.any() else np.ones(len(points), bool)
+    length, width = np.sqrt(moment_sq[whole].mean(axis=0)) - 2 * blur
+    if max(length, width) >= rule.small_cells * resolution and filled.mean() < 0.5:
+        length, width = np.percentile(ext, rule.size_percentile, axis=0)
+    # no road user is thinner than this: a region one cell thick is a face, its depth unseen
+    return max(float(width), rule.min_width), max(float(length), rule.min_length)
+
+
+def _anchored_centres(points: list[np.ndarray], yaw: np.ndarray, sensor: np.ndarray, width: float, length: float,
+                      resolution: float, blur: float) -> np.ndarray:
+    """Per frame ``[n, 2]``: the box of the track's size placed on the region's footprint.
+
+    Along each axis the face toward the sensor is the footprint's edge on that side less
+    ``blur``; the box is laid from there away from the sensor. The far face is seen only where
+    the axis runs across the line of sight, so the placement is blended with the footprint's
+    middle by how much the axis points at the sensor (``|cos|`` of the angle between them).
+    """
+    out = np.empty((len(points), 2))
+    for i, (pts, h) in enumerate(zip(points, yaw)):
+        axes = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])  # columns: along, across
+        proj = pts @ axes
+        d = (sensor[i] - pts.mean(axis=0)) @ axes
+        d = d / max(np.hypot(*d), 1e-9)
+        pos = np.zeros(2)
+        for k, size in ((0, length), (1, width)):
+            lo, hi = footprint_span(proj[:, k], h, resolution)  # |cos|+|sin| is the same for both axes
+            toward = float(d[k])
+            near = hi - blur if toward > 0 else lo + blur
+            anchored = near - np.sign(toward) * size / 2
+            pos[k] = abs(toward) * anchored + (1 - abs(toward)) * 0.5 * (lo + hi)
+        out[i] = axes @ pos
+    return out
+
+
+def _heading(centre: np.ndarray, moving: np.ndarray, fallback: np.ndarray, dt: float, rule: TrackRule) -> np.ndarray:
+    """Heading per frame (rad) from the motion of the centres ``[n, 2]`` smoothed over
+    ``heading_frames``; frames not ``moving`` take that of the nearest moving frame, and a track
+    that never moves keeps ``fallback``."""
+    if not moving.any() or len(centre) < 2:
+        return fallback
+    hv = np.gradient(_smooth(centre, rule.heading_frames), dt, axis=0)
+    heading = np.arctan2(hv[:, 1], hv[:, 0])
+    idx = np.flatnonzero(moving)
+    nearest = idx[np.abs(np.arange(len(centre))[:, None] - idx[None, :]).argmin(axis=1)]
+    return np.where(moving, heading, heading[nearest])
+
+
+def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, regions=None, sensor=None,
+            resolution: float = 0.2, blur: float = 0.0, near_blur: float = 0.0, far_blur: float = 0.0) -> pd.DataFrame | None:
     frames = np.array([t for t, _ in track])
     boxes = np.stack([b for _, b in track])
-    if len(frames) < rule.min_frames:
+    if len(frames) < rule.min_frames or np.median(boxes[:, 5]) < rule.min_cells:
         return None
     all_frames = np.arange(frames[0], frames[-1] + 1)
     centre = np.stack([np.interp(all_frames, frames, boxes[:, i]) for i in (0, 1)], axis=1)
@@ -97,43 +176,62 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule) -> 
     travel = np.max(np.hypot(*(centre - centre[0]).T))
     if speed.max() > rule.max_speed or travel < rule.min_travel:
         return None
-    moving = speed > rule.min_heading_speed
     rect_yaw = np.interp(all_frames, frames, np.unwrap(2 * boxes[:, 4]) / 2)
-    if moving.any():
-        heading = np.arctan2(vel[:, 1], vel[:, 0])
-        idx = np.flatnonzero(moving)
-        nearest = idx[np.abs(all_frames[:, None] - all_frames[idx][None, :]).argmin(axis=1)]
-        yaw = np.where(moving, heading, heading[nearest])
-    else:
-        yaw = rect_yaw
-    # extents per frame along and across the heading (the rectangle's own long side may lie
-    # across it: a pedestrian is wider than long), interpolated in gaps
-    obs_w = np.interp(all_frames, frames, boxes[:, 2])
-    obs_l = np.interp(all_frames, frames, boxes[:, 3])
-    swap = np.abs(np.sin(yaw - rect_yaw)) > np.sqrt(0.5)
-    obs_w, obs_l = np.where(swap, obs_l, obs_w), np.where(swap, obs_w, obs_l)
+    yaw = _heading(centre, speed > rule.min_heading_speed, rect_yaw, dt, rule)
     seen = np.isin(all_frames, frames)
-    width = float(np.percentile(obs_w[seen], rule.size_percentile))
-    length = float(np.percentile(obs_l[seen], rule.size_percentile))
-    u = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-    v = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
-    out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
-    out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
-    pos = smooth + out_along[:, None] * u + out_across[:, None] * v
+    if regions is not None:
+        pts = [regions[(t, int(b[6]))] for t, b in track]
+        # twice: the placed boxes move more steadily than the regions' middles (whose visible
+        # faces come and go), so the second heading is taken from the first placement's motion
+        for _ in range(2):
+            width, length = _track_sizes(pts, yaw[seen], resolution, rule, blur, near_blur + far_blur)
+            anchored = _anchored_centres(pts, yaw[seen], sensor[frames], width, length, resolution, near_blur)
+            placed = np.stack([np.interp(all_frames, frames, anchored[:, i]) for i in (0, 1)], axis=1)
+            yaw = _heading(placed, speed > rule.min_heading_speed, yaw, dt, rule)
+        pos = _smooth(placed, rule.smooth_frames)
+    else:  # rectangles only: their own extents along and across the heading, pushed behind the visible side
+        obs_w = np.interp(all_frames, frames, boxes[:, 2])
+        obs_l = np.interp(all_frames, frames, boxes[:, 3])
+        swap = np.abs(np.sin(yaw - rect_yaw)) > np.sqrt(0.5)
+        obs_w, obs_l = np.where(swap, obs_l, obs_w), np.where(swap, obs_w, obs_l)
+        width = float(np.percentile(obs_w[seen], rule.size_percentile))
+        length = float(np.percentile(obs_l[seen], rule.size_percentile))
+        u = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
+        v = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+        out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
+        out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
+        pos = smooth + out_along[:, None] * u + out_across[:, None] * v
     yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
     return pd.DataFrame({"frame": all_frames, "x": pos[:, 0], "y": pos[:, 1], "width": width, "length": length,
                          "yaw": yaw, "vx": vel[:, 0], "vy": vel[:, 1]})
 
 
-def track_boxes(dets: list[np.ndarray], dt: float, rule: TrackRule | None = None) -> pd.DataFrame:
+def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = None, regions: list[list[np.ndarray]] | None = None,
+                 sensor: np.ndarray | None = None, resolution: float = 0.2, blur: float = 0.0,
+                 near_blur: float = 0.0, far_blur: float = 0.0) -> pd.DataFrame:
     """Label boxes of a sequence from its per-frame rectangles (``frame_boxes`` of each frame).
 
+    ``regions`` (optional): per frame, the cell centres ``[n, 2]`` of each rectangle's region
+    (``frame_regions``, same order); with them sizes and centres come from the footprints
+    (``resolution`` m per cell, ``blur``, ``near_blur``, ``far_blur`` m: ``BoxRule``) and ``sensor`` ``[T, 2]`` (m, default the
+    grid centre) decides which side of each object faces the rig. Without them, from the
+    rectangles' own extents.
     Returns a DataFrame with ``frame, track_id, x, y, width, length, yaw, vx, vy``.
     """
     rule = rule or TrackRule()
+    lookup = None
+    if regions is not None:
+        if len(regions) != len(dets) or any(len(r) != len(d) for r, d in zip(regions, dets)):
+            raise ValueError("regions must hold one point array per rectangle of every frame")
+        lookup = {(t, k): pts for t, frame in enumerate(regions) for k, pts in enumerate(frame)}
+        # remember each rectangle's index in its frame through the association
+        dets = [np.column_stack([d[:, :6], np.arange(len(d))]) if len(d) else np.zeros((0, 7)) for d in dets]
+        sensor = np.zeros((len(dets), 2)) if sensor is None else np.asarray(sensor, dtype=np.float64)
+        if sensor.shape != (len(dets), 2):
+            raise ValueError(f"sensor must be [T, 2] = [{len(dets)}, 2], got {sensor.shape}")
     parts = []
     for track in _associate(dets, dt, rule):
-        refined = _refine(track, dt, rule)
+        refined = _refine(track, dt, rule, lookup, sensor, resolution, blur, near_blur, far_blur)
         if refined is not None:
             parts.append(refined.assign(track_id=len(parts)))
     if not parts:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-import numpy as np
 import zarr
 
 from dogma_bench.labels import LabelParams
@@ -24,7 +23,7 @@ from dogma_bench.store.tables import write_table
 __all__ = ["label_sequence", "label_store", "params_dict", "restamp_digest", "LABELLED", "UNAVAILABLE"]
 
 LABELLED = "generated"
-UNAVAILABLE = "unavailable (moving ego)"
+UNAVAILABLE = "unavailable (moving ego)"  # written by toolkits before moving-ego labels; relabelled on resume
 
 
 def restamp_digest(group: zarr.Group) -> str:
@@ -48,13 +47,8 @@ def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> d
     labels = group["labels"]
     labels.attrs["status"] = "writing"
     poses = group["ego_pose"][...]
-    if np.abs(poses[:, :2] - poses[0, :2]).max() > grid.resolution / 2:
-        # the rule reads each cell's series in a fixed world frame: not implemented for a moving ego
-        labels.attrs.update({"status": UNAVAILABLE, "params": params_dict(params)})
-        restamp_digest(group)
-        return {"boxes": 0, "tracks": 0}
     masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
-    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params)
+    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses)
     arr = labels["cells"]
     for t in range(cells.shape[0]):
         arr[t] = cells[t]
@@ -87,7 +81,7 @@ def label_store(path: str, params: LabelParams | None = None, progress=None) -> 
             raise StoreError(f"sequence {seq} of {path!r} is incomplete; finish the build first")
         group = parent[seq]
         attrs = dict(group["labels"].attrs)
-        if attrs.get("status") in (LABELLED, UNAVAILABLE) and attrs.get("params") == wanted:
+        if attrs.get("status") == LABELLED and attrs.get("params") == wanted:
             kept.append(seq)
         else:
             label_sequence(group, store.grid, store.dt, params)
