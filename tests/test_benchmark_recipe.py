@@ -8,6 +8,11 @@ data set (120 sequences) rebuilt and updated with it.
 History:
 - 7ce05a0e...: first release of the store (simulator, DOGMa; labels still empty).
 - fc75ac3a...: every build now writes the automatic labels (labels/cells, labels/boxes).
+- 2e15add9...: benchmark-small v2, labels version 2 (issue 14): box extents from the cells' footprint
+  without size bias, boxes placed on the face toward the sensor, flicker tracks dropped; the DOGMa
+  and truth are unchanged (a fresh build and a relabel of the v1 store give the same digests).
+  The full data set's fingerprint moved from 1f146c66... (v1, still listed in
+  dogma_bench/store/versions.py) to 1e8330cd....
 """
 
 import pytest
@@ -17,8 +22,8 @@ from dogma_bench.sim import load_recipe
 from dogma_bench.store import build_store
 from tests.conftest import DATASETS, ROOT
 
-SEQ_00000_DIGEST = "fc75ac3ad9d7f1762c4e752bc03cc9d1397d9050b7a03110325be5aea71d061a"
-FULL_FINGERPRINT = "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
+SEQ_00000_DIGEST = "2e15add9f616d60c90e0cf543dd0e72d9111077dcb6199b26560f44c25f98de1"
+FULL_FINGERPRINT = "1e8330cd110ca0ee837d033dad0b558fffc1805bfd5c88958e3f00ef3379f88e"
 
 
 def test_benchmark_small_recipe():
@@ -34,4 +39,7 @@ def test_first_sequence_of_benchmark_small_is_reproduced(tmp_path):
 
 
 def test_readme_publishes_the_fingerprint():
+    from dogma_bench.store.versions import current_version
+
     assert FULL_FINGERPRINT in (ROOT / "README.md").read_text()
+    assert current_version("benchmark-small").fingerprint == FULL_FINGERPRINT

@@ -63,6 +63,7 @@ def info(path: str = typer.Argument(..., help="A store built by dogma-bench buil
     per_frame = i.size_bytes / i.frames if i.frames else 0
     table.add_row("size on disk", f"{_human(i.size_bytes)} ({_human(per_frame)} per frame, {ratio:.1f}x smaller than raw)")
     table.add_row("fingerprint", i.fingerprint or "(none: the build has not finished)")
+    table.add_row("version", i.version + (f", labels v{i.labels_version}" if i.labels_version else ", labels v1 (or older)"))
     Console().print(table)
 
 

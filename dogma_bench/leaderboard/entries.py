@@ -20,11 +20,14 @@ from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
 from dogma_bench.store.read import open_store
+from dogma_bench.store.versions import current_version, find_version, version_label
 
-__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "add_entry", "load_entries", "render_markdown", "predictions_digest"]
+__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "add_entry", "load_entries", "render_markdown", "predictions_digest"]
 
-# benchmark-small (datasets/benchmark-small.toml, seed 0), as published in the README
-BENCHMARK_SMALL_FINGERPRINT = "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
+# benchmark-small (datasets/benchmark-small.toml, seed 0): its current version, as published in the
+# README; entries scored on an older version stay, marked as such (dogma_bench.store.versions)
+BENCHMARK_SMALL = current_version("benchmark-small")
+BENCHMARK_SMALL_FINGERPRINT = BENCHMARK_SMALL.fingerprint
 SPLIT = "test"
 
 
@@ -72,29 +75,45 @@ def _sort_key(e: dict):
     return (-e["metrics"]["ap"], -e["metrics"]["auc"], e["model"])
 
 
+def is_current(entry: dict) -> bool:
+    """Whether an entry was scored on the current version of the benchmark data set."""
+    return entry.get("data_fingerprint") == BENCHMARK_SMALL_FINGERPRINT
+
+
 def render_markdown(entries: list[dict]) -> str:
-    """The leaderboard table (best AP first), deterministic for the same entries."""
+    """The leaderboard table (best AP first), deterministic for the same entries. Entries scored on
+    an older version of the data set are never ranked with the others: they follow in their own
+    table, each with its version."""
+    head = ("| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | HOTA | IDF1 | MOTA | ms/frame | Hardware | Scored against |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [
         "# dogma-bench leaderboard",
         "",
-        f"Data set: benchmark-small (`{BENCHMARK_SMALL_FINGERPRINT}`), test split. Every number is recomputed from the",
+        f"Data set: {BENCHMARK_SMALL.label} (`{BENCHMARK_SMALL_FINGERPRINT}`), test split. Every number is recomputed from the",
         "submitted predictions by `dogma-bench leaderboard add`. Baselines shipped with the toolkit are marked *(baseline)*.",
         "",
-        "| # | Model | Team | Date | AP | AUC | Width [m] | Length [m] | Position [m] | Orientation [deg] | Occluded recall | HOTA | IDF1 | MOTA | ms/frame | Hardware | Scored against |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *head,
     ]
+
     def num(value, digits):
         return "-" if value is None else f"{value:.{digits}f}"
 
-    for i, e in enumerate(sorted(entries, key=_sort_key), start=1):
+    def row(i, e, mark=""):
         m, r = e["metrics"], e["metrics"]["rmse"]
-        name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "")
-        lines.append(
-            f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 4)} | {num(m['auc'], 4)} | "
-            f"{num(r['width'], 3)} | {num(r['length'], 3)} | {num(r['position'], 3)} | {num(r['orientation_deg'], 1)} | "
-            f"{num(m.get('occluded_recall'), 3)} | {num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | "
-            f"{num(_track(e, 'mota'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |"
-        )
+        name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "") + mark
+        return (f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 4)} | {num(m['auc'], 4)} | "
+                f"{num(r['width'], 3)} | {num(r['length'], 3)} | {num(r['position'], 3)} | {num(r['orientation_deg'], 1)} | "
+                f"{num(m.get('occluded_recall'), 3)} | {num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | "
+                f"{num(_track(e, 'mota'), 3)} | {num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |")
+
+    current = [e for e in entries if is_current(e)]
+    older = [e for e in entries if not is_current(e)]
+    lines += [row(i, e) for i, e in enumerate(sorted(current, key=_sort_key), start=1)]
+    if older:
+        lines += ["", "Scored on an older version of the data set, or on another data set (not comparable with the table",
+                  f"above; rescore the predictions on {BENCHMARK_SMALL.label} to rank them):", "", *head]
+        older.sort(key=lambda e: (-(getattr(find_version(e.get("data_fingerprint")), "version", 0)), *_sort_key(e)))
+        lines += [row("-", e, f" *({version_label(e.get('data_fingerprint'))})*") for e in older]
     return "\n".join(lines) + "\n"
 
 

@@ -21,9 +21,10 @@ from html import escape
 from pathlib import Path
 
 from dogma_bench.evaluate.report import paper_curves
-from dogma_bench.leaderboard.entries import _slug, load_entries
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
+from dogma_bench.store.versions import version_label
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
 
@@ -147,9 +148,9 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
     if key == "model":
         tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
         return f'<td data-value="{_text(value)}"><a href="entries/{slug}.html">{_text(value)}</a>{tag}</td>'
-    if key == "data_fingerprint":
-        short = _text(str(value or "")[:12]) + ("\u2026" if value and len(str(value)) > 12 else "")
-        return f'<td data-value="{_text(value)}"><code title="{_text(value)}">{short}</code></td>'
+    if key == "data_fingerprint":  # the version, marked where it is an older one; the fingerprint on hover
+        older = ' class="older"' if value != BENCHMARK_SMALL_FINGERPRINT else ""
+        return f'<td data-value="{_text(value)}"{older}><span title="{_text(value)}">{_text(version_label(value))}</span></td>'
     if better is None:
         return f'<td data-value="{_text(value)}">{_text(value)}</td>'
     if not _is_number(value):
@@ -345,7 +346,7 @@ def _dataset_page(entries: list[dict], data_info: dict | None, picture: str | No
         splits = sorted({str(e.get("split")) for e in entries if e.get("split")})
         body = f"""<h1>Data set</h1>
 <p>The entries were scored on the data set with fingerprint{"s" if len(fingerprints) > 1 else ""}
-{", ".join(f"<code>{_text(f)}</code>" for f in fingerprints) or "(none yet)"},
+{", ".join(f"<code>{_text(f)}</code> ({_text(version_label(f))})" for f in fingerprints) or "(none yet)"},
 split {", ".join(_text(s) for s in splits) or "(none yet)"}.</p>
 <p class="note">Split sizes, class counts and a picture of a frame need the store: build the site with
 <code>dogma-bench leaderboard site --out SITE/ --data benchmark-small.zarr</code>.</p>"""
@@ -363,7 +364,7 @@ split {", ".join(_text(s) for s in splits) or "(none yet)"}.</p>
         figure = (f'<h2>A frame</h2>\n<figure><img class="frame" src="{picture}" alt="{caption}">'
                   f"<figcaption>{caption}</figcaption></figure>")
     body = f"""<h1>Data set: {_text(data_info.get("name"))}</h1>
-<p>Fingerprint <code>{_text(data_info.get("fingerprint"))}</code></p>
+<p>Fingerprint <code>{_text(data_info.get("fingerprint"))}</code> ({_text(version_label(data_info.get("fingerprint")))})</p>
 {frames}
 <h2>Splits</h2>
 {split_table}

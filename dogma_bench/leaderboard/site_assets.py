@@ -23,6 +23,7 @@ table.sortable th { cursor: pointer; user-select: none; }
 table.sortable th[aria-sort="ascending"]::after { content: " \\25B2"; font-size: 0.7em; }
 table.sortable th[aria-sort="descending"]::after { content: " \\25BC"; font-size: 0.7em; }
 td.best { background: #e3f4e1; }
+td.older { color: #a33; font-style: italic; }
 .tag { font-size: 0.75em; background: #ddd; border-radius: 3px; padding: 0.05em 0.4em; margin-left: 0.4em; }
 .note { color: #555; max-width: 60em; }
 code, pre { font-family: ui-monospace, Menlo, Consolas, monospace; font-size: 0.9em; }

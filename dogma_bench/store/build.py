@@ -23,6 +23,7 @@ from dogma_bench.dogma import params_for_preset
 from dogma_bench.grid import preset
 from dogma_bench.sim import Recipe, load_recipe
 from dogma_bench.store.fingerprint import store_fingerprint
+from dogma_bench.store.versions import LABELS_VERSION, find_version
 from dogma_bench.store.format import SEQUENCES, StoreError, sequence_id
 from dogma_bench.store.read import root_attrs
 from dogma_bench.store.write import SequenceResult, build_sequence, ensure_writable, fingerprint_header, store_header
@@ -106,7 +107,10 @@ def finalize_store(root: zarr.Group, ids: list[str]) -> str:
             raise StoreError(f"sequence {seq} is not complete; run the build again")
         digests[seq] = attrs["digest"]
     fingerprint = store_fingerprint(fingerprint_header(dict(root.attrs)), digests)
-    root.attrs["fingerprint"] = fingerprint
+    version = find_version(fingerprint)
+    # every sequence was labelled by this toolkit before it could be finalised
+    root.attrs.update({"fingerprint": fingerprint, "labels_version": LABELS_VERSION,
+                       "dataset_version": {"name": version.name, "version": version.version} if version else None})
     return fingerprint
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from dogma_bench.store.fingerprint import sequence_digest, store_fingerprint, stored_array_digest
 from dogma_bench.store.format import CLASS_NAMES, LABEL_BOX_COLUMNS, SEQUENCES, TRUTH_BOX_COLUMNS
 from dogma_bench.store.read import Store
+from dogma_bench.store.versions import version_label
 from dogma_bench.store.write import fingerprint_header
 
 __all__ = ["StoreInfo", "store_info", "check_store", "size_on_disk"]
@@ -44,6 +45,8 @@ class StoreInfo:
     fingerprint: str | None
     grid: dict
     labels: dict = field(default_factory=dict)
+    version: str = "unpublished data set"  # "benchmark-small v2", or marked as an older version
+    labels_version: int | None = None  # the label generation's version (None: before versions were kept)
 
 
 def store_info(store: Store) -> StoreInfo:
@@ -71,6 +74,7 @@ def store_info(store: Store) -> StoreInfo:
         path=store.path, sequences=len(store.sequences), complete=complete, frames=frames,
         splits={k: len(v) for k, v in store.splits.items()}, objects=objects, size_bytes=size_on_disk(store.path),
         raw_bytes=raw_per_frame * frames, fingerprint=store.fingerprint, grid=g.to_dict(), labels=labels,
+        version=version_label(store.fingerprint), labels_version=store.attrs.get("labels_version"),
     )
 
 
