@@ -8,6 +8,10 @@ explained here (and the model cards' scores remeasured).
 History:
 - first release of the shipped checkpoints (baselines/*/MODEL_CARD.md); NMS at IoU 0.1 with box
   voting; the dynamic score is the iou head's best value.
+- benchmark-small v2 (issue 14): the sequence's labels changed (footprint extents, face placement),
+  so the AP against them moved (cnn 0.0704 -> 0.0126, convlstm 0.2214 -> 0.0390: the checkpoints
+  learned the v1 labels' larger, sensor-side boxes); boxes, scores and dynamic probabilities are
+  unchanged (same DOGMa, same checkpoints).
 """
 
 import pytest
@@ -23,8 +27,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": (971, 392.2816887497902, 0.012806521728634834, 0.07044530212341928),
-    "convlstm": (929, 368.82656940817833, 0.00813172198832035, 0.2213869506663056),
+    "cnn": (971, 392.2816887497902, 0.012806521728634834, 0.012584098054945612),
+    "convlstm": (929, 368.82656940817833, 0.00813172198832035, 0.03901647565756014),
 }
 
 
@@ -50,6 +54,7 @@ def _run(store, name):
 def test_shipped_checkpoint_is_complete(name):
     data = checkpoint_config(baseline_checkpoint(name))
     assert data["model"] == name and data["grid"] == {"rows": 192, "cols": 192, "resolution": 0.2}
+    # trained on benchmark-small v1 (retraining on v2 is a later issue)
     assert data["data_fingerprint"] == "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
     assert len(file_sha256(baseline_checkpoint(name))) == 64
 
