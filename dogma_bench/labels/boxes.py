@@ -42,10 +42,11 @@ class BoxRule:
         min_occupancy: ``P_O`` a dynamic cell needs to join a region (0.8).
         min_cells: smallest region (2 cells).
         blur: metres taken off each side of a footprint's second-moment extent (the DOGMa's
-            occupied region reaches beyond an object's outline; 0 for an ideal raster).
+            occupied region reaches beyond an object's outline; 0 for an ideal raster). 0.08 m.
         near_blur: metres the outermost occupied cell edge lies beyond the object's face toward
-            the sensor (taken off that side when placing a box, and off a span);
-        far_blur: the same on the side away from the sensor (taken off a span).
+            the sensor (taken off that side when placing a box, and off a span). 0.29 m.
+        far_blur: the same on the side away from the sensor (taken off a span). 0.07 m.
+            The three are measured on benchmark-small's train split (docs/labels.md).
         join_cells: regions closer than this many cells are one object (0; joining by one cell
             measured: box sizes and heading better but recall lower, as neighbouring pedestrians
             merge).

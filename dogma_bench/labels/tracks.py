@@ -5,13 +5,15 @@
    (``scipy.optimize.linear_sum_assignment``) on centre distance, gated by what ``max_speed``
    allows over the gap; the rest start new tracks. A track unseen for a few frames (a car behind a
    parked car) is joined when it reappears where it should be.
-2. Refinement over the whole track: one size for all its frames (the ``size_percentile`` of the
-   per-frame extents: a partly seen object is at least that big), heading from the track's motion
-   where it moves (else the rectangles' own orientation), velocity from the smoothed centres, and
-   the box pushed away from the sensor behind its visible side (the rig sees the near side, so
-   the far side lies beyond the fitted rectangle). Short gaps are filled by interpolation.
-3. Plausibility: tracks shorter than ``min_frames``, faster than ``max_speed`` or that never move
-   more than ``min_travel`` are dropped.
+2. Refinement over the whole track (``docs/labels.md``): one size for all its frames from the
+   regions' footprints (second moments pooled over the track for objects seen whole, the
+   ``size_percentile`` of the spans for those seen as one or two faces), each box placed so that
+   its face toward the sensor lies on the region's edge there, heading from the motion of the
+   placed boxes, velocity from the smoothed centres. Short gaps are filled by interpolation.
+   Without the regions (rectangles only) the rectangles' own extents are used.
+3. Plausibility: tracks shorter than ``min_frames``, faster than ``max_speed``, that never move
+   more than ``min_travel`` or whose regions have a median below ``min_cells`` (flicker of
+   static structure) are dropped.
 """
 
 from __future__ import annotations
