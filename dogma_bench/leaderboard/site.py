@@ -24,7 +24,7 @@ from dogma_bench.evaluate.report import paper_curves
 from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
-from dogma_bench.store.versions import version_label
+from dogma_bench.store.versions import find_version, version_label
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
 
@@ -148,9 +148,12 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
     if key == "model":
         tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
         return f'<td data-value="{_text(value)}"><a href="entries/{slug}.html">{_text(value)}</a>{tag}</td>'
-    if key == "data_fingerprint":  # the version, marked where it is an older one; the fingerprint on hover
+    if key == "data_fingerprint":  # the published version (marked where older) or the short fingerprint
         older = ' class="older"' if value != BENCHMARK_SMALL_FINGERPRINT else ""
-        return f'<td data-value="{_text(value)}"{older}><span title="{_text(value)}">{_text(version_label(value))}</span></td>'
+        if find_version(value) is not None:
+            return f'<td data-value="{_text(value)}"{older}><span title="{_text(value)}">{_text(version_label(value))}</span></td>'
+        short = _text(str(value or "")[:12]) + ("\u2026" if value and len(str(value)) > 12 else "")
+        return f'<td data-value="{_text(value)}"{older}><code title="{_text(value)}">{short}</code></td>'
     if better is None:
         return f'<td data-value="{_text(value)}">{_text(value)}</td>'
     if not _is_number(value):
