@@ -19,7 +19,7 @@ import pytest
 import zarr
 
 from dogma_bench.sim import load_recipe
-from dogma_bench.store import build_store
+from dogma_bench.pipeline import build_store
 from tests.conftest import DATASETS, ROOT
 
 SEQ_00000_DIGEST = "2e15add9f616d60c90e0cf543dd0e72d9111077dcb6199b26560f44c25f98de1"

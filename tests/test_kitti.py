@@ -4,7 +4,7 @@ import pytest
 from dogma_bench.cli import main
 from dogma_bench.store import StoreError, open_store
 from dogma_bench.store.check import check_store
-from dogma_bench.store.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
+from dogma_bench.pipeline.kitti import KittiConfig, import_kitti, points_to_scan, read_poses
 
 GROUND_Z = -1.73
 
@@ -41,6 +41,9 @@ def test_points_become_a_2d_scan():
     assert (scan.ranges[0, ahead] <= 8.0 / np.cos(a[ahead]) + 0.01).all()  # the wall, or the box in front of it
     assert np.isfinite(scan.ranges[0, ahead]).all()
     assert np.isinf(scan.ranges[0, np.abs(a) > np.deg2rad(120)]).all()  # only ground and roof behind
+    behind = np.abs(a) > np.deg2rad(150)
+    assert (scan.free_reach[behind] > 0).mean() > 0.5  # ... and the ground there shows the beams passed: free that far
+    assert np.median(scan.free_reach[behind][scan.free_reach[behind] > 0]) > 6.0
 
 
 def test_import_runs_the_dogma(kitti_folder, tmp_path):
@@ -88,3 +91,26 @@ def test_bad_recordings_are_refused(tmp_path, capsys):
     bad_poses.write_text("1 2 3\n")
     with pytest.raises(StoreError, match="12 numbers"):
         read_poses(bad_poses, 1)
+
+
+def test_fov_from_the_command_line_and_from_an_object_layout(kitti_folder, tmp_path, capsys):
+    out = tmp_path / "fov.zarr"
+    assert main(["import-kitti", str(kitti_folder), "--out", str(out), "--grid", "tiny", "--fov", "90"]) == 0
+    assert "frames/s" in capsys.readouterr().out
+    store = open_store(out)
+    assert store.attrs["recipe"]["scan"]["fov_deg"] == 90.0
+    g = store.grid
+    r, c = g.cell_of(-6.0, 0.0)
+    assert store.dogma("kitti-drive_0001")[-1, 1, r, c] < 0.01  # behind the car: outside the view, unknown
+    code = main(["import-kitti", str(kitti_folder), "--out", str(tmp_path / "bad.zarr"), "--fov", "400"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--fov must lie in (0, 360]" in err[0]
+    # an object-benchmark folder: calib/ beside velodyne/ gives image 2's field of view
+    (kitti_folder / "calib").mkdir()
+    p2 = "721.5 0 609.6 44.9 0 721.5 172.9 0.2 0 0 1 0.003"
+    velo_to_cam = "0 -1 0 0 0 0 -1 -0.08 1 0 0 -0.27"
+    (kitti_folder / "calib" / "000000.txt").write_text(
+        f"P2: {p2}\nR0_rect: 1 0 0 0 1 0 0 0 1\nTr_velo_to_cam: {velo_to_cam}\nTr_imu_to_velo: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+    import_kitti(kitti_folder, str(tmp_path / "object.zarr"), grid="tiny")
+    fov = open_store(tmp_path / "object.zarr").attrs["recipe"]["scan"]["fov_deg"]
+    assert fov == pytest.approx(np.rad2deg(np.arctan(609.6 / 721.5) + np.arctan((1242 - 609.6) / 721.5)), abs=1e-6)

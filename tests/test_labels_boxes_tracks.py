@@ -3,8 +3,8 @@ import pandas as pd
 import pytest
 
 from dogma_bench.grid import GridSpec
+from dogma_bench.geometry import rasterize_box
 from dogma_bench.labels import BoxRule, TrackRule, frame_boxes, generate_labels, label_tracks
-from dogma_bench.sim.world import rasterize_box
 
 GRID = GridSpec(100, 100, 0.1)
 

@@ -50,7 +50,7 @@ def test_an_entry_scored_on_an_older_version_is_shown_as_such(tmp_path):
 
 
 def test_a_built_store_records_its_labels_version(tmp_path):
-    from dogma_bench.store import build_store
+    from dogma_bench.pipeline import build_store
     from tests.conftest import DATASETS
 
     build_store(DATASETS / "tiny.toml", tmp_path / "t.zarr", sequences=1, workers=1, progress=False)

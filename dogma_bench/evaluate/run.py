@@ -2,26 +2,28 @@
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST"]
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "AGAINST", "check_report_folder", "tracked_files"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
 
 
 def _labelled(store: Store, seqs: list[str]) -> bool:
-    return all(store.labels_status(s) == "generated" for s in seqs)
+    return all(store.is_labelled(s) for s in seqs)
 
 
 def resolve_against(store: Store, split: str, against: str) -> str:
@@ -44,7 +46,11 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None) -> dict:
     validate_predictions(pred, store, split)
     reference = reference_tables(store, split, against) if reference is None else reference
-    detection = score_detections(pred.boxes, reference, grid_half_extent=store.grid.width / 2)
+    boxes, seqs = pred.boxes, store.split(split)
+    care = against == "truth" and has_care(store, seqs)
+    if care:  # recorded drives: only where truth was annotated (dogma_bench/evaluate/care.py)
+        boxes, reference = where_annotated(boxes, store, seqs), where_annotated(reference, store, seqs)
+    detection = score_detections(boxes, reference, grid_half_extent=store.grid.width / 2)
 
     def blocks():
         for seq in store.split(split):
@@ -54,20 +60,49 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                 m_occ = np.asarray(store.group(seq)["dogma"][sl, 0], dtype=np.float32) if against == "truth" else None
                 labels = segmentation_labels(against, store.label_cells(seq, sl) if against == "labels" else None,
                                              store.truth_cells(seq, sl) if against == "truth" else None, m_occ)
+                annotated = store.truth_care(seq, sl) if care else None
+                if annotated is not None:
+                    labels[~annotated] = 0
                 yield pred.dynamic(seq, sl), labels
 
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(pred.boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
+    tracking = tracking_scores(boxes, reference, dt=store.dt, grid_half_extent=store.grid.width / 2)
     return {"meta": pred.meta, "against": against, "split": split, "detection": detection, "segmentation": score_segmentation(blocks()),
             "tracking": tracking}
 
 
+def tracked_files(folder: str | Path) -> list[str]:
+    """Files under ``folder`` that git tracks (none when it does not exist, is in no git work
+    tree, or git is not installed)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    try:
+        done = subprocess.run(["git", "-C", str(folder), "ls-files", "--", "."], capture_output=True, text=True,
+                              timeout=30, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return done.stdout.splitlines() if done.returncode == 0 else []
+
+
+def check_report_folder(out: str | Path) -> None:
+    """Refuse a report folder that holds files tracked by git: a report would rewrite them."""
+    tracked = tracked_files(out)
+    if tracked:
+        raise DogmaBenchError(
+            f"--out {str(out)!r} holds {len(tracked)} file(s) tracked by git (e.g. {tracked[0]}); a report would "
+            "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite-tracked")
+
+
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
-             against: str = "auto") -> tuple[dict[str, dict], str]:
+             against: str = "auto", overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
 
-    Returns ``({model name: metrics}, against)``.
+    A folder ``out`` holding files that git tracks is refused (before any scoring) unless
+    ``overwrite_tracked``. Returns ``({model name: metrics}, against)``.
     """
+    if out is not None and not overwrite_tracked:
+        check_report_folder(out)
     store = open_store(data)
     store.split(split)
     against = resolve_against(store, split, against)

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 from scipy import ndimage
 
+from dogma_bench.conventions import BOX_COLUMNS, CLASSES, MIN_VISIBILITY
 from dogma_bench.metrics import match, orientation_error, rotated_iou
-from dogma_bench.metrics.iou import BOX_COLUMNS
 
 __all__ = ["ASSOCIATION_IOU", "QUALITY_IOUS", "FALSE_CAUSES", "box_quality", "cell_scores",
            "false_box_causes", "label_quality", "track_scores"]
@@ -126,7 +126,7 @@ def _error_stats(e: np.ndarray) -> dict:
     return {"median": float(np.median(e)), "rmse": float(np.sqrt(np.mean(np.square(e))))}
 
 
-def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float, min_visibility: float = 0.3) -> dict:
+def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float, min_visibility: float = MIN_VISIBILITY) -> dict:
     """Label boxes against truth boxes, per class (the class of the truth box they match) and overall.
 
     Counted truth: centre inside the grid (``|x|, |y| <= grid_half_extent``, m) and ``visibility >=
@@ -147,8 +147,6 @@ def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: floa
     ``boxes``: ``sequence, frame, x, y, width, length, yaw``; ``truth``: those and ``cls``,
     ``visibility``. Returns ``{"classes": {cls: row}, "overall": row, "false": {...}}``.
     """
-    from dogma_bench.store.format import CLASS_NAMES  # here: the store package imports this one
-
     missing = [c for c in ("cls", "visibility") if c not in truth.columns]
     if missing:
         raise ValueError(f"truth lacks column(s) {', '.join(missing)}")
@@ -162,7 +160,7 @@ def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: floa
     best, where = _best_overlap(pred, truth_all)
     pred_cls = np.where(where >= 0, cls[np.maximum(where, 0)], "")
     false = where < 0
-    classes = [c for c in CLASS_NAMES if (cls == c).any() or (pred_cls == c).any()]
+    classes = [c for c in CLASSES if (cls == c).any() or (pred_cls == c).any()]
     rows = {c: {} for c in [*classes, "overall"]}
     n_truth = {c: int((counted_truth & (cls == c)).sum()) for c in classes}
     n_truth["overall"] = int(counted_truth.sum())
@@ -215,7 +213,7 @@ def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: floa
             "false": {"boxes": int(false.sum()), **{k: int((causes == k).sum()) for k in FALSE_CAUSES}}}
 
 
-def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = 0.3, iou_threshold: float = 0.5) -> dict:
+def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = MIN_VISIBILITY, iou_threshold: float = 0.5) -> dict:
     """How the label tracks follow the truth tracks: CLEAR-MOT counts computed by py-motmetrics.
 
     Through :func:`dogma_bench.tracking.clear_mot` (the scoring harness's own tracking metrics):
@@ -244,7 +242,7 @@ def label_quality(store, split: str = "test", params=None, progress=None, sequen
     stored in the store instead of making them anew (``label_frames_per_s`` is then None)."""
     import time
 
-    from dogma_bench.evaluate.naive import naive_frame
+    from dogma_bench.naive import naive_frame
     from dogma_bench.labels.cells import naive_cells
     from dogma_bench.labels.generate import generate_labels
 

@@ -26,9 +26,9 @@ from scipy.optimize import linear_sum_assignment
 
 from dogma_bench.labels.boxes import footprint_extent, footprint_span
 
-__all__ = ["TrackRule", "label_tracks", "BOX_COLUMNS"]
+__all__ = ["TrackRule", "label_tracks", "LABEL_COLUMNS"]
 
-BOX_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
+LABEL_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
 
 
 @dataclass(frozen=True)
@@ -237,6 +237,6 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
         if refined is not None:
             parts.append(refined.assign(track_id=len(parts)))
     if not parts:
-        return pd.DataFrame({c: pd.Series(dtype="float64") for c in BOX_COLUMNS}).astype({"frame": "int32", "track_id": "int64"})
-    out = pd.concat(parts, ignore_index=True)[BOX_COLUMNS]
+        return pd.DataFrame({c: pd.Series(dtype="float64") for c in LABEL_COLUMNS}).astype({"frame": "int32", "track_id": "int64"})
+    out = pd.concat(parts, ignore_index=True)[LABEL_COLUMNS]
     return out.astype({"frame": "int32", "track_id": "int64"}).sort_values(["frame", "track_id"], kind="stable").reset_index(drop=True)

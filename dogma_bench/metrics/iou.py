@@ -1,6 +1,6 @@
 """Rotated-box IoU: the exact area of intersection of two rectangles, compiled with numba.
 
-Boxes follow DESIGN.md §2: rows ``(x, y, width, length, yaw)``, centre in metres, ``length``
+Boxes follow docs/conventions.md: rows ``(x, y, width, length, yaw)``, centre in metres, ``length``
 along the heading ``yaw`` (radians CCW from east), ``width`` across it.
 
 The intersection is Sutherland–Hodgman clipping of one rectangle by the four half-planes of the
@@ -18,9 +18,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dogma_bench.conventions import BOX_COLUMNS
+
 __all__ = ["rotated_iou", "validate_boxes", "prepare_boxes", "circles_apart", "clipped_iou", "BOX_COLUMNS"]
 
-BOX_COLUMNS = ("x", "y", "width", "length", "yaw")
 
 _BUFFER = 16  # a convex quadrilateral clipped by 4 half-planes has at most 8 vertices
 _PARALLEL_PAIRS = 1 << 16  # matrices at least this large are filled on all cores

@@ -7,7 +7,7 @@ spawned from the seed, so that, for instance, changing the rig leaves the motion
 
 Frames of reference: the simulator works in a world frame (metres, x east, y north; the
 parked ego at the origin heading east). Truth boxes and the truth cell mask are given in the
-*grid frame* of DESIGN.md §2: centred on the ego's position at that frame, axes east and
+*grid frame* of docs/conventions.md: centred on the ego's position at that frame, axes east and
 north (not turned with the ego's heading). Sensor poses are world poses; ``ego_poses`` gives
 the ego's world pose per frame, so either frame can be had from the other.
 """
@@ -19,14 +19,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
+from dogma_bench.conventions import CLASSES
+from dogma_bench.geometry import polygon_segments, rasterize_box
 from dogma_bench.grid import GridSpec, preset
 from dogma_bench.sim.agents import Crowd, route_arrays
-from dogma_bench.sim.geometry import polygon_segments
 from dogma_bench.sim.layout import StaticWorld, generate_layout
 from dogma_bench.sim.recipe import Recipe
 from dogma_bench.sim.sensors import Rig, ScanFrame, build_rig, scan_frame, visibility
 
-__all__ = ["SimSequence", "simulate", "rasterize_box", "TRUTH_COLUMNS"]
+__all__ = ["SimSequence", "simulate", "TRUTH_COLUMNS"]
 
 TRUTH_COLUMNS = ["frame", "track_id", "cls", "x", "y", "width", "length", "yaw", "vx", "vy", "visibility"]
 _SEED_SALT = 0x646F676D  # "dogm": keeps these streams apart from other users of the same seed
@@ -44,7 +45,7 @@ class SimSequence:
         ego_poses: float64 ``[T, 3]`` ego world pose ``(x, y, yaw)`` per frame (m, rad).
         sensor_poses: per sensor name, float64 ``[T, 3]`` world pose per frame.
         ranges: per sensor name, float32 ``[T, layers, beams]`` in metres, ``inf`` = no return.
-        truth: one row per agent and frame, columns ``TRUTH_COLUMNS`` (DESIGN.md §2), boxes in
+        truth: one row per agent and frame, columns ``TRUTH_COLUMNS`` (docs/conventions.md), boxes in
             the grid frame, velocities over ground in m/s, visibility in [0, 1].
     """
 
@@ -94,24 +95,6 @@ class SimSequence:
         for frame, x, y, w, l, yaw in rows[["frame", "x", "y", "width", "length", "yaw"]].itertuples(index=False):
             rasterize_box(mask[frame], grid, x, y, w, l, yaw)
         return mask
-
-
-def rasterize_box(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: float, length: float, yaw: float) -> None:
-    """Set ``mask`` (bool ``[rows, cols]``) where a cell centre lies inside the box (grid frame)."""
-    reach = 0.5 * np.hypot(width, length)
-    r0, c0 = grid.cell_of(x - reach, y - reach)
-    r1, c1 = grid.cell_of(x + reach, y + reach)
-    r0, c0 = max(int(r0), 0), max(int(c0), 0)
-    r1, c1 = min(int(r1), grid.rows - 1), min(int(c1), grid.cols - 1)
-    if r1 < r0 or c1 < c0:
-        return
-    rr, cc = np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij")
-    cx, cy = grid.cell_center(rr, cc)
-    dx, dy = cx - x, cy - y
-    along = dx * np.cos(yaw) + dy * np.sin(yaw)
-    across = -dx * np.sin(yaw) + dy * np.cos(yaw)
-    inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
-    mask[r0 : r1 + 1, c0 : c1 + 1] |= inside
 
 
 def _streams(seed: int) -> list[np.random.Generator]:
@@ -173,7 +156,7 @@ def simulate(recipe: Recipe, seed: int, frames: int | None = None) -> SimSequenc
         crowd.step()
     truth = pd.DataFrame.from_records(records, columns=TRUTH_COLUMNS)
     truth = truth.astype({"frame": "int32", "track_id": "int64", "cls": "category"})
-    truth["cls"] = truth["cls"].cat.set_categories(["pedestrian", "cyclist", "car"])
+    truth["cls"] = truth["cls"].cat.set_categories(list(CLASSES))
     return SimSequence(
         recipe=recipe, seed=int(seed), rig=rig, world=world, ego_poses=ego_poses,
         sensor_poses=sensor_poses, ranges=ranges, truth=truth,

@@ -8,7 +8,7 @@ The full specification is ``docs/store-format.md``. In short, a Zarr v3 group::
         dogma                      float16 [frame, channel, row, col], one chunk per frame, Zstd
         ego_pose                   float64 [frame, pose]  (x, y, yaw; world frame, m and rad)
         truth/cells                uint8   [frame, row, col] 1 where a road user covers the cell
-        truth/boxes/<column>       1-D columns of the truth table (DESIGN.md §2 names)
+        truth/boxes/<column>       1-D columns of the truth table (docs/conventions.md names)
         labels/cells               uint8   [frame, row, col] 0 free/unknown, 1 static, 2 dynamic
         labels/boxes/<column>      1-D columns of the label boxes
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import re
 
+from dogma_bench.conventions import CLASSES
 from dogma_bench.errors import DogmaBenchError
 
 __all__ = [
@@ -31,6 +32,8 @@ __all__ = [
     "LABEL_BOX_COLUMNS",
     "CLASS_NAMES",
     "LABEL_VALUES",
+    "LABELS_GENERATED",
+    "LABELS_UNAVAILABLE",
     "StoreError",
     "sequence_id",
     "check_sequence_id",
@@ -39,8 +42,11 @@ __all__ = [
 FORMAT_NAME = "dogma-bench-store"
 FORMAT_VERSION = 1
 SEQUENCES = "sequences"
-CLASS_NAMES = ("pedestrian", "cyclist", "car")
+CLASS_NAMES = CLASSES  # truth ``cls`` codes index this tuple
 LABEL_VALUES = {"free_or_unknown": 0, "static": 1, "dynamic": 2}
+# a sequence's ``labels`` status: "none" (not labelled), "writing", or one of these when done
+LABELS_GENERATED = "generated"
+LABELS_UNAVAILABLE = "unavailable (moving ego)"
 
 # column -> dtype on disk; ``cls`` is stored as uint8 codes into CLASS_NAMES
 TRUTH_BOX_COLUMNS = {

@@ -9,7 +9,7 @@ import pandas as pd
 import zarr
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, SEQUENCES, StoreError, check_sequence_id
+from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, LABELS_GENERATED, SEQUENCES, StoreError, check_sequence_id
 from dogma_bench.store.tables import read_table
 
 __all__ = ["Store", "open_store", "is_store", "root_attrs"]
@@ -110,6 +110,13 @@ class Store:
     def truth_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
         return self.group(seq)["truth/cells"][frames].astype(bool)
 
+    def truth_care(self, seq: str, frames=slice(None)) -> np.ndarray | None:
+        """Where truth was annotated, bool ``[t, rows, cols]`` (recorded drives); None: everywhere."""
+        group = self.group(seq)
+        if "truth" not in group or "care" not in group["truth"]:
+            return None
+        return group["truth/care"][frames].astype(bool)
+
     def label_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
         return self.group(seq)["labels/cells"][frames]
 
@@ -125,3 +132,7 @@ class Store:
 
     def labels_status(self, seq: str) -> str:
         return str(self.group(seq)["labels"].attrs.get("status", "none"))
+
+    def is_labelled(self, seq: str) -> bool:
+        """Whether the sequence has generated labels (not merely none, or unavailable)."""
+        return self.labels_status(seq) == LABELS_GENERATED
