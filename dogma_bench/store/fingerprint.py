@@ -16,6 +16,7 @@ import numpy as np
 import zarr
 
 from dogma_bench.store.format import SEQUENCES, StoreError
+from dogma_bench.store.versions import LABELS_VERSION, find_version
 
 __all__ = ["ArrayHasher", "array_digest", "finalize_store", "fingerprint_header", "restamp_digest", "sequence_digest",
            "store_fingerprint", "stored_array_digest"]
@@ -107,5 +108,8 @@ def finalize_store(root: zarr.Group, ids: list[str]) -> str:
             raise StoreError(f"sequence {seq} is not complete; run the build again")
         digests[seq] = attrs["digest"]
     fingerprint = store_fingerprint(fingerprint_header(dict(root.attrs)), digests)
-    root.attrs["fingerprint"] = fingerprint
+    version = find_version(fingerprint)
+    # every sequence was labelled by this toolkit before it could be finalised
+    root.attrs.update({"fingerprint": fingerprint, "labels_version": LABELS_VERSION,
+                       "dataset_version": {"name": version.name, "version": version.version} if version else None})
     return fingerprint
