@@ -14,12 +14,22 @@ from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore,
 @app.command("models")
 def models_cmd() -> None:
     """List the models that can be named (built-in, installed plugins); any package.module:Class works too."""
-    from dogma_bench.models import available_models, model_class
+    import inspect
+    import textwrap
+
+    from dogma_bench.models import ModelError, available_models, model_class
 
     for name in available_models():
-        cls = model_class(name)
-        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        typer.echo(f"{name:12s} {cls.__module__}:{cls.__name__}  {doc}")
+        try:
+            cls = model_class(name)
+        except ModelError as err:  # one broken plugin must not hide the others
+            typer.echo(f"{name}  (cannot be loaded: {err})")
+            continue
+        # the docstring's first paragraph, whole: its first line alone may stop mid-sentence
+        paragraph = " ".join((inspect.getdoc(cls) or "").split("\n\n")[0].split())
+        typer.echo(f"{name}  {cls.__module__}:{cls.__name__}")
+        if paragraph:
+            typer.echo(textwrap.fill(paragraph, width=88, initial_indent="    ", subsequent_indent="    "))
 
 
 @app.command("train")
@@ -28,16 +38,20 @@ def train_cmd(
     data: str = typer.Option(..., "--data", help="A labelled data set store; trains on its train split."),
     out: Path = typer.Option(..., "--out", help="Run folder: model.pt, config.json, last.pt, history.jsonl."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out where it stopped."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace what --out holds (refused otherwise)."),
     preset: Optional[str] = typer.Option(None, "--preset", help="Network preset tiny/small/paper (default: from the grid)."),
     channels: str = typer.Option("all", "--channels", help="'all' seven DOGMa channels or 'masses' (m_occ, m_free)."),
     window: int = typer.Option(8, "--window", help="Frames per window (T, the BPTT truncation)."),
     stride: int = typer.Option(4, "--stride", help="Frames between window starts."),
     crop: Optional[int] = typer.Option(None, "--crop", help="Train on random crop x crop cells of the grid."),
     batch_size: int = typer.Option(1, "--batch-size", help="Windows per step and process."),
-    epochs: int = typer.Option(1, "--epochs", help="Passes over the training windows."),
-    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="Stop after this many steps."),
+    epochs: Optional[int] = typer.Option(None, "--epochs",
+                                         help="Passes over the training windows (default 1, unless --max-steps is given)."),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps",
+                                            help="Stop after this many steps (with --epochs: whichever comes first)."),
     max_minutes: Optional[float] = typer.Option(None, "--max-minutes", help="Stop after this wall time (minutes)."),
     lr: float = typer.Option(1e-4, "--lr", help="Adam learning rate (paper: 1e-4)."),
+    dropout: float = typer.Option(0.1, "--dropout", help="Dropout rate given to the model (paper: 0.1)."),
     seed: int = typer.Option(0, "--seed", help="Seed of weights, window order, crops and dropout."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
     workers: int = typer.Option(0, "--workers", help="DataLoader worker processes."),
@@ -47,36 +61,43 @@ def train_cmd(
     import torch
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from dogma_bench.train import TrainConfig, train
+    from dogma_bench.train import TrainConfig, TrainError, train
     from dogma_bench.train.distributed import world_size
 
     if threads is not None:
         if threads < 1:
-            raise typer.BadParameter("--threads must be at least 1")
+            raise TrainError("--threads must be at least 1")
         torch.set_num_threads(threads)
     try:
         config = TrainConfig(model=model, preset=preset, channels=channels, window=window, stride=stride, crop=crop,
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
-                             seed=seed, workers=workers, checkpoint_every=checkpoint_every)
+                             dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every)
     except ValueError as err:
-        from dogma_bench.train import TrainError
-
         raise TrainError(str(err)) from None
     quiet = world_size() > 1 and int(__import__("os").environ.get("RANK", "0")) != 0
-    with Progress(TextColumn("[bold]train {task.fields[model]}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("loss {task.fields[loss]:.4g}  {task.fields[fps]:.1f} frames/s  epoch {task.fields[epoch]}"),
-                  TimeElapsedColumn(), TimeRemainingColumn(), disable=quiet) as bar:
-        task = bar.add_task("train", total=None, model=model, loss=float("nan"), fps=0.0, epoch=0)
+    bar = Progress(TextColumn("[bold]train {task.fields[model]}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("loss {task.fields[loss]:.4g}  {task.fields[fps]:.1f} frames/s  epoch {task.fields[epoch]}"),
+                   TimeElapsedColumn(), TimeRemainingColumn(), disable=quiet)
+    task = None
 
-        def show(p: dict) -> None:
-            bar.update(task, completed=p["step"], total=p["total"], loss=p["loss"], fps=p["frames_per_s"], epoch=p["epoch"])
+    def show(p: dict) -> None:
+        # the bar starts with the first finished step: a run that fails its checks shows none
+        nonlocal task
+        if task is None:
+            typer.echo(f"training {model} until {p['limit']}")
+            bar.start()
+            task = bar.add_task("train", total=p["total"], model=model, loss=p["loss"], fps=0.0, epoch=0)
+        bar.update(task, completed=p["step"], total=p["total"], loss=p["loss"], fps=p["frames_per_s"], epoch=p["epoch"])
 
-        summary = train(config, data, out, resume=resume, progress=show)
+    try:
+        summary = train(config, data, out, resume=resume, progress=None if quiet else show, overwrite=overwrite)
+    finally:
+        bar.stop()
     if not quiet:
         val = summary["validation"]
         vtext = f", validation loss {val['loss']:.4g}" if val else ""
-        typer.echo(f"trained {summary['steps']} steps ({summary['frames']} frames) in {summary['wall_s'] / 60:.1f} min; "
-                   f"last loss {summary['loss']:.4g}{vtext}; checkpoint {summary['model']}")
+        typer.echo(f"trained {summary['steps']} steps ({summary['frames']} frames, stopped by {summary['limit']}) in "
+                   f"{summary['wall_s'] / 60:.1f} min; last loss {summary['loss']:.4g}{vtext}; checkpoint {summary['model']}")
 
 
 @app.command("predict")

@@ -30,14 +30,33 @@ from torch import nn
 
 from dogma_bench.errors import DogmaBenchError
 
-__all__ = ["HEADS", "ModelError", "ModelOutput", "GridModel", "check_output", "run_model"]
+__all__ = ["CONTRACT_RULES", "HEADS", "ModelError", "ModelOutput", "GridModel", "check_output", "check_state",
+           "contract_error", "run_model"]
 
 #: head name -> channels, for 10 anchor shapes x 12 orientations
 HEADS = {"static": 1, "iou": 120, "dw": 10, "dl": 10, "dori": 12}
+#: heads that are probabilities (a sigmoid's output): the decoder reads them as scores in [0, 1]
+PROBABILITY_HEADS = ("static", "iou")
+
+#: the plugin contract, one line per rule (docs/models.md, "The plugin contract", states them in full)
+CONTRACT_RULES = {
+    "constructor": "cls(preset=..., in_channels=..., dropout=...) builds the model; any other argument has a default",
+    "config": "config() returns {preset, in_channels, options} as JSON, and cls(preset=, in_channels=, **options) "
+              "rebuilds the same weights' shapes",
+    "forward": "forward(x, state=None) returns (ModelOutput, state)",
+    "heads": "every head is a floating-point tensor [B, T, K, rows, cols] for any rows, cols; static and iou in [0, 1]",
+    "state": "state is None, a tensor, or a tuple / list / dict of them, given back unchanged on the next call",
+}
 
 
 class ModelError(DogmaBenchError, ValueError):
     """A model name, plugin, checkpoint or output is unusable; the message says what to change."""
+
+
+def contract_error(model_name: str, rule: str, detail: str) -> ModelError:
+    """The one message for a model that breaks rule ``rule`` of the plugin contract."""
+    return ModelError(f"model {model_name!r} breaks the plugin contract, rule {rule!r} "
+                      f"({CONTRACT_RULES[rule]}; docs/models.md): {detail}")
 
 
 @dataclass
@@ -67,10 +86,12 @@ class ModelOutput:
 class GridModel(nn.Module):
     """Base class of every model. Subclasses implement :meth:`forward`.
 
-    Constructor contract (what :func:`create_model` calls): ``cls(preset=..., in_channels=...,
-    **options)`` where ``preset`` is ``tiny``, ``small`` or ``paper`` and ``in_channels`` the number
-    of input channels (7, or 2 for the masses-only variant). ``config()`` returns those arguments
-    (JSON-serialisable), so that a checkpoint can rebuild the model.
+    Constructor contract (what :func:`create_model` calls, :data:`CONTRACT_RULES`, docs/models.md):
+    ``cls(preset=..., in_channels=..., dropout=..., **options)`` where ``preset`` is ``tiny``,
+    ``small`` or ``paper``, ``in_channels`` the number of input channels (7, or 2 for the
+    masses-only variant) and ``dropout`` the training run's rate. ``config()`` returns the
+    arguments given to ``GridModel.__init__`` (JSON-serialisable), so that a checkpoint can
+    rebuild the model.
     """
 
     name: str = "unnamed"
@@ -95,23 +116,46 @@ def check_output(output: Any, x: torch.Tensor, model_name: str = "model") -> Mod
     shape.
     """
     if not isinstance(output, ModelOutput):
-        raise ModelError(f"model {model_name!r} returned {type(output).__name__}, expected a ModelOutput "
-                         "(forward must return (ModelOutput, state))")
+        raise contract_error(model_name, "forward", f"it returned {type(output).__name__} where a ModelOutput goes")
     B, T, _, rows, cols = x.shape
     for head, k in HEADS.items():
         value = getattr(output, head)
         expected = (B, T, k, rows, cols)
         if not isinstance(value, torch.Tensor):
-            raise ModelError(f"model {model_name!r}: head {head!r} is {type(value).__name__}, expected a tensor of shape {expected}")
+            raise contract_error(model_name, "heads", f"head {head!r} is {type(value).__name__}, expected a tensor of "
+                                 f"shape {expected}")
         if tuple(value.shape) != expected:
-            raise ModelError(f"model {model_name!r}: head {head!r} has shape {tuple(value.shape)}, expected {expected}")
+            raise contract_error(model_name, "heads", f"head {head!r} has shape {tuple(value.shape)}, expected {expected}")
+        if not value.is_floating_point():
+            raise contract_error(model_name, "heads", f"head {head!r} has dtype {value.dtype}, expected float32")
+    for head in PROBABILITY_HEADS:
+        value = getattr(output, head).detach()
+        low, high = float(value.min()), float(value.max())
+        if not (0.0 <= low and high <= 1.0):  # NaN fails too
+            raise contract_error(model_name, "heads", f"head {head!r} has values in [{low:.3g}, {high:.3g}], outside "
+                                 "[0, 1]: end it with a sigmoid")
     return output
+
+
+def check_state(state: Any, model_name: str = "model") -> Any:
+    """Check the state a model returns (rule ``state`` of the contract); returns it."""
+    if state is None or isinstance(state, torch.Tensor):
+        return state
+    if isinstance(state, (tuple, list)):
+        for item in state:
+            check_state(item, model_name)
+        return state
+    if isinstance(state, dict):
+        for item in state.values():
+            check_state(item, model_name)
+        return state
+    raise contract_error(model_name, "state", f"forward returned a state of type {type(state).__name__}")
 
 
 def run_model(model: GridModel, x: torch.Tensor, state: Any = None) -> tuple[ModelOutput, Any]:
     """Call a model and check its output (what the trainer and the predictor use)."""
+    name = getattr(getattr(model, "module", model), "name", type(model).__name__)  # DDP wraps the model
     result = model(x, state)
     if not (isinstance(result, tuple) and len(result) == 2):
-        raise ModelError(f"model {getattr(model, 'name', type(model).__name__)!r}: forward must return "
-                         f"(ModelOutput, state), got {type(result).__name__}")
-    return check_output(result[0], x, getattr(model, "name", type(model).__name__)), result[1]
+        raise contract_error(name, "forward", f"it returned {type(result).__name__}")
+    return check_output(result[0], x, name), check_state(result[1], name)

@@ -8,14 +8,16 @@ model.
 from __future__ import annotations
 
 import importlib
+import inspect
+import json
 from importlib import metadata
 from typing import Any, Callable
 
 from dogma_bench.models.cnn import CnnModel
 from dogma_bench.models.convlstm import ConvLstmModel
-from dogma_bench.models.interface import GridModel, ModelError
+from dogma_bench.models.interface import GridModel, ModelError, contract_error
 
-__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "create_model"]
+__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "create_model", "check_model_config"]
 
 ENTRY_POINT_GROUP = "dogma_bench.models"
 #: name -> class: the built-ins, then whatever :func:`register_model` adds
@@ -86,11 +88,52 @@ def model_class(name: str) -> type:
 def create_model(name: str, preset: str = "small", in_channels: int = 7, **options: Any) -> GridModel:
     """Build an (untrained) model by name for a grid preset."""
     cls = model_class(name)
+    arguments = {"preset": preset, "in_channels": in_channels, **options}
     try:
-        model = cls(preset=preset, in_channels=in_channels, **options)
-    except (TypeError, ValueError) as err:
+        signature = inspect.signature(cls.__init__)
+    except (TypeError, ValueError):  # a constructor written in C: nothing to check up front
+        signature = None
+    if signature is not None and not any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values()):
+        refused = [k for k in arguments if k not in signature.parameters]
+        if refused:
+            raise contract_error(name, "constructor", f"{cls.__name__}.__init__ does not take "
+                                 f"{', '.join(map(repr, refused))}")
+    try:
+        model = cls(**arguments)
+    except TypeError as err:
+        raise contract_error(name, "constructor", f"{cls.__name__}({', '.join(f'{k}={v!r}' for k, v in arguments.items())}) "
+                             f"failed: {err}") from None
+    except ValueError as err:
         raise ModelError(f"model {name!r} cannot be built with preset={preset!r}, in_channels={in_channels}, "
                          f"options={options}: {err}") from None
+    if not isinstance(getattr(model, "options", None), dict):
+        raise contract_error(name, "config", f"{cls.__name__}.__init__ does not call GridModel.__init__ "
+                             "(super().__init__(preset=preset, in_channels=in_channels, ...))")
     if not getattr(model, "name", None) or model.name == "unnamed":
         model.name = name
     return model
+
+
+def check_model_config(model: GridModel, name: str) -> dict:
+    """Check that ``model.config()`` can rebuild ``model`` (rule ``config`` of the contract): a
+    JSON-serialisable ``{preset, in_channels, options}`` from which :func:`create_model` makes a
+    model whose weights have the same names and shapes. Returns the config."""
+    config = model.config()
+    if not (isinstance(config, dict) and {"preset", "in_channels", "options"} <= set(config)
+            and isinstance(config["options"], dict)):
+        raise contract_error(name, "config", f"config() returned {config!r}")
+    try:
+        json.dumps(config)
+    except (TypeError, ValueError) as err:
+        raise contract_error(name, "config", f"config() is not JSON-serialisable ({err})") from None
+    import torch
+
+    with torch.random.fork_rng(devices=[]):  # the rebuild must not shift the run's random numbers
+        rebuilt = create_model(name, preset=config["preset"], in_channels=config["in_channels"], **config["options"])
+    ours = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    theirs = {k: tuple(v.shape) for k, v in rebuilt.state_dict().items()}
+    if ours != theirs:
+        differ = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
+        raise contract_error(name, "config", f"the model rebuilt from config() {config} differs in "
+                             f"{', '.join(differ[:3])}: pass every architecture argument to GridModel.__init__")
+    return config

@@ -1,6 +1,6 @@
 """Several processes under ``torchrun``: process group set-up and DistributedDataParallel.
 
-``torchrun --nproc_per_node N -m dogma_bench.cli train ...`` sets ``WORLD_SIZE``, ``RANK`` and the
+``torchrun --standalone --nproc_per_node N -m dogma_bench train ...`` sets ``WORLD_SIZE``, ``RANK`` and the
 rendezvous variables; the backend is NCCL on GPUs and gloo on CPUs (how the tests run it).
 """
 

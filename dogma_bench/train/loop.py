@@ -10,13 +10,22 @@ same path as one process at batch ``W · b`` (without dropout, whose masks each 
 
 A run folder holds ``model.pt`` (weights + config, :mod:`dogma_bench.models.checkpoint`),
 ``config.json``, ``last.pt`` (training state for ``--resume``), ``history.jsonl`` (one line per
-step and per validation) and ``train_config.json``.
+step and per validation) and ``train_config.json``, all written from the first checkpoint on.
+
+Output rule (:mod:`dogma_bench.outputs`): a non-empty ``out`` is refused unless ``resume`` or
+``overwrite``; everything is checked (config, data, the model's contract) before ``out`` is
+touched, and a fresh run that fails before its first checkpoint removes what it wrote.
+
+How long a run lasts (:meth:`TrainConfig.step_limit`): ``epochs`` alone runs that many epochs,
+``max_steps`` alone exactly that many steps (as many epochs as it takes), both stop at whichever
+limit comes first, neither runs one epoch; ``max_minutes`` can stop any of them earlier.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -30,7 +39,8 @@ from dogma_bench.atomic import replacing
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.checkpoint import save_checkpoint
 from dogma_bench.models.interface import run_model
-from dogma_bench.models.registry import create_model
+from dogma_bench.models.registry import check_model_config, create_model
+from dogma_bench.outputs import check_target
 from dogma_bench.models.loss import LossWeights, grid_loss
 from dogma_bench.store import open_store
 from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
@@ -55,8 +65,8 @@ class TrainConfig:
     stride: int = 4                     # frames between window starts
     crop: int | None = None             # train on crop x crop cells (None: the whole grid)
     batch_size: int = 1                 # per process
-    epochs: int = 1                     # passes over the windows, unless max_steps is given
-    max_steps: int | None = None        # stop after this many optimiser steps (epochs then run on)
+    epochs: int | None = None           # passes over the windows (None: 1, or as many as max_steps takes)
+    max_steps: int | None = None        # stop after this many optimiser steps (or at epochs, if sooner)
     max_minutes: float | None = None    # or after this wall time (the step count is recorded)
     lr: float = 1e-4
     beta1: float = 0.9
@@ -71,13 +81,17 @@ class TrainConfig:
     def __post_init__(self):
         if isinstance(self.loss, dict):
             self.loss = LossWeights(**self.loss)
-        positive = ("window", "stride", "batch_size", "epochs", "val_windows", "checkpoint_every")
+        positive = ("window", "stride", "batch_size", "val_windows", "checkpoint_every")
         for key in positive:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "val_windows" else 1):
                 raise TrainError(f"{key} must be a positive integer, got {value!r}")
-        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
-            raise TrainError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        for key in ("epochs", "max_steps"):
+            value = getattr(self, key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise TrainError(f"{key} must be a positive integer, got {value!r}")
+        if not (isinstance(self.dropout, (int, float)) and 0 <= self.dropout < 1):
+            raise TrainError(f"dropout must be in [0, 1), got {self.dropout!r}")
         if self.max_minutes is not None and not (self.max_minutes > 0):
             raise TrainError(f"max_minutes must be positive, got {self.max_minutes!r}")
         if not (self.lr > 0 and math.isfinite(self.lr)):
@@ -88,6 +102,18 @@ class TrainConfig:
             raise TrainError(f"channels must be one of {', '.join(CHANNEL_SETS)}, got {self.channels!r}")
         if self.workers < 0:
             raise TrainError(f"workers must be >= 0, got {self.workers!r}")
+
+    def step_limit(self, steps_per_epoch: int) -> tuple[int, str]:
+        """The number of steps the run lasts and which limit sets it (``max_minutes`` aside)."""
+        by_epochs = steps_per_epoch * (self.epochs or 1)
+        epochs_text = f"{self.epochs or 1} epoch{'' if (self.epochs or 1) == 1 else 's'} of {steps_per_epoch} steps"
+        if self.max_steps is None:
+            return by_epochs, epochs_text
+        if self.epochs is None:
+            return self.max_steps, f"--max-steps {self.max_steps}"
+        if self.max_steps <= by_epochs:
+            return self.max_steps, f"--max-steps {self.max_steps}, before {epochs_text}"
+        return by_epochs, f"{epochs_text}, before --max-steps {self.max_steps}"
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -135,33 +161,40 @@ def _validate(model, val: TargetWindows | None, weights: LossWeights, count: int
 
 
 def train(config: TrainConfig, data: str, out: str | Path, resume: bool = False,
-          progress: Callable[[dict], None] | None = None) -> dict:
+          progress: Callable[[dict], None] | None = None, overwrite: bool = False) -> dict:
     """Train ``config.model`` on the ``train`` split of the store ``data``; write the run to ``out``.
 
-    ``progress`` is called after every step with a dict (step, total, loss, frames_per_s). Returns
-    a summary: steps, frames, wall_s, last training loss, last validation losses.
+    ``progress`` is called after every step with a dict (step, total, limit, loss, frames_per_s),
+    so a caller's progress display starts only once a step has worked. ``overwrite`` replaces a
+    run folder that holds something (refused otherwise, unless ``resume``). Returns a summary:
+    steps, frames, wall_s, the limit that set the length, last training loss, last validation losses.
     """
     out = Path(out)
+    if resume and overwrite:
+        raise TrainError("--resume continues the run in --out and --overwrite replaces it; pass one of them")
+    if not resume:
+        if (out / "last.pt").exists() and not overwrite:
+            raise TrainError(f"{str(out)!r} already holds a run; pass --resume to continue it, --overwrite to "
+                             "replace it, or choose a new --out")
+        check_target(out, overwrite, kind="folder")
     rank, world = distributed.setup()
     try:
-        return _train(config, data, out, resume, progress, rank, world)
+        return _train(config, data, out, resume, progress, rank, world, overwrite)
     finally:
         distributed.teardown()
 
 
 def _resumed_config(config: TrainConfig, store, data, out: Path, resume: bool) -> TrainConfig:
-    """Check the run folder; on ``resume``, the saved run's config with the new step and time limits."""
-    last = out / "last.pt"
-    if resume and not last.is_file():
-        raise TrainError(f"nothing to resume in {str(out)!r} (no last.pt); start a run without --resume")
-    if not resume and last.exists():
-        raise TrainError(f"{str(out)!r} already holds a run; pass --resume to continue it or choose a new --out")
+    """On ``resume``, the saved run's config with the new step and time limits (``config`` otherwise)."""
     if not resume:
         return config
+    if not (out / "last.pt").is_file() or not (out / "train_config.json").is_file():
+        raise TrainError(f"nothing to resume in {str(out)!r} (no last.pt); start a run without --resume")
     saved = json.loads((out / "train_config.json").read_text())
     if saved["data_fingerprint"] != store.fingerprint:
         raise TrainError(f"the run in {str(out)!r} was trained on data {saved['data_fingerprint'][:12]}…, "
-                         f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…)")
+                         f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…): resume with --data {saved['data']}, "
+                         "or start a new run with a new --out")
     return TrainConfig.from_dict({**saved["config"], **{k: v for k, v in (("max_steps", config.max_steps),
                                   ("epochs", config.epochs), ("max_minutes", config.max_minutes)) if v is not None}})
 
@@ -190,6 +223,7 @@ def _model_and_optimizer(config: TrainConfig, preset: str, channels: list[str]):
     """The model (seeded by ``config.seed``) and its Adam optimiser."""
     torch.manual_seed(config.seed)
     model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout)
+    check_model_config(model, config.model)  # before any step: a checkpoint must be able to rebuild it
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2),
                                  weight_decay=config.loss.weight_decay)
     return model, optimizer
@@ -225,7 +259,7 @@ def _train_step(net, optimizer, batch: dict, config: TrainConfig, step: int) -> 
     return float(loss.detach()), parts
 
 
-def _train(config, data, out, resume, progress, rank, world) -> dict:
+def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     store = open_store(data)
     grid = store.grid
     last = out / "last.pt"
@@ -242,12 +276,15 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
     steps_per_epoch = len(train_set) // global_batch
     if steps_per_epoch == 0:
         raise TrainError(f"{len(train_set)} training windows are fewer than one global batch of {global_batch}")
-    total = steps_per_epoch * config.epochs if config.max_steps is None else config.max_steps
+    total, limit = config.step_limit(steps_per_epoch)
     meta = {"data": str(data), "data_fingerprint": store.fingerprint, "preset": preset, "channels": channels,
             "config": config.to_dict(), "world_size": world, "torch": torch.__version__}
+    # every check has passed: only now is the run folder touched
+    fresh, existed = not resume, out.is_dir()
     if rank == 0:
+        if fresh and overwrite and out.exists():
+            shutil.rmtree(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "train_config.json").write_text(json.dumps(meta, indent=2) + "\n")
     history = out / "history.jsonl"
     grid_dict = {"rows": grid.rows, "cols": grid.cols, "resolution": grid.resolution}
 
@@ -258,6 +295,8 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
                    "world_size": world, "config": config.to_dict()}
         save_checkpoint(out / "model.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
                         data_fingerprint=store.fingerprint, train=summary)
+        with replacing(out / "train_config.json") as tmp:
+            tmp.write_text(json.dumps(meta, indent=2) + "\n")
         with replacing(last) as tmp:
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
                         "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
@@ -265,36 +304,47 @@ def _train(config, data, out, resume, progress, rank, world) -> dict:
     t0 = time.perf_counter()
     last_loss, val = None, None
     frames_per_step = config.window * config.batch_size * world
-    while step < total:
-        epoch, in_epoch = divmod(step, steps_per_epoch)
-        train_set.epoch = epoch
-        mine = _epoch_indices(config, len(train_set), epoch, in_epoch, steps_per_epoch, rank, world)
-        # its own generator: a loader otherwise draws its worker seed from the global RNG, which
-        # would shift the dropout masks of a resumed run
-        loader = DataLoader(train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
-                            collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
-        for batch in loader:
-            tick = time.perf_counter()
-            last_loss, parts = _train_step(net, optimizer, batch, config, step)
-            step += 1
-            frames_seen += frames_per_step
-            rate = frames_per_step / max(time.perf_counter() - tick, 1e-9)
-            if rank == 0:
-                _append(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2)})
-                if progress:
-                    progress({"step": step, "total": total, "epoch": epoch, "loss": last_loss, "frames_per_s": rate})
-            out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
-            if step % config.checkpoint_every == 0 or step == total or out_of_time:
-                save("periodic")
-            if out_of_time:
-                total = step
-            if step >= total or step % steps_per_epoch == 0:
-                break
-        if step % steps_per_epoch == 0 or step >= total:
-            val = _validate(model, val_set, config.loss, config.val_windows) if rank == 0 else None
-            if rank == 0 and val is not None:
-                _append(history, {"step": step, "epoch": epoch, "validation": val})
-            save("epoch")
+    try:
+        while step < total:
+            epoch, in_epoch = divmod(step, steps_per_epoch)
+            train_set.epoch = epoch
+            mine = _epoch_indices(config, len(train_set), epoch, in_epoch, steps_per_epoch, rank, world)
+            # its own generator: a loader otherwise draws its worker seed from the global RNG, which
+            # would shift the dropout masks of a resumed run
+            loader = DataLoader(train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
+                                collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
+            for batch in loader:
+                tick = time.perf_counter()
+                last_loss, parts = _train_step(net, optimizer, batch, config, step)
+                step += 1
+                frames_seen += frames_per_step
+                rate = frames_per_step / max(time.perf_counter() - tick, 1e-9)
+                if rank == 0:
+                    _append(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2)})
+                    if progress:
+                        progress({"step": step, "total": total, "limit": limit, "epoch": epoch, "loss": last_loss,
+                                  "frames_per_s": rate})
+                out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
+                if step % config.checkpoint_every == 0 or step == total or out_of_time:
+                    save("periodic")
+                if out_of_time:
+                    total = step
+                if step >= total or step % steps_per_epoch == 0:
+                    break
+            if step % steps_per_epoch == 0 or step >= total:
+                val = _validate(model, val_set, config.loss, config.val_windows) if rank == 0 else None
+                if rank == 0 and val is not None:
+                    _append(history, {"step": step, "epoch": epoch, "validation": val})
+                save("epoch")
+    except BaseException:
+        # a fresh run that never reached a checkpoint cannot be resumed: leave nothing behind
+        if rank == 0 and fresh and not last.exists():
+            shutil.rmtree(out, ignore_errors=True)
+            if existed:  # the folder was there (empty, or replaced by --overwrite): leave it empty
+                out.mkdir(parents=True, exist_ok=True)
+        raise
     wall = wall_before + time.perf_counter() - t0
+    if config.max_minutes is not None and step < config.step_limit(steps_per_epoch)[0]:
+        limit = f"--max-minutes {config.max_minutes:g}, at step {step}"
     return {"steps": step, "frames": frames_seen, "wall_s": wall, "loss": last_loss, "validation": val,
-            "model": str(out / "model.pt")}
+            "limit": limit, "model": str(out / "model.pt")}
