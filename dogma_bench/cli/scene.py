@@ -7,21 +7,23 @@ from pathlib import Path
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.options import RecipeFile, Seed
+from dogma_bench.cli.options import Overwrite, RecipeFile, Seed
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.outputs import check_target
 
 PICTURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
-def check_picture_path(out: Path) -> None:
-    """Refuse an ``--out`` that is not a picture file name."""
+def check_picture_path(out: Path, overwrite: bool = False) -> None:
+    """Refuse an ``--out`` that is not a picture file name, or an existing file unless ``overwrite``."""
     if out.suffix.lower() not in PICTURE_SUFFIXES:
         raise DogmaBenchError(f"--out {str(out)!r} must end in one of {', '.join(PICTURE_SUFFIXES)}")
     if out.is_dir():
         raise DogmaBenchError(f"--out {str(out)!r} is a folder; name a picture file such as scene.png")
+    check_target(out, overwrite)
 
 
-def load_recipe_for_frame(recipe: Path, frame: int):
+def load_recipe_for_frame(recipe: str | Path, frame: int):
     """Load a recipe and check that it has ``frame``; one clear error otherwise."""
     from dogma_bench.sim import load_recipe
 
@@ -31,11 +33,11 @@ def load_recipe_for_frame(recipe: Path, frame: int):
     return loaded
 
 
-def simulate_for_picture(recipe: Path, seed: int, frame: int, out: Path):
+def simulate_for_picture(recipe: str | Path, seed: int, frame: int, out: Path, overwrite: bool = False):
     """Check the picture path and the frame, then simulate the recipe up to ``frame``: ``(recipe, sequence)``."""
     from dogma_bench.sim import simulate
 
-    check_picture_path(out)
+    check_picture_path(out, overwrite)
     loaded = load_recipe_for_frame(recipe, frame)
     return loaded, simulate(loaded, seed, frames=frame + 1)
 
@@ -46,11 +48,12 @@ def scene(
     seed: Seed = 0,
     out: Path = typer.Option(Path("scene.png"), "--out", help="Picture to write (.png, .svg or .pdf)."),
     frame: int = typer.Option(0, "--frame", min=0, help="Frame to draw (0-based)."),
+    overwrite: Overwrite = False,
 ) -> None:
     """Simulate RECIPE with SEED and draw the world, the rig's beams and the boxes of FRAME."""
     from dogma_bench.sim.render import save_scene
 
-    loaded, seq = simulate_for_picture(recipe, seed, frame, out)
+    loaded, seq = simulate_for_picture(recipe, seed, frame, out, overwrite)
     path = save_scene(seq, frame, out)
     n = int((seq.truth["frame"] == frame).sum())
     typer.echo(f"wrote {path} ({loaded.name}, seed {seed}, frame {frame}: {n} road users, {len(seq.world.polygons)} static objects)")

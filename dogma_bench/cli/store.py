@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from dogma_bench.cli.app import app
+from dogma_bench.cli.options import RecipeFile
 
 
 def _human(n: float) -> str:
@@ -22,17 +23,20 @@ def _human(n: float) -> str:
 
 @app.command()
 def build(
-    recipe: Path = typer.Argument(..., help="Data set recipe (.toml), e.g. datasets/tiny.toml."),
+    recipe: RecipeFile,
     out: str = typer.Option(..., "--out", help="Store to write: a folder (x.zarr) or an fsspec URL."),
     sequences: Optional[int] = typer.Option(None, "--sequences", min=1, help="Number of sequences (default: the recipe's)."),
     seed: int = typer.Option(0, "--seed", min=0, help="Data set seed."),
     workers: Optional[int] = typer.Option(None, "--workers", min=1, help="Local worker processes (default: one per CPU)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a dask.distributed scheduler to run on."),
+    overwrite: bool = typer.Option(False, "--overwrite",
+                                   help="Replace what --out holds (without it: a store of the same definition is resumed)."),
 ) -> None:
     """Build (or resume) the data set of RECIPE: simulate, run the DOGMa, write, per sequence."""
     from dogma_bench.pipeline import build_store
 
-    result = build_store(recipe, out, sequences=sequences, seed=seed, workers=workers, scheduler=scheduler)
+    result = build_store(recipe, out, sequences=sequences, seed=seed, workers=workers, scheduler=scheduler,
+                         overwrite=overwrite)
     stages = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(result.stage_seconds.items()))
     rate = result.frames / result.seconds if result.seconds > 0 and result.frames else 0.0
     typer.echo(
@@ -40,6 +44,25 @@ def build(
         f"{result.frames} frames in {result.seconds:.1f} s ({rate:.1f} frames/s)" + (f"; where the time went: {stages}" if stages else "")
     )
     typer.echo(f"fingerprint {result.fingerprint}")
+
+
+@app.command("recipes")
+def recipes_cmd() -> None:
+    """List the recipes shipped with the package: any of these names works where a recipe goes."""
+    from dogma_bench.sim import load_recipe
+    from dogma_bench.sim.recipe import recipe_description, shipped_recipes
+
+    from dogma_bench.grid import preset
+
+    table = Table(title="shipped recipes (dogma-bench build NAME --out PATH)")
+    for col in ("name", "what it is", "grid", "sequences x frames"):
+        table.add_column(col, overflow="fold")
+    for name, path in shipped_recipes().items():
+        r = load_recipe(path)
+        g = preset(r.grid)
+        table.add_row(name, recipe_description(path), f"{r.grid}: {g.rows} x {g.cols} x {g.resolution:g} m",
+                      f"{r.sequences} x {r.frames}")
+    Console().print(table)
 
 
 @app.command()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,7 @@ from dogma_bench.sim import Recipe, load_recipe
 from dogma_bench.pipeline.sequence import build_sequence, sensor_model_attrs
 from dogma_bench.store.fingerprint import finalize_store
 from dogma_bench.store.format import LABELS_GENERATED, LABELS_UNAVAILABLE, SEQUENCES, StoreError, sequence_id
-from dogma_bench.store.write import SequenceResult, prepare_store, store_header
+from dogma_bench.store.write import SequenceResult, prepare_store, root_attrs, store_header
 
 __all__ = ["BuildResult", "build_store", "sequence_seed", "make_splits"]
 
@@ -78,6 +79,7 @@ def build_store(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> BuildResult:
     """Build (or resume) the data set of ``recipe`` at ``out`` (a path or an fsspec URL).
 
@@ -89,6 +91,11 @@ def build_store(
         workers: local worker processes (default: one per CPU); 1 builds in this process.
         scheduler: address of a running ``dask.distributed`` scheduler (overrides ``workers``).
         progress: show a progress bar.
+        overwrite: replace whatever ``out`` holds (a local path); without it, an existing store
+            of the same definition is resumed and anything else is refused.
+
+    A build that fails before finishing any sequence of a store it created removes that store;
+    one that fails later keeps the finished sequences (run it again to resume).
     """
     recipe = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
     out = str(out)
@@ -105,9 +112,21 @@ def build_store(
     grid = preset(recipe.grid)
     header = store_header(recipe.to_dict(), grid, recipe.dt, seed, ids, make_splits(ids, recipe.splits.val, recipe.splits.test, seed),
                           params_for_preset(recipe.grid).to_dict(), sensor_model_attrs())
+    local = "://" not in out
+    if overwrite and not local:
+        raise StoreError(f"--overwrite replaces local folders only; remove {out!r} with your storage's tools first")
     client = _connect(scheduler) if scheduler else None  # before touching --out: a typo changes nothing
     try:
-        return _build(recipe, out, ids, seeds, header, workers, client, progress)
+        if overwrite and (Path(out).exists() or Path(out).is_symlink()):
+            shutil.rmtree(out) if Path(out).is_dir() and not Path(out).is_symlink() else Path(out).unlink()
+        fresh = root_attrs(out) is None
+        try:
+            return _build(recipe, out, ids, seeds, header, workers, client, progress)
+        except BaseException:
+            if fresh and local and Path(out).is_dir() and root_attrs(out) is not None and not any(
+                    _complete(zarr.open_group(out, mode="r"), seq) for seq in ids):
+                shutil.rmtree(out, ignore_errors=True)  # nothing finished: leave nothing behind
+            raise
     finally:
         if client is not None:
             client.close()

@@ -35,7 +35,14 @@ __all__ = [
     "SensorRecipe",
     "SplitsRecipe",
     "load_recipe",
+    "recipe_description",
+    "resolve_recipe",
+    "shipped_recipes",
 ]
+
+#: the recipes shipped with the package (the repository's datasets/ folder, installed as package
+#: data through the link dogma_bench/recipes -> ../datasets, the way baselines/ is)
+RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
 
 
 def _bounds(doc: str = "", **limits) -> dict:
@@ -238,11 +245,43 @@ class Recipe:
         return _listify(asdict(self))
 
 
+def shipped_recipes() -> dict[str, Path]:
+    """The recipes shipped with the package, by name (the file's stem), sorted."""
+    return {p.stem: p for p in sorted(RECIPES_DIR.glob("*.toml"))}
+
+
+def resolve_recipe(recipe: str | Path) -> Path:
+    """The recipe file that ``recipe`` names: an existing file, or the name of a shipped recipe
+    (``benchmark-small``, with or without ``.toml``), found from any working folder."""
+    path = Path(recipe)
+    if path.is_file():
+        return path
+    shipped = shipped_recipes()
+    name = path.name[: -len(".toml")] if path.name.endswith(".toml") else path.name
+    # a bare name, or the repository's datasets/NAME.toml spelled from another folder
+    if name in shipped and (path.parent == Path(".") or path.parent.name == "datasets"):
+        return shipped[name]
+    raise RecipeError(f"recipe {str(recipe)!r} is neither a file nor a shipped recipe; shipped recipes: "
+                      f"{', '.join(shipped) or 'none'} (`dogma-bench recipes` describes them), or give a .toml file")
+
+
+def recipe_description(path: str | Path) -> str:
+    """The head of a recipe file's leading comment, up to its first colon or full stop (what
+    `dogma-bench recipes` shows)."""
+    lines = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    text = " ".join(" ".join(lines).split()) + " "
+    ends = [i for i in (text.find(": "), text.find(". ")) if i >= 0]
+    return text[: min(ends)].strip() if ends else text.strip()
+
+
 def load_recipe(path: str | Path) -> Recipe:
-    """Load and validate a recipe TOML file; the name defaults to the file's stem."""
-    path = Path(path)
-    if not path.is_file():
-        raise RecipeError(f"recipe file {str(path)!r} does not exist; pass a .toml recipe such as datasets/small.toml")
+    """Load and validate a recipe: a TOML file, or the name of a shipped recipe
+    (:func:`resolve_recipe`); the name defaults to the file's stem."""
+    path = resolve_recipe(path)
     try:
         table = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:

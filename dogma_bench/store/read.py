@@ -37,7 +37,7 @@ def open_store(path: str | Path) -> "Store":
     """Open a store for reading; a missing, foreign or newer-format path is a ``StoreError``."""
     path = str(path)
     if _looks_local(path) and not Path(path).exists():
-        raise StoreError(f"store {path!r} does not exist; build one with: dogma-bench build datasets/tiny.toml --out {path}")
+        raise StoreError(f"store {path!r} does not exist; build one with: dogma-bench build tiny --out {path}")
     attrs = root_attrs(path)
     if attrs is None:
         raise StoreError(f"{path!r} is not a dogma-bench store (no '{FORMAT_NAME}' root attributes)")

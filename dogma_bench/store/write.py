@@ -205,7 +205,8 @@ def prepare_store(out: str, header: dict) -> zarr.Group:
     existing = root_attrs(out)
     if existing is None:
         if local and Path(out).exists() and not _is_empty_dir(out):
-            raise StoreError(f"--out {out!r} exists and is not a dogma-bench store; it was left untouched: choose a new path")
+            raise StoreError(f"--out {out!r} exists and is not a dogma-bench store; it was left untouched: choose a new path, "
+                             "or pass --overwrite to replace it")
         if not local:
             try:
                 listed = zarr.open_group(out, mode="r")
@@ -224,7 +225,8 @@ def prepare_store(out: str, header: dict) -> zarr.Group:
         differing = sorted(k for k in ours if ours[k] != theirs.get(k))
         raise StoreError(
             f"--out {out!r} holds a store built from a different definition (differs in: {', '.join(differing)}); "
-            "it was left untouched: rebuild with the same recipe, --seed and --sequences, or choose a new path"
+            "it was left untouched: rebuild with the same recipe, --seed and --sequences to resume it, choose a new path, "
+            "or pass --overwrite to replace it"
         )
     return zarr.open_group(out, mode="r+")
 
