@@ -40,7 +40,7 @@ def run(quick: bool = False) -> dict:
         pred = write_predictions(work / "pred.zarr", meta, boxes, dynamic)
         frames = sum(store.frames(s) for s in store.split("test"))
         t0 = time.perf_counter()
-        results, against = evaluate([pred], store_path, split="test", out=work / "report")
+        results, against = evaluate([pred], store_path, split="test", out=work / "report", overwrite=True)
         seconds = time.perf_counter() - t0
         r = results["naive"]
         out = {"frames": frames, "truth_boxes": r["detection"]["truth_boxes"] + r["detection"]["ignored_truth_boxes"],

@@ -325,7 +325,8 @@ def _step_report(run: _Run, store, store_path: Path, split: str, shas: dict[str,
         run.steps.pop("report", None)
         run.save_marker()
         with run.console.status(f"[bold]3/4[/] scoring {len(pred_paths)} prediction sets side by side → {run.rel(report)}/"):
-            results, against = evaluate([str(p) for p in pred_paths.values()], str(store_path), split=split, out=report)
+            results, against = evaluate([str(p) for p in pred_paths.values()], str(store_path), split=split, out=report,
+                                        overwrite=True)  # the demo's own folder: a stale report is replaced
         run.steps["report"] = report_key
         run.save_marker()
         run.console.print(f"[green]✓[/] scored {len(pred_paths)} prediction sets → {run.rel(report)}/")

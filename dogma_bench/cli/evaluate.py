@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, PredictSplit, Team
+from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, Overwrite, PredictSplit, Team
 from dogma_bench.conventions import NAIVE_MODEL
 
 leaderboard_app = typer.Typer(help="The leaderboard: add a scored submission, show the table.", no_args_is_help=True)
@@ -37,14 +37,14 @@ def evaluate(
     split: str = typer.Option("test", "--split", help="Split to score: train, val or test."),
     out: Path = typer.Option(Path("report"), "--out", help="Report folder: metrics.json, table.md/.csv/.tex, pr.png, roc.png (report/ is ignored by git)."),
     against: str = typer.Option("auto", "--against", help="Score against 'labels', 'truth', or 'auto' (labels where present)."),
-    overwrite_tracked: bool = typer.Option(False, "--overwrite-tracked",
-                                           help="Write the report even into a folder holding files tracked by git."),
+    overwrite: bool = typer.Option(False, "--overwrite", "--overwrite-tracked",
+                                   help="Write the report into a folder that is not empty (files tracked by git included), "
+                                        "replacing the report's files."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
 
-    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against,
-                        overwrite_tracked=overwrite_tracked)
+    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against, overwrite=overwrite)
     _summary(results, used)
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
@@ -58,12 +58,14 @@ def predict_naive(
     model: str = typer.Option(NAIVE_MODEL, "--model", help="Model name in the meta block."),
     team: Team = DEFAULT_TEAM,
     code: Code = DEFAULT_CODE,
+    overwrite: Overwrite = False,
 ) -> None:
     """The reference predictor (filter velocity clustering, no learning) as a prediction set."""
     from dogma_bench.evaluate.reference import naive_prediction_set
     from dogma_bench.store import open_store
 
-    meta, boxes, dynamic = naive_prediction_set(open_store(data), split, out=out, model=model, team=team, code=code)
+    meta, boxes, dynamic = naive_prediction_set(open_store(data), split, out=out, model=model, team=team, code=code,
+                                                overwrite=overwrite)
     frames = sum(v.shape[0] for v in dynamic.values())
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split ({meta['ms_per_frame']:.1f} ms per frame)")
 
@@ -74,12 +76,24 @@ def leaderboard_add(
     data: str = typer.Option(..., "--data", help="The benchmark-small store (its fingerprint is checked)."),
     board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
     baseline: bool = typer.Option(False, "--baseline", help="Mark the entry as a baseline shipped with the toolkit."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Every check and number of a real submission, on any data set "
+                                                          "(its fingerprint reported, not enforced); writes nothing."),
 ) -> None:
     """Recompute the metrics of PREDICTIONS on the benchmark and add the entry."""
+    from dogma_bench.leaderboard import BENCHMARK_SMALL_FINGERPRINT
     from dogma_bench.leaderboard.board import submit
 
-    entry = submit(predictions, data, board=board, baseline=baseline)
+    entry = submit(predictions, data, board=board, baseline=baseline, dry_run=dry_run)
     m = entry["metrics"]
+    if dry_run:
+        fp = entry["data_fingerprint"]
+        verdict = ("it is the benchmark: `leaderboard add` without --dry-run would add this entry" if fp == BENCHMARK_SMALL_FINGERPRINT
+                   else f"not the benchmark's ({BENCHMARK_SMALL_FINGERPRINT[:12]}…): a real submission predicts on "
+                        "`dogma-bench build benchmark-small --out benchmark-small.zarr`")
+        typer.echo(f"dry run: {entry['model']} ({entry['team']}) passes every check of a submission; AP {m['ap']:.4f}, "
+                   f"AUC {m['auc']:.4f} against the {entry['against']}; nothing written")
+        typer.echo(f"data set fingerprint {fp[:12]}…: {verdict}")
+        return
     typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md and {board}/site/ regenerated")
 
 

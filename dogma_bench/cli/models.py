@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, PredictSplit, Team
+from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, Overwrite, PredictSplit, Team
 
 
 @app.command("models")
@@ -113,6 +113,7 @@ def predict_cmd(
     score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
     nms_iou: float = typer.Option(0.1, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (0.1: best of 0.1 and 0.3 on the val split)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
+    overwrite: Overwrite = False,
 ) -> None:
     """Run a trained model over a split, online, and write a prediction set the harness scores."""
     import torch
@@ -129,7 +130,7 @@ def predict_cmd(
     except ValueError as err:
         raise ModelError(str(err)) from None
     meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, params=params, name=name,
-                                              model=model, team=team, code=code)
+                                              model=model, team=team, code=code, overwrite=overwrite)
     frames = sum(v.shape[0] for v in dynamic.values())
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split "
                f"({meta['ms_per_frame']:.1f} ms per frame)")
@@ -139,14 +140,13 @@ def predict_cmd(
 def average_cmd(
     checkpoints: list[Path] = typer.Argument(..., help="model.pt files of one run (e.g. saved at different steps)."),
     out: Path = typer.Option(..., "--out", help="The averaged model.pt to write (config.json beside it)."),
+    overwrite: Overwrite = False,
 ) -> None:
     """Average the weights of several checkpoints of one run (smooths the last steps' noise)."""
     from dogma_bench.models.checkpoint import average_checkpoints
+    from dogma_bench.outputs import check_target
 
-    if out.exists():
-        from dogma_bench.models import ModelError
-
-        raise ModelError(f"{str(out)!r} already exists; choose a new --out")
+    check_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
     path = average_checkpoints(checkpoints, out)
     typer.echo(f"wrote {path}: the average of {len(checkpoints)} checkpoints")

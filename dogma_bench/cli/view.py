@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from dogma_bench.cli.app import app
+from dogma_bench.cli.options import Overwrite
 
 
 def _has_display() -> bool:
@@ -26,6 +27,7 @@ def view_cmd(
     scans: bool = typer.Option(True, "--scans/--no-scans", help="Re-simulate and log the laser scans (simulated stores)."),
     channels: bool = typer.Option(True, "--channels/--no-channels", help="Log the 7 DOGMa channels as tensors."),
     min_score: float = typer.Option(0.0, "--min-score", min=0.0, max=1.0, help="Draw predicted boxes with at least this score."),
+    overwrite: Overwrite = False,
 ) -> None:
     """Log SEQUENCE of PATH to Rerun: P_O, DOGMa channels, velocities, scans, truth, labels, predictions.
 
@@ -41,7 +43,10 @@ def view_cmd(
         typer.echo(f"sent {sequence} frames {summary.frames.start}:{summary.frames.stop} to the Rerun viewer "
                    f"({summary.seconds:.1f} s)")
         return
+    from dogma_bench.outputs import check_target
+
     target = out if out is not None else Path.cwd() / f"{sequence}.rrd"
+    check_target(target, overwrite)  # before the seconds of logging; the .rrd itself is written atomically
     written, summary = write_recording_with_summary(path, sequence, target, predictions, frames, **options)
     for note in summary.notes:
         typer.echo(f"note: {note}")

@@ -146,7 +146,7 @@ def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str
 def check_new_path(path: str | Path) -> None:
     """Refuse an output path that exists (a prediction set is never written over by accident)."""
     if Path(path).exists():
-        raise PredictionError(f"{str(path)!r} already exists; write predictions to a new path")
+        raise PredictionError(f"{str(path)!r} already exists; write predictions to a new path, or pass --overwrite to replace it")
 
 
 def write_prediction_set(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic: dict[str, np.ndarray],

@@ -28,6 +28,8 @@ def naive_prediction_set(store: Store, split: str, out: str | Path | None = None
     """Run the reference predictor over ``split``; returns ``(meta, boxes, dynamic)``, written to
     ``out`` by :func:`~dogma_bench.evaluate.predictions.write_prediction_set` when given.
     ``progress(sequence)`` is called after each sequence."""
+    if out is not None and not overwrite:
+        check_new_path(out)  # before the prediction
     t0 = time.perf_counter()
     boxes, dynamic = naive_predict(store, split, progress=progress)
     frames = sum(v.shape[0] for v in dynamic.values())

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.scoring import score_detections, score_segmentation, segmentation_labels
+from dogma_bench.outputs import check_target
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import tracking_scores
 
@@ -77,24 +80,45 @@ def tracked_files(folder: str | Path) -> list[str]:
     return done.stdout.splitlines() if done.returncode == 0 else []
 
 
-def check_report_folder(out: str | Path) -> None:
-    """Refuse a report folder that holds files tracked by git: a report would rewrite them."""
-    tracked = tracked_files(out)
+def check_report_folder(out: str | Path, overwrite: bool = False) -> None:
+    """Refuse a report folder that is not empty unless ``overwrite`` (:mod:`dogma_bench.outputs`);
+    a folder holding files tracked by git is named as such, since a report would rewrite them."""
+    tracked = tracked_files(out) if not overwrite else []
     if tracked:
         raise DogmaBenchError(
             f"--out {str(out)!r} holds {len(tracked)} file(s) tracked by git (e.g. {tracked[0]}); a report would "
-            "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite-tracked")
+            "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite")
+    check_target(out, overwrite, kind="folder")
+
+
+def _write_report_atomically(results: dict, out: Path, against: str) -> None:
+    """The report written in a folder beside ``out``, then moved in file by file (each move atomic):
+    a failed write leaves ``out`` as it was, and files in ``out`` that are not the report's stay."""
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        write_report(results, tmp, against)
+        out.mkdir(parents=True, exist_ok=True)
+        for item in sorted(tmp.iterdir()):
+            target = out / item.name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            os.replace(item, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
-             against: str = "auto", overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
+             against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
 
-    A folder ``out`` holding files that git tracks is refused (before any scoring) unless
-    ``overwrite_tracked``. Returns ``({model name: metrics}, against)``.
+    A folder ``out`` that is not empty (files tracked by git included) is refused before any
+    scoring unless ``overwrite`` (``overwrite_tracked`` is its former name); the report's files
+    then replace their namesakes. Returns ``({model name: metrics}, against)``.
     """
-    if out is not None and not overwrite_tracked:
-        check_report_folder(out)
+    overwrite = overwrite or overwrite_tracked
+    if out is not None:
+        check_report_folder(out, overwrite)
     store = open_store(data)
     store.split(split)
     against = resolve_against(store, split, against)
@@ -107,5 +131,5 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
             name = f"{name} ({Path(str(path)).name})"
         results[name] = score_prediction_set(pred, store, split, against, reference)
     if out is not None:
-        write_report(results, out, against)
+        _write_report_atomically(results, Path(out), against)
     return results, against

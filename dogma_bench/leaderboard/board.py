@@ -14,8 +14,13 @@ __all__ = ["submit"]
 
 
 def submit(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
-           date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
-    """:func:`~dogma_bench.leaderboard.entries.add_entry`, then ``board/site/`` rebuilt from every entry; returns the entry."""
-    entry = add_entry(predictions, data, board=board, baseline=baseline, date=date, required_fingerprint=required_fingerprint)
-    build_site(Path(board), Path(board) / "site")
+           date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT, dry_run: bool = False) -> dict:
+    """:func:`~dogma_bench.leaderboard.entries.add_entry`, then ``board/site/`` rebuilt from every entry; returns the entry.
+
+    ``dry_run``: every check and every number of a real submission, on any data set, nothing written.
+    """
+    entry = add_entry(predictions, data, board=board, baseline=baseline, date=date, required_fingerprint=required_fingerprint,
+                      dry_run=dry_run)
+    if not dry_run:
+        build_site(Path(board), Path(board) / "site")
     return entry

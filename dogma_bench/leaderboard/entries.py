@@ -114,16 +114,20 @@ def _track(e: dict, key: str):
 
 
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
-              date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> dict:
+              date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT,
+              dry_run: bool = False) -> dict:
     """Score ``predictions`` on the benchmark's test split, add the entry and regenerate the table.
 
     The site is built from the entries by :func:`dogma_bench.leaderboard.board.submit`, which calls this.
+    ``dry_run`` makes every check and computes the entry on any data set, writing nothing: the data
+    set's fingerprint is then reported in the entry's ``data_fingerprint`` rather than enforced.
     """
     store = open_store(data)
-    if store.fingerprint != required_fingerprint:
+    if store.fingerprint != required_fingerprint and not dry_run:
         raise LeaderboardError(
             f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
-            f"expected {required_fingerprint[:12]}…): build datasets/benchmark-small.toml and score on it"
+            f"expected {required_fingerprint[:12]}…): build it with `dogma-bench build benchmark-small --out "
+            "benchmark-small.zarr` and predict on it (`leaderboard add --dry-run` checks a submission on any data set)"
         )
     pred = read_predictions(predictions)
     if pred.meta["split"] != SPLIT:
@@ -157,6 +161,8 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
             "roc": _thin(seg["roc_curve"]["fpr"], seg["roc_curve"]["tpr"]),
         },
     }
+    if dry_run:
+        return entry
     folder = Path(board) / "entries"
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{_slug(entry['team'])}--{_slug(entry['model'])}.json"
