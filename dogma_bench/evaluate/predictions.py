@@ -224,16 +224,19 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
     if meta["data_fingerprint"] != store.fingerprint:
         raise PredictionError(
             f"meta.data_fingerprint {meta['data_fingerprint'][:12]}… is not that of {store.path!r} ({store.fingerprint[:12]}…): "
-            "the predictions were made on another data set"
+            f"the predictions were made on another data set: score them with --data set to that store, or predict again "
+            f"with --data {store.path}"
         )
     if meta["split"] != split:
-        raise PredictionError(f"meta.split is {meta['split']!r} but the {split!r} split is being scored")
+        raise PredictionError(f"meta.split is {meta['split']!r} but the {split!r} split is being scored: score with "
+                              f"--split {meta['split']}, or predict with --split {split}")
     expected = store.split(split)
     have = pred.sequences
     missing = sorted(set(expected) - set(have))
     extra = sorted(set(have) - set(expected))
     if missing:
-        raise PredictionError(f"{len(missing)} sequence(s) of the {split} split have no dynamic scores: {', '.join(missing[:5])}")
+        raise PredictionError(f"{len(missing)} sequence(s) of the {split} split have no dynamic scores: {', '.join(missing[:5])}; "
+                              f"predict the whole split (--split {split}) on this data set")
     if extra:
         raise PredictionError(f"{len(extra)} sequence(s) are not in the {split} split: {', '.join(extra[:5])}")
     grid = store.grid
@@ -243,7 +246,8 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
         if arr.dtype.kind != "f":
             raise PredictionError(f"dynamic/{seq} has dtype {arr.dtype}; expected float16 or float32 probabilities")
         if tuple(arr.shape[1:]) != grid.shape:
-            raise PredictionError(f"dynamic/{seq} has cells {tuple(arr.shape[1:])}, the data set's grid is {grid.shape}")
+            raise PredictionError(f"dynamic/{seq} has cells {tuple(arr.shape[1:])}, the data set's grid is {grid.shape}: "
+                                  f"predict again on this data set (--data {store.path})")
         if arr.shape[0] != frames:
             word = "missing" if arr.shape[0] < frames else "too many"
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")

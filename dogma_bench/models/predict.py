@@ -42,15 +42,18 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     grid = store.grid
     if abs(config["grid"]["resolution"] - grid.resolution) > 1e-9:
         raise ModelError(f"the model was trained on {config['grid']['resolution']} m cells; this data set has "
-                         f"{grid.resolution} m cells")
+                         f"{grid.resolution} m cells: predict on a data set built with the grid it was trained on, "
+                         f"or train a model on this one (dogma-bench train --data {store.path})")
     missing = [c for c in config["channels"] if c not in store.channels]
     if missing:
-        raise ModelError(f"the model needs channels {', '.join(missing)}, which the data set lacks")
+        raise ModelError(f"the model needs channels {', '.join(missing)}, which the data set lacks: predict on a store "
+                         "with all seven DOGMa channels, or train a model with --channels masses")
     index = [store.channels.index(c) for c in config["channels"]]
     anchors = Anchors.from_dict(config["anchors"])
     seqs = store.split(split)
     if not seqs:
-        raise ModelError(f"the data set has no sequences in split {split!r}; splits: {', '.join(store.splits)}")
+        raise ModelError(f"the data set has no sequences in split {split!r}: predict with --split one of "
+                         f"{', '.join(s for s in store.splits if store.split(s))}")
     rows, dynamic, elapsed, frames_done = [], {}, 0.0, 0
     model.eval()
     for seq in seqs:
@@ -89,7 +92,7 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
     if out is not None and not overwrite:
         check_new_path(out)  # before the minutes of prediction
     if split not in store.splits:
-        raise ModelError(f"the data set has no split {split!r}; splits: {', '.join(store.splits)}")
+        raise ModelError(f"the data set has no split {split!r}: predict with --split one of {', '.join(store.splits)}")
     net, config = load_checkpoint(checkpoint)
     if model is not None and model != config["model"]:
         raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")

@@ -1,0 +1,1 @@
+"""An example dogma-bench plugin: ``tinynet.model.TinyNet``, registered as ``tinynet``."""
