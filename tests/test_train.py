@@ -155,25 +155,26 @@ def test_checkpoint_that_does_not_fit_the_model(tiny, tmp_path):
 
 
 @pytest.mark.slow
-def test_ddp_two_gloo_processes_match_one_process(tiny, tmp_path):
-    torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
-    assert torchrun, "torchrun comes with torch"
-    common = ["--model", "convlstm", "--data", tiny, "--window", "2", "--stride", "2", "--max-steps", "3",
-              "--lr", "1e-3", "--threads", "1"]
+def test_readme_torchrun_line_two_gloo_processes_match_one_process(tiny, tmp_path):
+    """The README's multi-process line, as written (``-m dogma_bench``), with 2 gloo processes on
+    the tiny set; dropout off (each process draws its own masks), so that 2 processes at batch 1
+    are the same maths as one process at batch 2."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    line = next(l for l in readme.splitlines() if l.startswith("torchrun "))
+    args = line.split()
+    assert args[args.index("-m") + 1] == "dogma_bench" and args[args.index("-m") + 2] == "train"
+    args[args.index("--nproc_per_node") + 1] = "2"
+    args[args.index("--data") + 1] = tiny
+    args[args.index("--out") + 1] = str(tmp_path / "ddp")
+    args[0] = shutil.which("torchrun", path=str(Path(sys.executable).parent))
+    assert args[0], "torchrun comes with torch"
+    common = ["--window", "2", "--stride", "2", "--max-steps", "3", "--lr", "1e-3", "--threads", "1", "--dropout", "0"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    # dropout off: each process draws its own masks, so only then are the two runs the same maths
-    code = ("import sys; from dogma_bench.train import loop; from dogma_bench.cli import main; "
-            "orig = loop.TrainConfig.__post_init__\n"
-            "def no_dropout(self):\n    self.dropout = 0.0; orig(self)\n"
-            "loop.TrainConfig.__post_init__ = no_dropout; sys.exit(main(sys.argv[1:]))")
-    script = tmp_path / "train_no_dropout.py"
-    script.write_text(code)
-    ddp = subprocess.run([torchrun, "--standalone", "--nproc_per_node", "2", str(script), "train", *common,
-                          "--batch-size", "1", "--out", str(tmp_path / "ddp")], env=env, capture_output=True, text=True,
-                         timeout=600)
+    ddp = subprocess.run([*args, *common, "--batch-size", "1"], env=env, capture_output=True, text=True, timeout=600)
     assert ddp.returncode == 0, ddp.stderr[-2000:]
-    single = subprocess.run([sys.executable, str(script), "train", *common, "--batch-size", "2", "--out",
-                             str(tmp_path / "one")], env=env, capture_output=True, text=True, timeout=600)
+    single = subprocess.run([sys.executable, "-m", "dogma_bench", "train", "--model", args[args.index("--model") + 1],
+                             "--data", tiny, *common, "--batch-size", "2", "--out", str(tmp_path / "one")], env=env,
+                            capture_output=True, text=True, timeout=600)
     assert single.returncode == 0, single.stderr[-2000:]
     a, b = _weights(tmp_path / "ddp" / "model.pt"), _weights(tmp_path / "one" / "model.pt")
     for k in a:

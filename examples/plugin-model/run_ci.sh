@@ -30,7 +30,8 @@ PY
 mkdir "$work/run"
 cd "$work/run"
 export PATH="$work/venv/bin:$PATH" OMP_NUM_THREADS=1
-dogma-bench models | grep -q "^tinynet " || { echo "run_ci: tinynet is not listed by dogma-bench models"; exit 1; }
+models="$(dogma-bench models)"  # (not piped into grep -q: under pipefail its early exit would fail the pipe)
+grep -q "^tinynet " <<< "$models" || { echo "run_ci: tinynet is not listed by dogma-bench models:"; echo "$models"; exit 1; }
 bash -euxo pipefail "$work/commands.sh" 2>&1 | tee "$work/log.txt"
 grep -q "passes every check of a submission" "$work/log.txt"
 test -f report/metrics.json && test ! -e leaderboard
