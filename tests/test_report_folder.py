@@ -41,12 +41,15 @@ def test_tracked_files(repo, tmp_path_factory):
 def test_evaluate_refuses_a_tracked_folder(repo, capsys):
     code = main(["evaluate", str(repo / "pred.zarr"), "--data", str(repo / "data.zarr"), "--out", str(repo / "kept")])
     err = capsys.readouterr().err
-    assert code == 2 and err.startswith("error: ") and "tracked by git" in err and "--overwrite-tracked" in err
+    assert code == 2 and err.startswith("error: ") and "tracked by git" in err and "--overwrite" in err
     assert (repo / "kept" / "table.md").read_text() == "committed\n"
-    # past the check, the next problem is named (here: no such data set)
-    code = main(["evaluate", str(repo / "pred.zarr"), "--data", str(repo / "data.zarr"), "--out", str(repo / "kept"),
-                 "--overwrite-tracked"])
-    assert code == 2 and "tracked by git" not in capsys.readouterr().err
+    # past the check, the next problem is named (here: no such data set); --overwrite-tracked is
+    # the former name of --overwrite (issue 20 folded it into the one output rule)
+    for flag in ("--overwrite", "--overwrite-tracked"):
+        code = main(["evaluate", str(repo / "pred.zarr"), "--data", str(repo / "data.zarr"), "--out", str(repo / "kept"),
+                     flag])
+        err = capsys.readouterr().err
+        assert code == 2 and "tracked by git" not in err and "--overwrite" not in err
 
 
 def test_report_folders_are_ignored_and_none_is_committed():

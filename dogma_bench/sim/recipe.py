@@ -261,7 +261,8 @@ def resolve_recipe(recipe: str | Path) -> Path:
     # a bare name, or the repository's datasets/NAME.toml spelled from another folder
     if name in shipped and (path.parent == Path(".") or path.parent.name == "datasets"):
         return shipped[name]
-    raise RecipeError(f"recipe {str(recipe)!r} is neither a file nor a shipped recipe; shipped recipes: "
+    what = "file does not exist and is not" if path.suffix or path.parent != Path(".") else "is neither a file nor"
+    raise RecipeError(f"recipe {str(recipe)!r} {what} a shipped recipe; shipped recipes: "
                       f"{', '.join(shipped) or 'none'} (`dogma-bench recipes` describes them), or give a .toml file")
 
 
