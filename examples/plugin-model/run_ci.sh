@@ -13,8 +13,16 @@ start=$SECONDS
 "$PYTHON" -m venv "$work/venv"
 pip=("$work/venv/bin/python" -m pip install --quiet --disable-pip-version-check)
 "${pip[@]}" "torch==2.13.0"
-"${pip[@]}" "$repo"
-"${pip[@]}" "$here"
+# dogma-bench from a copy of the checkout's files (links kept: the recipes and baselines are
+# links into the package), so that building the wheel leaves nothing in the checkout
+mkdir "$work/src"
+if git -C "$repo" rev-parse --is-inside-work-tree > /dev/null 2>&1; then
+    (cd "$repo" && git ls-files -z --cached --others --exclude-standard | tar --null -T - -cf -) | tar -C "$work/src" -xf -
+else
+    tar -C "$repo" --exclude=./.venv --exclude=./.git --exclude=./build --exclude='*.egg-info' -cf - . | tar -C "$work/src" -xf -
+fi
+"${pip[@]}" "$work/src"
+"${pip[@]}" "$work/src/examples/plugin-model"
 echo "run_ci: fresh venv ready in $((SECONDS - start)) s"
 
 # the README's five commands, exactly: the bash block after the "the five commands" marker
