@@ -2,21 +2,18 @@
 unless the caller asks for ``overwrite`` (``--overwrite`` on the command line), and a command
 that fails leaves nothing of its own behind.
 
-The writers themselves stay atomic (:mod:`dogma_bench.atomic`); this module holds the check and
-the clean-up that every writing command shares, so that each names the same fix in the same
-words.
+The writers themselves stay atomic (:mod:`dogma_bench.atomic`) and clean up after themselves;
+this module holds the check that every writing command makes before any work, so that each
+names the same fix in the same words.
 """
 
 from __future__ import annotations
 
-import shutil
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 from dogma_bench.errors import DogmaBenchError
 
-__all__ = ["OutputExistsError", "check_target", "existing_entries", "output_folder"]
+__all__ = ["OutputExistsError", "check_target", "existing_entries"]
 
 
 class OutputExistsError(DogmaBenchError, ValueError):
@@ -52,21 +49,3 @@ def check_target(path: str | Path, overwrite: bool, option: str = "--out", kind:
             f"already holds {len(entries)} entr{'y' if len(entries) == 1 else 'ies'} (e.g. {entries[0]})"
         raise OutputExistsError(f"{option} {str(path)!r} {what}; pass --overwrite to replace it, or choose a new {option}")
 
-
-@contextmanager
-def output_folder(path: str | Path, overwrite: bool = False, option: str = "--out") -> Iterator[Path]:
-    """Check the folder ``path`` (:func:`check_target`), yield it, and on failure remove it when
-    this block made it (a folder that was there before is left as it was).
-
-    The folder itself is not created here: the block makes it when it first writes, after its
-    own checks, so a command that stops at a check has touched nothing.
-    """
-    path = Path(path)
-    check_target(path, overwrite, option=option, kind="folder")
-    existed = path.exists()
-    try:
-        yield path
-    except BaseException:
-        if not existed and path.is_dir():
-            shutil.rmtree(path, ignore_errors=True)
-        raise
