@@ -147,6 +147,9 @@ def test_dry_run_makes_every_check_but_the_fingerprint(tiny, tmp_path):
     submit(pred, store, board=board, required_fingerprint=s.fingerprint)
     with pytest.raises(LeaderboardError, match="already has 'm' by 't'"):
         submit(pred, store, board=board, dry_run=True)
+    # the site command follows the output rule too
+    site = ["leaderboard", "site", "--board", str(board), "--out", str(tmp_path / "site")]
+    assert main(site) == 0 and main(site) == 2 and main([*site, "--overwrite"]) == 0
     val = write_predictions(tmp_path / "v.zarr", {**meta, "split": "val", "model": "v"}, *naive_predict(s, "val"))
     with pytest.raises(LeaderboardError, match="test split"):
         submit(val, store, board=tmp_path / "b2", dry_run=True)

@@ -115,6 +115,7 @@ def leaderboard_site(
     board: Path = typer.Option(Path("leaderboard"), "--board", help="Leaderboard folder."),
     data: str = typer.Option(None, "--data",
                              help="The benchmark store: adds split sizes, class counts and a frame picture."),
+    overwrite: Overwrite = False,
 ) -> None:
     """Render the leaderboard as a static web site (index, one page per entry, compare, data set)."""
     import tempfile
@@ -122,8 +123,10 @@ def leaderboard_site(
     from dogma_bench.leaderboard.site import build_site
     from dogma_bench.leaderboard.site_data import dataset_info
     from dogma_bench.leaderboard.site_serve import check_board
+    from dogma_bench.outputs import check_target
 
     check_board(board)
+    check_target(out, overwrite, kind="folder")
     with tempfile.TemporaryDirectory() as scratch:
         data_info = dataset_info(data, Path(scratch) / "frame.png") if data else None
         build_site(board, out, data_info=data_info)
