@@ -61,7 +61,7 @@ def run(quick: bool = False) -> dict:
             setattr(scoring, name, timed(fn))
         try:
             t0 = time.perf_counter()
-            results, against = evaluate([pred], store_path, split="test", out=work / "report")
+            results, against = evaluate([pred], store_path, split="test", out=work / "report", overwrite=True)
             seconds = time.perf_counter() - t0
         finally:
             for name, fn in originals.items():
@@ -73,7 +73,7 @@ def run(quick: bool = False) -> dict:
         Resamples.usable = property(lambda self: False)  # the same run without intervals
         try:
             t0 = time.perf_counter()
-            evaluate([pred], store_path, split="test", out=work / "report-plain")
+            evaluate([pred], store_path, split="test", out=work / "report-plain", overwrite=True)
             plain_s = time.perf_counter() - t0
         finally:
             Resamples.usable = usable

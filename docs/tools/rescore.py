@@ -137,7 +137,7 @@ def main(argv=None) -> int:
     if not args.tables_only:
         paths = predict(args.data, args.work)
         _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
-        _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report)])
+        _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report), "--overwrite"])
     models = json.loads((report / "metrics.json").read_text())["models"]
     replace_marked(ROOT / "README.md", readme_table(models))
     for name in ("cnn", "convlstm"):

@@ -159,7 +159,7 @@ def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str
 def check_new_path(path: str | Path) -> None:
     """Refuse an output path that exists (a prediction set is never written over by accident)."""
     if Path(path).exists():
-        raise PredictionError(f"{str(path)!r} already exists; write predictions to a new path")
+        raise PredictionError(f"{str(path)!r} already exists; write predictions to a new path, or pass --overwrite to replace it")
 
 
 def write_prediction_set(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic: dict[str, np.ndarray],
@@ -243,16 +243,19 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
     if meta["data_fingerprint"] != store.fingerprint:
         raise PredictionError(
             f"meta.data_fingerprint {meta['data_fingerprint'][:12]}… is not that of {store.path!r} ({store.fingerprint[:12]}…): "
-            "the predictions were made on another data set"
+            f"the predictions were made on another data set: score them with --data set to that store, or predict again "
+            f"with --data {store.path}"
         )
     if meta["split"] != split:
-        raise PredictionError(f"meta.split is {meta['split']!r} but the {split!r} split is being scored")
+        raise PredictionError(f"meta.split is {meta['split']!r} but the {split!r} split is being scored: score with "
+                              f"--split {meta['split']}, or predict with --split {split}")
     expected = store.split(split)
     have = pred.sequences
     missing = sorted(set(expected) - set(have))
     extra = sorted(set(have) - set(expected))
     if missing:
-        raise PredictionError(f"{len(missing)} sequence(s) of the {split} split have no dynamic scores: {', '.join(missing[:5])}")
+        raise PredictionError(f"{len(missing)} sequence(s) of the {split} split have no dynamic scores: {', '.join(missing[:5])}; "
+                              f"predict the whole split (--split {split}) on this data set")
     if extra:
         raise PredictionError(f"{len(extra)} sequence(s) are not in the {split} split: {', '.join(extra[:5])}")
     grid = store.grid
@@ -262,7 +265,8 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
         if arr.dtype.kind != "f":
             raise PredictionError(f"dynamic/{seq} has dtype {arr.dtype}; expected float16 or float32 probabilities")
         if tuple(arr.shape[1:]) != grid.shape:
-            raise PredictionError(f"dynamic/{seq} has cells {tuple(arr.shape[1:])}, the data set's grid is {grid.shape}")
+            raise PredictionError(f"dynamic/{seq} has cells {tuple(arr.shape[1:])}, the data set's grid is {grid.shape}: "
+                                  f"predict again on this data set (--data {store.path})")
         if arr.shape[0] != frames:
             word = "missing" if arr.shape[0] < frames else "too many"
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
