@@ -71,7 +71,7 @@ def test_recipes_are_found_by_name_from_any_folder(tmp_path, monkeypatch, capsys
     own = tmp_path / "mine.toml"
     own.write_text('grid = "tiny"\nframes = 5\n')
     assert load_recipe(own).frames == 5  # a path still works
-    with pytest.raises(RecipeError, match="neither a file nor a shipped recipe; shipped recipes: benchmark-small"):
+    with pytest.raises(RecipeError, match="neither a file nor a shipped recipe; shipped recipes: .*benchmark-small"):
         load_recipe("benchmark-smal")
     code, out, _ = run(capsys, "recipes")
     assert code == 0 and all(name in out for name in shipped_recipes())

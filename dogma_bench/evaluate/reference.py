@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM, NAIVE_MODEL
-from dogma_bench.evaluate.predictions import prediction_meta, write_prediction_set
+from dogma_bench.evaluate.predictions import check_new_path, prediction_meta, write_prediction_set
 from dogma_bench.naive import naive_predict, naive_sha256
 from dogma_bench.store.read import Store
 
