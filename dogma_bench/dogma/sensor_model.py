@@ -83,64 +83,21 @@ def _sensor_evidence(ox, oy, a0, step, full_circle, hits, free_reach, cos_b, sin
                      p_occ, p_free_near, rows, cols, res, out_occ, out_free):
     n_beams = hits.shape[0]
     half = 0.5 * (n_beams - 1) * step  # a limited field of view: its half-width
-    x_left = -cols * res / 2.0
-    y_bottom = -rows * res / 2.0
-    reach = res * 0.7072
     for r in numba.prange(rows):
-        ya = y_bottom + r * res
-        yb = ya + res
         for c in range(cols):
-            xa = x_left + c * res
-            xb = xa + res
-            cx = 0.5 * (xa + xb) - ox
-            cy = 0.5 * (ya + yb) - oy
-            rho = np.sqrt(cx * cx + cy * cy)
-            if rho - reach > max_range or rho < reach:
-                continue  # out of range, or the cell holds the sensor itself: no information
-            phi_c = np.arctan2(cy, cx)
-            lo = 0.0
-            hi = 0.0
-            for k in range(4):
-                d = corner_angle[r + (k % 2), c + (k // 2)] - phi_c
-                if d > np.pi:
-                    d -= 2 * np.pi
-                elif d < -np.pi:
-                    d += 2 * np.pi
-                lo = min(lo, d)
-                hi = max(hi, d)
-            shift = 0.0
-            if not full_circle:  # bearing from the first beam, taken the short way round the field of view's centre
-                rel = phi_c - a0
-                if rel < half - np.pi:
-                    shift = 2 * np.pi
-                elif rel >= half + np.pi:
-                    shift = -2 * np.pi
-            f_lo = (phi_c + lo - a0 + shift) / step
-            f_hi = (phi_c + hi - a0 + shift) / step
-            b_lo = int(np.ceil(f_lo))
-            b_hi = int(np.floor(f_hi))
-            if b_hi < b_lo:  # narrower than the beam spacing: the nearest beam
-                b_lo = int(np.floor((phi_c - a0 + shift) / step + 0.5))
-                b_hi = b_lo
+            # the beams over the cell (none out of range or in the sensor's own cell)
+            b_lo, b_hi, rho = _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, max_range,
+                                               rows, cols, res)
             p_o_max = 0.0
             free_pass = False
             any_beam = False
             for b in range(b_lo, b_hi + 1):
-                if full_circle:
-                    idx = b % n_beams
-                else:
-                    if b < 0 or b >= n_beams:
-                        continue
-                    idx = b
+                idx = _beam_index(b, n_beams, full_circle)
+                if idx < 0:
+                    continue
                 any_beam = True
-                dx = cos_b[idx]
-                dy = sin_b[idx]
-                # slab intersection of the ray with the cell box
-                t_in, t_out = _slab(-np.inf, np.inf, xa, xb, ox, dx)
-                t_in, t_out = _slab(t_in, t_out, ya, yb, oy, dy)
-                if t_out < t_in or t_out <= 0.0:
-                    t_in = rho  # the nearest beam misses the cell: judge it at the centre
-                    t_out = rho
+                # the ray's range interval over the cell box (at the centre where the nearest beam misses it)
+                t_in, t_out = _cell_ray_interval(r, c, ox, oy, cos_b[idx], sin_b[idx], rho, rows, cols, res)
                 hit = hits[idx]
                 if np.isfinite(hit):
                     if hit < t_in:
