@@ -227,6 +227,32 @@ def test_decode_recovers_a_box_from_perfect_outputs():
     assert dyn.shape == (64, 64) and np.array_equal(dyn, t["a_max"])  # the best IoU per cell
 
 
+def test_decoding_keeps_the_torch_thread_count():
+    # numba's OpenMP layer used to reset the OpenMP thread count that torch shares: `predict
+    # --threads 1` then ran the network on every core from the second chunk on (and its boxes
+    # differed in the 6th digit from a one-thread run). Run in a fresh process, as predict is.
+    import subprocess
+
+    code = textwrap.dedent("""
+        import numpy as np, torch
+        from dogma_bench.anchors import default_anchors
+        from dogma_bench.grid import GridSpec
+        from dogma_bench.models.decode import DecodeParams, decode_frame
+        torch.set_num_threads(1)
+        torch.nn.functional.conv2d(torch.ones(1, 2, 32, 32), torch.ones(3, 2, 3, 3))
+        rng = np.random.default_rng(0)
+        frame = {"static": np.zeros((64, 64), np.float32), "iou": rng.uniform(0, 1, (120, 64, 64)).astype(np.float32),
+                 "dw": np.zeros((10, 64, 64), np.float32), "dl": np.zeros((10, 64, 64), np.float32),
+                 "dori": np.zeros((12, 64, 64), np.float32)}
+        decode_frame(frame, GridSpec(64, 64, 0.3), default_anchors(), DecodeParams())
+        print(torch.get_num_threads())
+    """)
+    env = {k: v for k, v in __import__("os").environ.items() if k != "NUMBA_THREADING_LAYER"}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split()[-1] == "1"
+
+
 def test_decode_params_validated():
     with pytest.raises(ValueError, match="nms_iou"):
         DecodeParams(nms_iou=0.0)
