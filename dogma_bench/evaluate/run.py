@@ -56,8 +56,8 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,
                          paper_reference: pd.DataFrame | None = None) -> dict:
     """Every score of one prediction set against ``against``; against the truth on a labelled
-    split, also the paper protocol (detection and segmentation against the labels) as
-    ``paper_protocol``."""
+    split with label boxes, also the paper protocol (detection and segmentation against the
+    labels) as ``paper_protocol``."""
     validate_predictions(pred, store, split)
     sequences = store.split(split)
     half = store.grid.width / 2
@@ -66,7 +66,11 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     care = against == "truth" and has_care(store, sequences)
     if care:  # recorded drives: only where truth was annotated (dogma_bench/evaluate/care.py)
         boxes, reference = where_annotated(boxes, store, sequences), where_annotated(reference, store, sequences)
-    paper = against == "truth" and _labelled(store, sequences)
+    labels = None
+    if against == "truth" and _labelled(store, sequences):
+        labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
+    # the paper protocol needs label boxes to score against (a labelled recorded drive may have none)
+    paper = labels is not None and len(labels) > 0
     segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against], care)
     detection = score_detections(boxes, reference, grid_half_extent=half, sequences=sequences)
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
@@ -74,7 +78,6 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     out = {"meta": pred.meta, "against": against, "split": split, "detection": detection,
            "segmentation": segmentation[against], "tracking": tracking}
     if paper:
-        labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
         det, seg = score_detections(pred.boxes, labels, grid_half_extent=half, sequences=sequences), segmentation["labels"]
         out["paper_protocol"] = {"against": "labels", "ap": det["ap"], "ap_interval": det.get("ap_interval"),
                                  "ap_iou_0.3": det.get("ap_iou_0.3"), "auc": seg["auc"],
