@@ -24,7 +24,13 @@ from dogma_bench.conventions import CLASSES, MIN_VISIBILITY
 from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, ap_replicates, auc_replicates, rmse_intervals
 from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, operating_point
 from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
-from dogma_bench.metrics.distance_ap import DISTANCES, TP_DISTANCE, _tp_errors, distance_average_precision, match_by_distance
+from dogma_bench.metrics.distance_ap import (
+    DISTANCES,
+    TP_DISTANCE,
+    distance_ap_of_matches,
+    match_by_distance,
+    tp_errors_of_matches,
+)
 from dogma_bench.numbers import finite_or_none
 
 __all__ = ["IGNORE_VISIBILITY", "IOU_THRESHOLDS", "RANGE_RINGS", "VISIBILITY_BINS", "SegmentationScores", "score_detections",
@@ -168,9 +174,10 @@ def _distance_view(pred: pd.DataFrame, truth: pd.DataFrame, visible: np.ndarray)
             return match_by_distance(p, t, d)
 
         p, t = _cared(pred, truth, visible, 0.5, matcher=near)
-        aps[f"{d:g}"] = float(distance_average_precision(p, t, d))
+        matched = match_by_distance(p, t, d)  # once: the AP and, at 2 m, the true-positive errors
+        aps[f"{d:g}"] = float(distance_ap_of_matches(matched, len(t)))
         if d == TP_DISTANCE:
-            tp = _tp_errors(match_by_distance(p, t, d), t)
+            tp = tp_errors_of_matches(matched, t)
     return {"ap": aps, "map": float(np.mean(list(aps.values()))), **tp, "aoe_deg": float(np.degrees(tp["aoe"])),
             "tp_distance": TP_DISTANCE}
 

@@ -42,6 +42,8 @@ __all__ = [
     "match_by_distance",
     "distance_average_precision",
     "true_positive_errors",
+    "distance_ap_of_matches",
+    "tp_errors_of_matches",
     "distance_scores",
 ]
 
@@ -170,13 +172,17 @@ def distance_average_precision(predictions: pd.DataFrame, truth: pd.DataFrame, d
     Raises:
         ValueError: there are no truth boxes, ``distance`` is not positive, or an input check fails.
     """
-    matched = match_by_distance(predictions, truth, distance)
+    return distance_ap_of_matches(match_by_distance(predictions, truth, distance), len(truth))
+
+
+def distance_ap_of_matches(matched: pd.DataFrame, n_truth: int) -> float:
+    """The distance AP of a :func:`match_by_distance` result over ``n_truth`` truth boxes (for a
+    caller that needs the matches for more than the AP)."""
+    if n_truth == 0:
+        raise ValueError("truth has no boxes: recall, and so the distance AP, are undefined")
     if not matched["matched"].any():
-        if len(truth) == 0:
-            raise ValueError("truth has no boxes: recall, and so the distance AP, are undefined")
         return 0.0
-    _, precision, _ = _curves(matched, len(truth))
-    return _ap_from_precision(precision)
+    return _ap_from_precision(_curves(matched, n_truth)[1])
 
 
 def true_positive_errors(predictions: pd.DataFrame, truth: pd.DataFrame, distance: float = TP_DISTANCE) -> dict:
@@ -193,10 +199,11 @@ def true_positive_errors(predictions: pd.DataFrame, truth: pd.DataFrame, distanc
     Raises:
         ValueError: there are no truth boxes, ``distance`` is not positive, or an input check fails.
     """
-    return _tp_errors(match_by_distance(predictions, truth, distance), truth)
+    return tp_errors_of_matches(match_by_distance(predictions, truth, distance), truth)
 
 
-def _tp_errors(matched: pd.DataFrame, truth: pd.DataFrame) -> dict:
+def tp_errors_of_matches(matched: pd.DataFrame, truth: pd.DataFrame) -> dict:
+    """The true-positive errors of a :func:`match_by_distance` result against ``truth``."""
     worst = {"ate": 1.0, "ase": 1.0, "aoe": 1.0}
     if len(truth) == 0:
         raise ValueError("truth has no boxes: recall, and so the true-positive errors, are undefined")
@@ -244,11 +251,9 @@ def distance_scores(predictions: pd.DataFrame, truth: pd.DataFrame, distances=DI
     matcher = _Matcher(predictions, truth)
     for d in distances:
         matched = matcher(check_distance(d))
-        if len(truth) == 0:
-            raise ValueError("truth has no boxes: recall, and so the distance AP, are undefined")
-        aps[f"{d:g}"] = _ap_from_precision(_curves(matched, len(truth))[1]) if matched["matched"].any() else 0.0
+        aps[f"{d:g}"] = distance_ap_of_matches(matched, len(truth))
         if d == tp_distance:
-            tp = _tp_errors(matched, truth)
+            tp = tp_errors_of_matches(matched, truth)
     if tp is None:
         tp = true_positive_errors(predictions, truth, tp_distance)
     return {"ap": aps, "map": float(np.mean(list(aps.values()))), **tp, "aoe_deg": float(np.degrees(tp["aoe"])),
