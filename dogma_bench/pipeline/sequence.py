@@ -9,6 +9,7 @@ the label generation (:mod:`dogma_bench.labels`), and hands everything to the st
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import zarr
 
@@ -17,6 +18,7 @@ from dogma_bench.grid import GridSpec, preset
 from dogma_bench.labels import LabelParams
 from dogma_bench.pipeline.label import label_sequence
 from dogma_bench.sim import Recipe, simulate
+from dogma_bench.store.fingerprint import restamp_digest
 from dogma_bench.store.format import SEQUENCES
 from dogma_bench.store.write import SequenceResult, mark_complete, write_sequence
 
@@ -30,15 +32,23 @@ def sensor_model_attrs(model: SensorModel | None = None) -> dict:
 
 
 def write_labelled_sequence(root: zarr.Group, seq_id: str, source, grid: GridSpec, states, seconds: dict | None = None,
-                            seed: int | None = None, label_params: LabelParams | None = None) -> SequenceResult:
+                            seed: int | None = None, label_params: LabelParams | None = None,
+                            extra: Callable[[zarr.Group], None] | None = None) -> SequenceResult:
     """Write a sequence (:func:`dogma_bench.store.write.write_sequence`), label it from what was written,
-    then mark it complete; ``source`` is a simulation or a recording (``frames``, ``dt``, ``ego_poses``, ``truth``)."""
+    then mark it complete; ``source`` is a simulation or a recording (``frames``, ``dt``, ``ego_poses``, ``truth``).
+
+    ``extra(group)`` adds what else belongs to the sequence (a recording's annotated region, its
+    attributes) before the digest is stamped and the sequence marked complete.
+    """
     result = write_sequence(root, seq_id, source, grid, states, seconds=seconds, seed=seed, complete=False)
     group = root[SEQUENCES][seq_id]
     t0 = time.perf_counter()
     label_sequence(group, grid, source.dt, label_params or LabelParams())  # restamps the digest
     result.digest = group.attrs["digest"]
     result.seconds["labels"] = time.perf_counter() - t0
+    if extra is not None:
+        extra(group)
+        result.digest = restamp_digest(group)
     return mark_complete(group, result)
 
 

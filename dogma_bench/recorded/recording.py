@@ -21,14 +21,12 @@ from zarr.codecs import ZstdCodec
 from dogma_bench.dogma import SensorModel, params_for_preset
 from dogma_bench.dogma.sequence import iter_states
 from dogma_bench.grid import GridSpec, preset
-from dogma_bench.labels import LabelParams
 from dogma_bench.recorded.scan import ScanConfig, points_to_scan
 from dogma_bench.pipeline.build import make_splits
-from dogma_bench.pipeline.label import label_sequence
-from dogma_bench.pipeline.sequence import sensor_model_attrs
-from dogma_bench.store.fingerprint import finalize_store, restamp_digest
-from dogma_bench.store.format import SEQUENCES, TRUTH_BOX_COLUMNS, StoreError, check_sequence_id
-from dogma_bench.store.write import mark_complete, prepare_store, store_header, write_sequence
+from dogma_bench.pipeline.sequence import sensor_model_attrs, write_labelled_sequence
+from dogma_bench.store.fingerprint import finalize_store
+from dogma_bench.store.format import TRUTH_BOX_COLUMNS, StoreError, check_sequence_id
+from dogma_bench.store.write import prepare_store, store_header
 
 __all__ = ["Recording", "ImportResult", "write_recordings", "empty_truth", "sequence_name"]
 
@@ -132,9 +130,11 @@ def _write_one(root: zarr.Group, rec: Recording, g: GridSpec, config: ScanConfig
         raise StoreError(f"{rec.name}: ego poses must be finite [frames, 3] = [{rec.frames}, 3], got {poses.shape}")
     scans = ([points_to_scan(sweep(), config, poses[t])] for t, sweep in enumerate(rec.sweeps))
     states = iter_states(scans, poses, dt, g, params, SensorModel(), seed)
-    result = write_sequence(root, rec.name, rec, g, states, seed=seed, complete=False)
-    group = root[SEQUENCES][rec.name]
-    label_sequence(group, g, dt, LabelParams())
+    write_labelled_sequence(root, rec.name, rec, g, states, seed=seed, extra=lambda group: _write_annotations(group, rec, g))
+
+
+def _write_annotations(group: zarr.Group, rec: Recording, g: GridSpec) -> None:
+    """The recording's annotated region (``truth/care``, where it has one) and its attributes."""
     if rec.care is not None:
         care = group.require_group("truth").create_array(
             "care", shape=(rec.frames, g.rows, g.cols), chunks=(1, g.rows, g.cols), dtype="uint8", compressors=ZstdCodec(level=3),
@@ -143,5 +143,3 @@ def _write_one(root: zarr.Group, rec: Recording, g: GridSpec, config: ScanConfig
         for t in range(rec.frames):
             care[t] = np.asarray(rec.care(t, g), dtype=np.uint8)
     group.attrs.update({"recorded": rec.attrs})
-    result.digest = restamp_digest(group)
-    mark_complete(group, result)
