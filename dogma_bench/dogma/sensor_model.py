@@ -497,17 +497,8 @@ def measurement_grid_reference(
     Every frame recomputes each cell's beams and their slab intersections, then fuses the
     sensors with NumPy. :func:`measurement_grid` returns the same arrays bit for bit (tested)
     from coverage tables reused across frames; this form is its benchmark baseline and the
-    path it takes for a sensor geometry seen only once.
-
-    Args:
-        scan: one sensor's :class:`ScanFrame`, or a list of them (all sensors of a frame).
-        grid: the grid; it is centred on ``ego_pose`` with axes east and north.
-        model: inverse sensor model parameters (defaults: the published form).
-        ego_pose: world pose ``(x, y, yaw)`` of the ego the grid is centred on (default origin).
-
-    Returns:
-        ``(m_occ, m_free)``: float32 ``[rows, cols]`` masses in ``[1e-5, 1 − 1e-5]`` with
-        ``m_occ + m_free <= 1``; unknown cells carry ``(1e-5, 1e-5)``.
+    path it takes for a sensor geometry seen only once. Arguments and result as for
+    :func:`measurement_grid`.
     """
     model = model or SensorModel()
     scans = [scan] if isinstance(scan, ScanFrame) else list(scan)
