@@ -5,7 +5,10 @@ footprint contains the cell centre and each anchor placed at that cell centre; `
 ``[10, ...]``, the relative width and length offsets of that box from each anchor shape
 (``w = w_s (1 + dw_s)``); ``dori`` ``[12, ...]``, its heading minus each anchor orientation, modulo
 π in [−π/2, π/2); ``a_max`` ``[rows, cols]``, the largest of the ``iou`` values (``A(c)`` of the
-loss). Cells outside every box are all zeros. ``decode`` takes the best anchor of each cell,
+loss); ``centre`` ``[2, ...]``, the box centre minus the cell centre (east, north; metres), the
+target of the optional centre head; ``care`` ``[rows, cols]``, 0 on cells covered only by an
+*ignored* box (truth too occluded to be scored, docs/scoring-protocol.md), 1 elsewhere. Cells
+outside every box are all zeros (``care`` 1). ``decode`` takes the best anchor of each cell,
 applies its offsets at the cell centre and merges by rotated-box NMS.
 """
 
@@ -28,8 +31,10 @@ def wrap_half_turn(angle):
     return (np.asarray(angle) + np.pi / 2) % np.pi - np.pi / 2
 
 
-def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors) -> dict[str, np.ndarray]:
-    """Targets of one frame from its label boxes ``[K, 5]`` ``(x, y, width, length, yaw)``.
+def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors, ignore: np.ndarray | None = None
+           ) -> dict[str, np.ndarray]:
+    """Targets of one frame from its boxes ``[K, 5]`` ``(x, y, width, length, yaw)``; ``ignore``
+    ``[J, 5]``: boxes whose cells the loss leaves out (``care`` 0) unless a box of ``boxes`` covers them.
 
     A cell inside several boxes takes the one whose centre is nearest to the cell centre.
     """
@@ -38,7 +43,13 @@ def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors) -> dict[str, np.
     shape = (grid.rows, grid.cols)
     out = {"iou": np.zeros((S * O, *shape), np.float32), "dw": np.zeros((S, *shape), np.float32),
            "dl": np.zeros((S, *shape), np.float32), "dori": np.zeros((O, *shape), np.float32),
-           "a_max": np.zeros(shape, np.float32)}
+           "a_max": np.zeros(shape, np.float32), "centre": np.zeros((2, *shape), np.float32),
+           "care": np.ones(shape, np.float32)}
+    if ignore is not None:
+        for x, y, w, length, yaw in np.asarray(ignore, dtype=np.float64).reshape(-1, 5):
+            mask = np.zeros(shape, bool)
+            rasterize_box(mask, grid, x, y, w, length, yaw)
+            out["care"][mask] = 0.0
     if len(boxes) == 0:
         return out
     xs, ys = grid.cell_centers()
@@ -64,6 +75,9 @@ def encode(boxes: np.ndarray, grid: GridSpec, anchors: Anchors) -> dict[str, np.
         out["dw"][:, r, c] = ((w - anchors.shapes[:, 0]) / anchors.shapes[:, 0])[:, None]
         out["dl"][:, r, c] = ((length - anchors.shapes[:, 1]) / anchors.shapes[:, 1])[:, None]
         out["dori"][:, r, c] = wrap_half_turn(yaw - anchors.orientations)[:, None]
+        out["centre"][0, r, c] = x - xs[r, c]
+        out["centre"][1, r, c] = y - ys[r, c]
+    out["care"][owner >= 0] = 1.0
     return out
 
 
@@ -130,7 +144,9 @@ class DecodeParams:
 def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, params: DecodeParams | None = None) -> np.ndarray:
     """Boxes ``[M, 6]`` ``(x, y, width, length, yaw, score)`` of one frame's outputs.
 
-    ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``.
+    ``outputs`` holds ``iou`` ``[A, rows, cols]``, ``dw``, ``dl`` ``[S, ...]``, ``dori`` ``[O, ...]``
+    and, where the model has the optional head, ``centre`` ``[2, ...]`` (metres from the cell
+    centre; without it a box sits on its cell's centre, as in the paper).
     The score of a cell is its best anchor's predicted IoU; ``params`` (default
     :class:`DecodeParams`) sets the threshold, the NMS and box voting.
     """
@@ -152,6 +168,10 @@ def decode(outputs: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, par
     w = anchors.shapes[s, 0] * (1.0 + np.asarray(outputs["dw"])[s, r, c])
     length = anchors.shapes[s, 1] * (1.0 + np.asarray(outputs["dl"])[s, r, c])
     yaw = wrap_half_turn(anchors.orientations[o] + np.asarray(outputs["dori"])[o, r, c])
-    boxes = np.column_stack([xs[r, c], ys[r, c], np.maximum(w, 0.0), np.maximum(length, 0.0), yaw])
+    x, y = xs[r, c], ys[r, c]
+    if outputs.get("centre") is not None:
+        centre = np.asarray(outputs["centre"])
+        x, y = x + centre[0, r, c], y + centre[1, r, c]
+    boxes = np.column_stack([x, y, np.maximum(w, 0.0), np.maximum(length, 0.0), yaw])
     keep, kept = _nms(boxes, score[r, c], nms_iou, vote=vote)
     return np.column_stack([kept, score[r, c][keep]])

@@ -16,6 +16,7 @@ from dogma_bench.models import (
     ModelError,
     ModelOutput,
     available_models,
+    check_output,
     create_model,
     model_class,
     run_model,
@@ -224,7 +225,10 @@ def test_decode_recovers_a_box_from_perfect_outputs():
     assert w == pytest.approx(1.8, abs=1e-5) and length == pytest.approx(4.3, abs=1e-5)
     assert math.degrees(yaw) == pytest.approx(20.0, abs=1e-3)
     assert math.hypot(x - 2.0, y + 1.5) <= 0.3  # the best cell's centre, within a cell
-    assert dyn.shape == (64, 64) and np.array_equal(dyn, t["a_max"])  # the best IoU per cell
+    assert dyn.shape == (64, 64) and np.array_equal(dyn, 1.0 - frame["static"])  # 1 - static, the paper's segmentation
+    # with the optional centre head, the box sits on the object's centre, not on its cell's
+    boxes, _ = decode_frame({**frame, "centre": t["centre"]}, grid, anchors, DecodeParams(score_threshold=0.5))
+    assert len(boxes) == 1 and boxes[0, 0] == pytest.approx(2.0, abs=1e-5) and boxes[0, 1] == pytest.approx(-1.5, abs=1e-5)
 
 
 def test_decoding_keeps_the_torch_thread_count():
@@ -276,3 +280,82 @@ def test_box_voting_moves_the_centre_between_cells():
         boxes, _ = decode_frame(frame, grid, anchors, DecodeParams(score_threshold=0.5, vote=vote))
         errors[vote] = math.hypot(boxes[0, 0] - 1.07, boxes[0, 1] + 2.31)
     assert errors[True] < 0.5 * errors[False] and errors[True] < 0.06
+
+
+def _perfect(grid, anchors, boxes):
+    """Outputs equal to the targets of ``boxes`` (one frame), with the targets as a batch."""
+    t = encode(boxes, grid, anchors)
+    tg = {k: torch.from_numpy(v)[None, None] for k, v in t.items()}
+    tg["static"] = torch.zeros(1, 1, grid.rows, grid.cols)
+    tg["dynamic"] = (tg["a_max"] > 0).float()
+    out = ModelOutput(static=torch.full((1, 1, 1, grid.rows, grid.cols), 0.5), iou=tg["iou"].clone(), dw=tg["dw"].clone(),
+                      dl=tg["dl"].clone(), dori=tg["dori"].clone(), centre=tg["centre"].clone())
+    return out, tg
+
+
+def test_balanced_loss_is_zero_for_perfect_offsets_and_each_term_a_mean():
+    from dogma_bench.models.loss import BalancedLoss, balanced_loss
+
+    anchors = default_anchors()
+    box = np.array([[1.0, 0.5, 0.6, 0.5, 0.3], [-2.0, -1.0, 1.8, 4.4, -1.2]])
+    out, tg = _perfect(GridSpec(48, 48, 0.2), anchors, box)
+    _, parts = balanced_loss(out, tg)
+    assert parts["size"] == 0.0 and parts["heading"] == pytest.approx(0.0, abs=1e-6) and parts["centre"] == 0.0
+    # a wrong size offset on an anchor shape that overlaps no object and is no cell's best is not trained
+    far = int(np.argmin(anchors.shapes.prod(axis=1)))  # the smallest shape: no IoU >= 0.3 with the car
+    car_cells = torch.from_numpy(encode(box[1:], GridSpec(48, 48, 0.2), anchors)["a_max"] > 0)
+    assert bool(car_cells.any())
+    out.dw[0, 0, far][car_cells] += 5.0
+    best_shapes = set((tg["iou"][0, 0][:, car_cells].argmax(dim=0) // len(anchors.orientations)).tolist())
+    if far not in best_shapes:
+        _, moved = balanced_loss(out, tg)
+        assert moved["size"] == 0.0
+    # a grid four times larger, the same objects: the object terms do not change (means, not sums)
+    out2, tg2 = _perfect(GridSpec(96, 96, 0.2), anchors, box)
+    out2.centre += 0.1
+    out.centre += 0.1
+    out.dw[0, 0, far][car_cells] -= 5.0
+    assert balanced_loss(out, tg)[1]["centre"] == pytest.approx(balanced_loss(out2, tg2)[1]["centre"], rel=1e-5)
+
+
+def test_balanced_loss_of_a_batch_is_the_mean_of_its_windows():
+    from dogma_bench.models.loss import balanced_loss
+
+    anchors = default_anchors()
+    grid = GridSpec(32, 32, 0.2)
+    a_out, a_tg = _perfect(grid, anchors, np.array([[0.5, 0.5, 0.6, 0.5, 0.3]]))
+    b_out, b_tg = _perfect(grid, anchors, np.array([[-1.0, 1.0, 0.7, 1.8, 1.0], [1.5, -1.5, 0.5, 0.5, 0.0]]))
+    a_out.centre += 0.05
+    b_out.iou *= 0.5
+    both = ModelOutput(**{k: torch.cat([getattr(a_out, k), getattr(b_out, k)]) for k in a_out.heads()})
+    tg = {k: torch.cat([a_tg[k], b_tg[k]]) for k in a_tg}
+    total = balanced_loss(both, tg)[0]
+    assert float(total) == pytest.approx((float(balanced_loss(a_out, a_tg)[0]) + float(balanced_loss(b_out, b_tg)[0])) / 2, rel=1e-6)
+
+
+def test_balanced_loss_needs_its_targets():
+    from dogma_bench.models.loss import BalancedLoss, balanced_loss
+
+    with pytest.raises(ValueError, match="missing dynamic, centre, care"):
+        balanced_loss(_output(1, 1, 2, 2, 0.5), _targets(1, 1, 2, 2))
+    with pytest.raises(ValueError, match="loss weight hard_ratio"):
+        BalancedLoss(hard_ratio=-1.0)
+
+
+def test_optional_centre_head_shape_is_checked():
+    x = torch.rand(1, 2, 7, 16, 16)
+    out = _output(1, 2, 16, 16, 0.5)
+    out.centre = torch.zeros(1, 2, 3, 16, 16)
+    with pytest.raises(ModelError, match=r"optional head 'centre' is \(1, 2, 3, 16, 16\)"):
+        check_output(out, x)
+    out.centre = torch.zeros(1, 2, 2, 16, 16)
+    assert check_output(out, x) is out and "centre" in out.heads()
+    assert "centre" not in _output(1, 2, 16, 16, 0.5).heads()
+
+
+def test_log_size_heads_give_relative_offsets():
+    model = create_model("cnn", "tiny", dropout=0.0, log_sizes=True, centre_offsets=True)
+    out, _ = run_model(model, torch.rand(1, 1, 7, 32, 32))
+    assert out.centre.shape == (1, 1, 2, 32, 32) and float(out.dw.min()) > -1.0
+    assert model.config()["options"] == {"dropout": 0.0, "centre_offsets": True, "log_sizes": True}
+    assert create_model("cnn", "tiny").config()["options"] == {"dropout": 0.1}  # the paper's network as it was

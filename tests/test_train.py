@@ -199,3 +199,60 @@ def test_average_checkpoints(tiny, tmp_path, capsys):
     capsys.readouterr()
     assert main(["average-checkpoints", str(tmp_path / "step1.pt"), str(other / "model.pt"), "--out", str(tmp_path / "x.pt")]) == 2
     assert "differs" in capsys.readouterr().err and not (tmp_path / "x.pt").exists()
+
+
+def test_truth_supervision_targets_are_the_visible_truth(tiny):
+    from dogma_bench.conventions import MIN_VISIBILITY
+    from dogma_bench.geometry import rasterize_box
+
+    store = open_store(tiny)
+    seq = store.split("train")[0]
+    windows = DogmaWindows(tiny, "train", window=2, stride=2, truth_cells=True, boxes="truth")
+    item = TargetWindows(windows, store.grid, store_anchors(store), supervision="truth")[0]
+    truth = store.truth_boxes(seq)
+    first = truth[truth["frame"] == windows.items[0][1]]
+    visible, hidden = np.zeros((store.grid.rows, store.grid.cols), bool), np.zeros((store.grid.rows, store.grid.cols), bool)
+    for row in first.itertuples():
+        rasterize_box(visible if row.visibility >= MIN_VISIBILITY else hidden, store.grid, row.x, row.y, row.width,
+                      row.length, row.yaw)
+    assert visible.any()
+    assert np.array_equal(item["a_max"][0].numpy() > 0, visible)
+    assert np.array_equal(item["care"][0].numpy() == 0, hidden & ~visible)
+    occupied = item["x"][0, 0].numpy() > 0.5
+    road_user = store.truth_cells(seq, slice(0, 1))[0]
+    assert np.array_equal(item["dynamic"][0].numpy() > 0, occupied & road_user)
+    assert np.array_equal(item["static"][0].numpy() > 0, occupied & ~road_user)
+    with pytest.raises(ValueError, match="truth supervision needs"):
+        TargetWindows(DogmaWindows(tiny, "train", window=2), store.grid, store_anchors(store), supervision="truth")
+
+
+def test_supervision_warm_start_and_val_ap_are_recorded(tiny, tmp_path):
+    first = tmp_path / "first"
+    train(TrainConfig(model="convlstm", loss="paper", window=2, max_steps=2, val_windows=0), tiny, first)
+    cfg = TrainConfig(model="convlstm", supervision="truth", window=2, max_steps=2, val_windows=1, val_ap_every=2,
+                      val_ap_frames=3, init_from=str(first / "model.pt"), lr_schedule="cosine", warmup_steps=1)
+    train(cfg, tiny, tmp_path / "run")
+    _, config = load_checkpoint(tmp_path / "run" / "model.pt")
+    assert config["train"]["config"]["supervision"] == "truth" and config["train"]["config"]["lr_decay_steps"] == 2
+    assert config["config"]["options"]["centre_offsets"] is True
+    meta = json.loads((tmp_path / "run" / "train_config.json").read_text())["initialised_from"]
+    assert meta["copied"] > 10 and meta["partial"] == ["heads.out.weight", "heads.out.bias"]
+    rows = [json.loads(l) for l in (tmp_path / "run" / "history.jsonl").read_text().splitlines()]
+    val_ap = [r["val_ap"] for r in rows if "val_ap" in r]
+    assert len(val_ap) == 1 and set(val_ap[0]) == {"truth", "truth_iou_0.3", "labels"}
+    assert all(0.0 <= v <= 1.0 for v in val_ap[0].values())
+
+
+def test_learning_rate_schedule_and_old_configs():
+    cfg = TrainConfig(lr=1e-3, lr_schedule="cosine", warmup_steps=10, lr_decay_steps=110, lr_floor=0.1)
+    assert cfg.learning_rate(0) == pytest.approx(1e-4) and cfg.learning_rate(9) == pytest.approx(1e-3)
+    assert cfg.learning_rate(60) == pytest.approx(1e-3 * (0.1 + 0.9 * 0.5)) and cfg.learning_rate(500) == pytest.approx(1e-4)
+    assert TrainConfig(lr=1e-3).learning_rate(10**6) == 1e-3
+    old = TrainConfig.from_dict({"model": "cnn", "loss": {"static": 0.5, "iou": 1.0, "dw": 0.01, "dl": 0.05, "dori": 0.25,
+                                                          "foreground_gain": 400.0, "focus_iou": 4.0, "focus_offsets": 1.0,
+                                                          "weight_decay": 1e-7}})
+    assert old.loss == "paper" and old.centre_offsets is False and old.log_sizes is False
+    for bad, match in ((dict(loss="focal"), "loss must be one of"), (dict(supervision="oracle"), "supervision must be one of"),
+                       (dict(lr_schedule="step"), "lr_schedule must be one of")):
+        with pytest.raises(TrainError, match=match):
+            TrainConfig(**bad)

@@ -56,6 +56,12 @@ def train_cmd(
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
     workers: int = typer.Option(0, "--workers", help="DataLoader worker processes."),
     checkpoint_every: int = typer.Option(200, "--checkpoint-every", help="Steps between checkpoints."),
+    loss: str = typer.Option("balanced", "--loss", help="'balanced' (learns at small scale) or 'paper' (the paper's loss and network)."),
+    supervision: str = typer.Option("labels", "--supervision", help="Targets from the automatic 'labels' (the paper's protocol) or the simulator's 'truth'."),
+    lr_schedule: str = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
+    warmup_steps: int = typer.Option(0, "--warmup-steps", help="Steps of linear learning-rate warm-up."),
+    val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve; 0: none)."),
+    init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights where they fit (a warm start)."),
 ) -> None:
     """Train a model on a data set's train split (truncated BPTT, Adam); under torchrun, with DDP."""
     import torch
@@ -71,7 +77,9 @@ def train_cmd(
     try:
         config = TrainConfig(model=model, preset=preset, channels=channels, window=window, stride=stride, crop=crop,
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
-                             dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every)
+                             dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss,
+                             supervision=supervision, lr_schedule=lr_schedule, warmup_steps=warmup_steps,
+                             val_ap_every=val_ap_every, init_from=init_from)
     except ValueError as err:
         raise TrainError(str(err)) from None
     quiet = world_size() > 1 and int(__import__("os").environ.get("RANK", "0")) != 0

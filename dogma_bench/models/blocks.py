@@ -12,7 +12,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from dogma_bench.models.interface import HEADS, ModelOutput
+from dogma_bench.models.interface import HEADS, OPTIONAL_HEADS, ModelOutput
 
 __all__ = ["ARCHITECTURES", "scale_input", "EncoderStage", "DecoderStage", "Heads", "ConvLSTMCell", "architecture"]
 
@@ -72,19 +72,30 @@ class DecoderStage(nn.Module):
 
 
 class Heads(nn.Module):
-    """1x1 convolutions to the five heads; sigmoid on ``static`` and ``iou``."""
+    """1x1 convolutions to the five heads; sigmoid on ``static`` and ``iou``.
 
-    def __init__(self, cin: int, dropout: float):
+    ``log_sizes``: the size heads regress ``log(w / w_s)`` and give ``dw = exp(·) − 1`` (the
+    relative offset the interface defines; the log is clamped to ±4, a factor of 55), which keeps
+    a car's offset from a pedestrian anchor on the scale of the others. ``centre``: a sixth head
+    of two channels, the object's centre offset in metres (:data:`~dogma_bench.models.interface.OPTIONAL_HEADS`).
+    """
+
+    def __init__(self, cin: int, dropout: float, centre: bool = False, log_sizes: bool = False):
         super().__init__()
         self.drop = nn.Dropout2d(dropout)
-        self.out = nn.Conv2d(cin, sum(HEADS.values()), 1)
+        self.names = dict(HEADS, **({"centre": OPTIONAL_HEADS["centre"]} if centre else {}))
+        self.log_sizes = log_sizes
+        self.out = nn.Conv2d(cin, sum(self.names.values()), 1)
 
     def forward(self, x: torch.Tensor, batch: int, frames: int) -> ModelOutput:
         y = self.out(self.drop(x))
         y = y.reshape(batch, frames, *y.shape[1:])
-        parts = dict(zip(HEADS, torch.split(y, list(HEADS.values()), dim=2)))
+        parts = dict(zip(self.names, torch.split(y, list(self.names.values()), dim=2)))
         parts["static"] = torch.sigmoid(parts["static"])
         parts["iou"] = torch.sigmoid(parts["iou"])
+        if self.log_sizes:
+            parts["dw"] = torch.expm1(parts["dw"].clamp(-4.0, 4.0))
+            parts["dl"] = torch.expm1(parts["dl"].clamp(-4.0, 4.0))
         return ModelOutput(**parts)
 
 

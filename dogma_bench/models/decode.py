@@ -12,17 +12,14 @@ __all__ = ["DecodeParams", "decode_frame", "dynamic_probability"]
 
 
 def dynamic_probability(frame: dict[str, np.ndarray]) -> np.ndarray:
-    """Per-cell score of *dynamic* ``[rows, cols]``: the object head's best predicted IoU.
+    """Per-cell score of *dynamic* ``[rows, cols]``: ``1 − static``, the paper's segmentation.
 
-    The ``iou`` head is trained to be the IoU of a moving object's box with the anchors at the
-    cell, so its maximum is high on moving objects and zero on static structure and free space.
-    The ``static`` head would give ``1 − static``, but under the paper's loss weights its term is
-    ~0.1 % of the loss at our scale and the shipped baselines barely learned it: on the first 20
-    frames of a test sequence ``1 − static`` ranks static above dynamic cells (AUC 0.22 for the
-    ConvLSTM, 0.17 for the CNN) where the best IoU gives 0.79 and 0.85. The static head stays in
-    the outputs (and the viewer).
+    The ``static`` head is the probability that a cell is static occupied structure, so among
+    occupied cells (those the segmentation AUC ranks, docs/scoring.md) ``1 − static`` ranks
+    moving objects first. (Until the balanced loss the shipped models' static head did not learn
+    under the paper's weights, and the best predicted IoU stood in for it.)
     """
-    return np.clip(np.asarray(frame["iou"], dtype=np.float32).max(axis=0), 0.0, 1.0)
+    return np.clip(1.0 - np.asarray(frame["static"], dtype=np.float32), 0.0, 1.0)
 
 
 def decode_frame(frame: dict[str, np.ndarray], grid: GridSpec, anchors: Anchors, params: DecodeParams | None = None

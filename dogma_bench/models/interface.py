@@ -15,6 +15,12 @@ Heads (docs/models.md), all ``[B, T, K, rows, cols]``:
 - ``dw``, ``dl`` (K = 10): relative width / length offsets per anchor shape;
 - ``dori`` (K = 12): heading offset per anchor orientation, radians.
 
+Optional heads (:data:`OPTIONAL_HEADS`; ``None`` when a model has none, the decoder uses them
+where present):
+
+- ``centre`` (K = 2): the offset (east, north) in metres from the cell centre to the centre of
+  the object at the cell, so that a box need not sit on a cell centre (beyond the paper).
+
 Models are found by name in :mod:`dogma_bench.models.registry` (the built-ins, installed plugins
 through the entry-point group ``dogma_bench.models``, and ``package.module:Class`` wherever a
 model name is accepted); this module knows none of them.
@@ -30,11 +36,13 @@ from torch import nn
 
 from dogma_bench.errors import DogmaBenchError
 
-__all__ = ["CONTRACT_RULES", "HEADS", "ModelError", "ModelOutput", "GridModel", "check_output", "check_state",
+__all__ = ["CONTRACT_RULES", "HEADS", "OPTIONAL_HEADS", "ModelError", "ModelOutput", "GridModel", "check_output", "check_state",
            "contract_error", "run_model"]
 
 #: head name -> channels, for 10 anchor shapes x 12 orientations
 HEADS = {"static": 1, "iou": 120, "dw": 10, "dl": 10, "dori": 12}
+#: optional head name -> channels (a model may leave them None)
+OPTIONAL_HEADS = {"centre": 2}
 #: heads that are probabilities (a sigmoid's output): the decoder reads them as scores in [0, 1]
 PROBABILITY_HEADS = ("static", "iou")
 
@@ -44,7 +52,8 @@ CONTRACT_RULES = {
     "config": "config() returns {preset, in_channels, options} as JSON, and cls(preset=, in_channels=, **options) "
               "rebuilds the same weights' shapes",
     "forward": "forward(x, state=None) returns (ModelOutput, state)",
-    "heads": "every head is a floating-point tensor [B, T, K, rows, cols] for any rows, cols; static and iou in [0, 1]",
+    "heads": "every head is a floating-point tensor [B, T, K, rows, cols] for any rows, cols; static and iou in [0, 1]; "
+             "the optional centre head (K = 2) is None or such a tensor",
     "state": "state is None, a tensor, or a tuple / list / dict of them, given back unchanged on the next call",
 }
 
@@ -68,9 +77,11 @@ class ModelOutput:
     dw: torch.Tensor
     dl: torch.Tensor
     dori: torch.Tensor
+    centre: torch.Tensor | None = None
 
     def heads(self) -> dict[str, torch.Tensor]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The heads the model gives (optional ones left out where None)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
 
     def frames(self, start: int, stop: int) -> "ModelOutput":
         """The outputs of frames ``start:stop`` of the window."""
@@ -128,6 +139,15 @@ def check_output(output: Any, x: torch.Tensor, model_name: str = "model") -> Mod
             raise contract_error(model_name, "heads", f"head {head!r} has shape {tuple(value.shape)}, expected {expected}")
         if not value.is_floating_point():
             raise contract_error(model_name, "heads", f"head {head!r} has dtype {value.dtype}, expected float32")
+    for head, k in OPTIONAL_HEADS.items():
+        value = getattr(output, head)
+        expected = (B, T, k, rows, cols)
+        if value is None:
+            continue
+        if not isinstance(value, torch.Tensor) or tuple(value.shape) != expected or not value.is_floating_point():
+            got = tuple(value.shape) if isinstance(value, torch.Tensor) else type(value).__name__
+            raise contract_error(model_name, "heads", f"optional head {head!r} is {got}, expected None or a floating-point "
+                                 f"tensor of shape {expected}")
     for head in PROBABILITY_HEADS:
         value = getattr(output, head).detach()
         low, high = float(value.min()), float(value.max())

@@ -24,19 +24,24 @@ class EncoderDecoder(GridModel):
     """``recurrent=False``: the CNN-only baseline; ``True``: CNN + ConvLSTM.
 
     Options: ``dropout`` (0.1, the paper's rate), ``lstm_channels`` (default: the deepest encoder
-    width, 512 at paper scale), ``lstm_kernel`` (per preset; 5 at paper scale).
+    width, 512 at paper scale), ``lstm_kernel`` (per preset; 5 at paper scale); beyond the paper
+    (both off by default, the paper's network): ``centre_offsets`` adds the optional ``centre``
+    head, ``log_sizes`` regresses the size offsets in log space (:class:`~dogma_bench.models.blocks.Heads`).
     """
 
     recurrent = False
 
     def __init__(self, preset: str = "small", in_channels: int = 7, dropout: float = 0.1,
-                 lstm_channels: int | None = None, lstm_kernel: int | None = None):
+                 lstm_channels: int | None = None, lstm_kernel: int | None = None, centre_offsets: bool = False,
+                 log_sizes: bool = False):
         arch = architecture(preset)
         if isinstance(in_channels, bool) or not isinstance(in_channels, int) or in_channels < 1:
             raise ValueError(f"in_channels must be a positive integer, got {in_channels!r}")
         if not 0.0 <= float(dropout) < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
         options: dict[str, Any] = {"dropout": float(dropout)}
+        if centre_offsets or log_sizes:  # only then: the paper's network keeps the config it always had
+            options.update(centre_offsets=bool(centre_offsets), log_sizes=bool(log_sizes))
         if self.recurrent:
             lstm_channels = int(lstm_channels or arch["widths"][-1])
             lstm_kernel = int(lstm_kernel or arch["lstm_kernel"])
@@ -55,7 +60,7 @@ class EncoderDecoder(GridModel):
         self.decoder = nn.ModuleList(
             DecoderStage(dec_in[i], chans[len(widths) - 1 - i], chans[len(widths) - 1 - i], strides[len(widths) - 1 - i])
             for i in range(len(widths)))
-        self.heads = Heads(stem, dropout)
+        self.heads = Heads(stem, dropout, centre=bool(centre_offsets), log_sizes=bool(log_sizes))
         self._init_weights()
 
     def _init_weights(self) -> None:

@@ -17,7 +17,7 @@ from dogma_bench.models.cnn import CnnModel
 from dogma_bench.models.convlstm import ConvLstmModel
 from dogma_bench.models.interface import GridModel, ModelError, contract_error
 
-__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "create_model", "check_model_config"]
+__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "create_model", "check_model_config", "accepts"]
 
 ENTRY_POINT_GROUP = "dogma_bench.models"
 #: name -> class: the built-ins, then whatever :func:`register_model` adds
@@ -112,6 +112,15 @@ def create_model(name: str, preset: str = "small", in_channels: int = 7, **optio
     if not getattr(model, "name", None) or model.name == "unnamed":
         model.name = name
     return model
+
+
+def accepts(name: str, options: dict) -> bool:
+    """Whether model ``name``'s constructor names every one of ``options`` (a ``**kwargs`` one does not count)."""
+    try:
+        parameters = inspect.signature(model_class(name).__init__).parameters
+    except (TypeError, ValueError):
+        return False
+    return all(k in parameters for k in options)
 
 
 def check_model_config(model: GridModel, name: str) -> dict:

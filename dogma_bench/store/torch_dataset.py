@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from dogma_bench.conventions import MIN_VISIBILITY
 from dogma_bench.store.format import StoreError
 from dogma_bench.store.read import Store, open_store
 
@@ -31,10 +32,16 @@ class DogmaWindows(Dataset):
     Items are dicts: ``x`` float32 ``[T, C, rows, cols]``, ``cells`` uint8 ``[T, rows, cols]``
     (label cells), ``boxes`` float32 ``[K, 6]`` rows ``(t, x, y, width, length, yaw)`` with ``t``
     the frame within the window, ``sequence`` and ``start`` (first frame).
+
+    ``boxes="truth"``: ``boxes`` are the simulator's truth boxes visible enough to be scored
+    (visibility ≥ 0.3, docs/scoring-protocol.md) and ``ignored`` ``[J, 6]`` the others, which
+    scoring ignores; ``truth_cells`` adds ``truth_cells`` bool ``[T, rows, cols]``.
     """
 
     def __init__(self, path: str, split: str = "train", window: int = 8, stride: int | None = None,
-                 channels: str | Sequence[str] = "all", truth_cells: bool = False):
+                 channels: str | Sequence[str] = "all", truth_cells: bool = False, boxes: str = "labels"):
+        if boxes not in ("labels", "truth"):
+            raise ValueError(f"boxes must be 'labels' or 'truth', got {boxes!r}")
         store = open_store(path)
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"window must be a positive number of frames, got {window!r}")
@@ -52,6 +59,7 @@ class DogmaWindows(Dataset):
         self.channel_names = tuple(names)
         self.channel_index = [store.channels.index(c) for c in names]
         self.truth_cells = truth_cells
+        self.box_source = boxes
         self.items: list[tuple[str, int]] = []
         for seq in store.split(split):
             if not store.is_complete(seq):
@@ -103,15 +111,23 @@ class DogmaWindows(Dataset):
             "start": start,
         }
         if seq not in self._boxes:
-            self._boxes[seq] = self.store.label_boxes(seq)
+            self._boxes[seq] = self.store.label_boxes(seq) if self.box_source == "labels" else self.store.truth_boxes(seq)
         boxes = self._boxes[seq]
         in_window = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + self.window)]
-        table = np.column_stack([in_window["frame"].to_numpy() - start,
-                                 in_window[["x", "y", "width", "length", "yaw"]].to_numpy()])
-        item["boxes"] = torch.from_numpy(table.astype(np.float32).reshape(-1, 6))
+        if self.box_source == "truth":
+            visible = in_window["visibility"].to_numpy() >= MIN_VISIBILITY
+            item["ignored"] = _box_table(in_window[~visible], start)
+            in_window = in_window[visible]
+        item["boxes"] = _box_table(in_window, start)
         if self.truth_cells:
             item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, (frames, rows, cols)))
         return item
+
+
+def _box_table(boxes, start: int) -> torch.Tensor:
+    """Rows ``(t, x, y, width, length, yaw)`` float32 ``[K, 6]``, ``t`` counted from ``start``."""
+    table = np.column_stack([boxes["frame"].to_numpy() - start, boxes[["x", "y", "width", "length", "yaw"]].to_numpy()])
+    return torch.from_numpy(table.astype(np.float32).reshape(-1, 6))
 
 
 def collate_windows(batch: list[dict]) -> dict:

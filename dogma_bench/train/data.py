@@ -4,6 +4,11 @@ Each item is a window of ``T`` consecutive frames of one sequence (a ``DogmaWind
 optionally cut to a ``crop`` x ``crop`` square at a random position (the same square for every
 frame of the window, drawn from the run's seed, the epoch and the item, so a run is
 reproducible), with the targets of :func:`dogma_bench.targets.encode` computed on the cut grid.
+
+``supervision`` chooses what the targets come from: ``labels`` (the automatic labels, the
+paper's protocol: label boxes, static and dynamic label cells) or ``truth`` (the simulator's
+truth boxes visible enough to be scored, the others ignored; static = occupied (``m_occ`` > 0.5)
+outside every road user, dynamic = occupied on one: the classes the segmentation is scored with).
 Crops let a CPU see many more windows per hour; the network is fully convolutional, so it runs
 on the whole grid at prediction time.
 """
@@ -19,14 +24,26 @@ from dogma_bench.grid import GridSpec
 from dogma_bench.store.torch_dataset import DogmaWindows
 from dogma_bench.targets import encode
 
-__all__ = ["TargetWindows", "store_anchors", "collate_targets"]
+__all__ = ["SUPERVISIONS", "TARGETS", "TargetWindows", "store_anchors", "collate_targets"]
+
+#: what the targets can come from (``dogma-bench train --supervision``)
+SUPERVISIONS = ("labels", "truth")
+#: the target tensors of an item (those of both losses)
+TARGETS = ("static", "dynamic", "iou", "dw", "dl", "dori", "a_max", "centre", "care")
 
 
 class TargetWindows(Dataset):
     """Windows with targets. Items: ``x`` ``[T, C, r, c]`` float32 and the targets of
     :func:`dogma_bench.models.loss.grid_loss` without the batch axis."""
 
-    def __init__(self, windows: DogmaWindows, grid: GridSpec, anchors: Anchors, crop: int | None = None, seed: int = 0):
+    def __init__(self, windows: DogmaWindows, grid: GridSpec, anchors: Anchors, crop: int | None = None, seed: int = 0,
+                 supervision: str = "labels"):
+        if supervision not in SUPERVISIONS:
+            raise ValueError(f"supervision must be one of {', '.join(SUPERVISIONS)}, got {supervision!r}")
+        if supervision == "truth" and (windows.box_source != "truth" or not windows.truth_cells
+                                       or "m_occ" not in windows.channel_names):
+            raise ValueError("truth supervision needs windows with boxes='truth', truth_cells=True and the m_occ channel")
+        self.supervision = supervision
         if crop is not None and (isinstance(crop, bool) or not isinstance(crop, int) or crop < 8
                                  or crop > min(grid.rows, grid.cols)):
             raise ValueError(f"crop must be a number of cells from 8 to {min(grid.rows, grid.cols)}, got {crop!r}")
@@ -49,23 +66,30 @@ class TargetWindows(Dataset):
         # only the crop is read from the store (DogmaWindows.read)
         item = self.windows[index] if n is None else self.windows.read(index, slice(r0, r0 + n), slice(c0, c0 + n))
         x, cells, boxes = item["x"], item["cells"].numpy(), item["boxes"].numpy().astype(np.float64)
+        ignored = item["ignored"].numpy().astype(np.float64) if "ignored" in item else np.zeros((0, 6))
         if n is not None:
             # the cut grid is centred on the cut; move the boxes into its frame
-            shift_x = (c0 + n / 2 - grid.cols / 2) * grid.resolution
-            shift_y = (r0 + n / 2 - grid.rows / 2) * grid.resolution
-            boxes = boxes.copy()
-            boxes[:, 1] -= shift_x
-            boxes[:, 2] -= shift_y
+            shift = np.array([0.0, (c0 + n / 2 - grid.cols / 2) * grid.resolution, (r0 + n / 2 - grid.rows / 2) * grid.resolution,
+                              0.0, 0.0, 0.0])
+            boxes, ignored = boxes - shift, ignored - shift
             grid = GridSpec(n, n, grid.resolution)
         T = x.shape[0]
-        per_frame = [encode(boxes[boxes[:, 0] == t, 1:], grid, self.anchors) for t in range(T)]
+        per_frame = [encode(boxes[boxes[:, 0] == t, 1:], grid, self.anchors, ignore=ignored[ignored[:, 0] == t, 1:])
+                     for t in range(T)]
         targets = {k: torch.from_numpy(np.stack([f[k] for f in per_frame])) for k in per_frame[0]}
-        targets["static"] = torch.from_numpy((cells == 1).astype(np.float32))
+        if self.supervision == "labels":
+            static, dynamic = cells == 1, cells == 2
+        else:
+            occupied = x[:, self.windows.channel_names.index("m_occ")].numpy() > 0.5
+            road_user = item["truth_cells"].numpy()
+            static, dynamic = occupied & ~road_user, occupied & road_user
+        targets["static"] = torch.from_numpy(static.astype(np.float32))
+        targets["dynamic"] = torch.from_numpy(dynamic.astype(np.float32))
         return {"x": x.contiguous(), **targets, "sequence": item["sequence"], "start": item["start"], "origin": (r0, c0)}
 
 
 def collate_targets(batch: list[dict]) -> dict:
-    out = {k: torch.stack([b[k] for b in batch]) for k in ("x", "static", "iou", "dw", "dl", "dori", "a_max")}
+    out = {k: torch.stack([b[k] for b in batch]) for k in ("x", *TARGETS)}
     out["sequence"] = [b["sequence"] for b in batch]
     out["start"] = [b["start"] for b in batch]
     return out

@@ -16,6 +16,14 @@ Output rule (:mod:`dogma_bench.outputs`): a non-empty ``out`` is refused unless 
 ``overwrite``; everything is checked (config, data, the model's contract) before ``out`` is
 touched, and a fresh run that fails before its first checkpoint removes what it wrote.
 
+The loss (``loss``): ``balanced`` (the default, :class:`~dogma_bench.models.loss.BalancedLoss`,
+with log-space sizes and the optional centre head, ``balanced_loss`` weights) or ``paper``, the
+paper's loss exactly (``paper_loss`` weights, the paper's network). ``supervision``: targets from
+the automatic ``labels`` or the simulator's ``truth`` (:mod:`dogma_bench.train.data`). The learning
+rate warms up linearly over ``warmup_steps`` and, with ``lr_schedule="cosine"``, falls to
+``lr_floor`` × ``lr`` along a cosine over ``lr_decay_steps`` (fixed when the run starts, so a
+resumed run keeps its schedule; after them it stays at the floor).
+
 How long a run lasts (:meth:`TrainConfig.step_limit`): ``epochs`` alone runs that many epochs,
 ``max_steps`` alone exactly that many steps (as many epochs as it takes), both stop at whichever
 limit comes first, neither runs one epoch; ``max_minutes`` can stop any of them earlier.
@@ -39,15 +47,19 @@ from dogma_bench.atomic import replacing
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.checkpoint import save_checkpoint
 from dogma_bench.models.interface import run_model
-from dogma_bench.models.registry import check_model_config, create_model
+from dogma_bench.models.registry import accepts, check_model_config, create_model
 from dogma_bench.outputs import check_target
-from dogma_bench.models.loss import LossWeights, grid_loss
+from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
 from dogma_bench.store import open_store
 from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
 from dogma_bench.train import distributed
-from dogma_bench.train.data import TargetWindows, collate_targets, store_anchors
+from dogma_bench.train.validate import validation_ap
+from dogma_bench.train.data import SUPERVISIONS, TARGETS, TargetWindows, collate_targets, store_anchors
 
-__all__ = ["TrainConfig", "TrainError", "train", "preset_for_grid"]
+__all__ = ["LOSSES", "LR_SCHEDULES", "TrainConfig", "TrainError", "train", "preset_for_grid"]
+
+LOSSES = ("balanced", "paper")
+LR_SCHEDULES = ("constant", "cosine")
 
 
 class TrainError(DogmaBenchError, ValueError):
@@ -76,11 +88,43 @@ class TrainConfig:
     val_windows: int = 16               # validation windows per epoch (whole grid, no dropout)
     checkpoint_every: int = 200         # steps between checkpoints
     workers: int = 0                    # DataLoader worker processes
-    loss: LossWeights = field(default_factory=LossWeights)
+    loss: str = "balanced"              # "balanced" or "paper" (the paper's loss exactly)
+    supervision: str = "labels"         # targets from "labels" (the paper's protocol) or "truth"
+    paper_loss: LossWeights = field(default_factory=LossWeights)
+    balanced_loss: BalancedLoss = field(default_factory=BalancedLoss)
+    centre_offsets: bool | None = None  # the optional centre head (None: on with the balanced loss)
+    log_sizes: bool | None = None       # size offsets regressed in log space (None: on with the balanced loss)
+    lr_schedule: str = "constant"       # "constant" or "cosine"
+    warmup_steps: int = 0               # linear warm-up of the learning rate
+    lr_decay_steps: int | None = None   # cosine length (None: the run's step limit when it starts)
+    lr_floor: float = 0.05              # cosine end, as a fraction of lr
+    val_ap_every: int = 0               # steps between val AP measurements (0: none)
+    val_ap_frames: int = 30             # first frames of each val sequence the val AP uses
+    init_from: str | None = None        # start from this checkpoint's weights (see _initialise)
 
     def __post_init__(self):
-        if isinstance(self.loss, dict):
-            self.loss = LossWeights(**self.loss)
+        if isinstance(self.paper_loss, dict):
+            self.paper_loss = LossWeights(**self.paper_loss)
+        if isinstance(self.balanced_loss, dict):
+            self.balanced_loss = BalancedLoss(**self.balanced_loss)
+        if self.loss not in LOSSES:
+            raise TrainError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
+        if self.supervision not in SUPERVISIONS:
+            raise TrainError(f"supervision must be one of {', '.join(SUPERVISIONS)}, got {self.supervision!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise TrainError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        beyond_paper = self.loss == "balanced"
+        self.centre_offsets = beyond_paper if self.centre_offsets is None else bool(self.centre_offsets)
+        self.log_sizes = beyond_paper if self.log_sizes is None else bool(self.log_sizes)
+        for key in ("warmup_steps", "val_ap_every", "val_ap_frames"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "val_ap_frames" else 0):
+                raise TrainError(f"{key} must be a non-negative integer, got {value!r}")
+        if self.lr_decay_steps is not None and (isinstance(self.lr_decay_steps, bool) or not isinstance(self.lr_decay_steps, int)
+                                                or self.lr_decay_steps < 1):
+            raise TrainError(f"lr_decay_steps must be a positive integer, got {self.lr_decay_steps!r}")
+        if not (0 <= self.lr_floor <= 1):
+            raise TrainError(f"lr_floor must be in [0, 1], got {self.lr_floor!r}")
         positive = ("window", "stride", "batch_size", "val_windows", "checkpoint_every")
         for key in positive:
             value = getattr(self, key)
@@ -115,13 +159,37 @@ class TrainConfig:
             return self.max_steps, f"--max-steps {self.max_steps}, before {epochs_text}"
         return by_epochs, f"{epochs_text}, before --max-steps {self.max_steps}"
 
+    @property
+    def weight_decay(self) -> float:
+        return (self.paper_loss if self.loss == "paper" else self.balanced_loss).weight_decay
+
+    def loss_of(self, output, targets: dict) -> tuple[torch.Tensor, dict]:
+        """The run's loss of one window (and its parts)."""
+        if self.loss == "paper":
+            return grid_loss(output, targets, self.paper_loss)
+        return balanced_loss(output, targets, self.balanced_loss)
+
+    def learning_rate(self, step: int) -> float:
+        """The learning rate of optimiser step ``step`` (counted from 0)."""
+        lr = self.lr
+        if self.warmup_steps and step < self.warmup_steps:
+            return lr * (step + 1) / self.warmup_steps
+        if self.lr_schedule == "cosine" and self.lr_decay_steps:
+            done = min(max(step - self.warmup_steps, 0) / max(self.lr_decay_steps - self.warmup_steps, 1), 1.0)
+            return lr * (self.lr_floor + (1 - self.lr_floor) * 0.5 * (1 + math.cos(math.pi * done)))
+        return lr
+
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["loss"] = self.loss.to_dict()
+        d["paper_loss"] = self.paper_loss.to_dict()
+        d["balanced_loss"] = self.balanced_loss.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
+        d = dict(d)
+        if isinstance(d.get("loss"), dict):  # a run from before the balanced loss: the paper's, weights under "loss"
+            d.update(paper_loss=d["loss"], loss="paper")
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
 
@@ -138,11 +206,11 @@ def _append(path: Path, row: dict) -> None:
 
 
 def _targets(batch: dict) -> dict:
-    return {k: batch[k] for k in ("static", "iou", "dw", "dl", "dori", "a_max")}
+    return {k: batch[k] for k in TARGETS}
 
 
 @torch.no_grad()
-def _validate(model, val: TargetWindows | None, weights: LossWeights, count: int) -> dict | None:
+def _validate(model, val: TargetWindows | None, config: TrainConfig, count: int) -> dict | None:
     if val is None or len(val) == 0 or count == 0:
         return None
     was_training = model.training
@@ -153,7 +221,7 @@ def _validate(model, val: TargetWindows | None, weights: LossWeights, count: int
     for i in np.linspace(0, len(val) - 1, n).round().astype(int):
         batch = collate_targets([val[int(i)]])
         out, _ = run_model(model, batch["x"])
-        loss, parts = grid_loss(out, _targets(batch), weights)
+        loss, parts = config.loss_of(out, _targets(batch))
         for k, v in {"loss": float(loss), **parts}.items():
             totals[k] = totals.get(k, 0.0) + v / n
     model.train(was_training)
@@ -202,8 +270,19 @@ def _resumed_config(config: TrainConfig, store, data, out: Path, resume: bool) -
 def _datasets(config: TrainConfig, store, data, channels: list[str]):
     """The train windows with their targets, the validation windows (or None) and the anchors."""
     grid = store.grid
+    truth = config.supervision == "truth"
+    if truth and store.attrs.get("source", "simulation") != "simulation":
+        raise TrainError(f"--supervision truth needs the simulator's truth; {str(data)!r} is a recorded drive, whose "
+                         "annotations are not complete: train it with --supervision labels")
+    if truth and "m_occ" not in channels:
+        raise TrainError("--supervision truth takes its static cells from m_occ: train with a channel set that has it")
+
+    def windows_of(split: str, stride: int) -> DogmaWindows:
+        return DogmaWindows(data, split, window=config.window, stride=stride, channels=channels, truth_cells=truth,
+                            boxes="truth" if truth else "labels")
+
     try:
-        windows = DogmaWindows(data, "train", window=config.window, stride=config.stride, channels=channels)
+        windows = windows_of("train", config.stride)
     except ValueError as err:
         raise TrainError(str(err)) from None
     if len(windows) == 0:
@@ -211,22 +290,55 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
     if not store.is_labelled(windows.items[0][0]):
         raise TrainError(f"{str(data)!r} has no labels; run `dogma-bench label {data}` first")
     anchors = store_anchors(store)
-    train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed)
+    train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed, supervision=config.supervision)
     val_set = None
     if store.split("val") and config.val_windows:
-        val_set = TargetWindows(DogmaWindows(data, "val", window=config.window, stride=config.window, channels=channels),
-                                grid, anchors)
+        val_set = TargetWindows(windows_of("val", config.window), grid, anchors, supervision=config.supervision)
     return train_set, val_set, anchors
 
 
 def _model_and_optimizer(config: TrainConfig, preset: str, channels: list[str]):
     """The model (seeded by ``config.seed``) and its Adam optimiser."""
     torch.manual_seed(config.seed)
-    model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout)
+    options = {k: True for k in ("centre_offsets", "log_sizes") if getattr(config, k)}
+    if options and not accepts(config.model, options):
+        options = {}  # a plugin without these options trains with the heads it has
+    model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout, **options)
     check_model_config(model, config.model)  # before any step: a checkpoint must be able to rebuild it
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2),
-                                 weight_decay=config.loss.weight_decay)
+                                 weight_decay=config.weight_decay)
     return model, optimizer
+
+
+def _initialise(model, path: str) -> dict:
+    """Copy a checkpoint's weights into ``model`` where the names match (a warm start).
+
+    A tensor of the same shape is copied; one that differs only in its first axis (a head with
+    more or fewer output channels, e.g. the optional centre head added) gets the leading
+    channels both have, the rest keeps its fresh initialisation. Returns what was done, for the
+    run's config.
+    """
+    from dogma_bench.models.checkpoint import checkpoint_config, file_sha256
+
+    source = checkpoint_config(path)["state_dict"]
+    own = model.state_dict()
+    copied, partial = 0, []
+    with torch.no_grad():
+        for name, tensor in own.items():
+            theirs = source.get(name)
+            if theirs is None:
+                continue
+            if theirs.shape == tensor.shape:
+                tensor.copy_(theirs)
+                copied += 1
+            elif theirs.dim() == tensor.dim() and theirs.shape[1:] == tensor.shape[1:]:
+                n = min(theirs.shape[0], tensor.shape[0])
+                tensor[:n].copy_(theirs[:n])
+                partial.append(name)
+    if copied == 0 and not partial:
+        raise TrainError(f"--init-from {path!r} shares no weights with a {type(model).__name__}; give a checkpoint of the same model")
+    return {"checkpoint": str(path), "sha256": file_sha256(path), "copied": copied, "partial": partial,
+            "fresh": [k for k in own if k not in source]}
 
 
 def _restore(last: Path, model, optimizer) -> tuple[int, int, float]:
@@ -250,9 +362,11 @@ def _epoch_indices(config: TrainConfig, windows: int, epoch: int, in_epoch: int,
 def _train_step(net, optimizer, batch: dict, config: TrainConfig, step: int) -> tuple[float, dict]:
     """One optimiser step on ``batch``; returns the loss and its parts."""
     output, _ = run_model(net, batch["x"])
-    loss, parts = grid_loss(output, _targets(batch), config.loss)
+    loss, parts = config.loss_of(output, _targets(batch))
     if not torch.isfinite(loss):
         raise TrainError(f"the loss became {float(loss)} at step {step}; lower --lr")
+    for group in optimizer.param_groups:
+        group["lr"] = config.learning_rate(step)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -269,6 +383,9 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     train_set, val_set, anchors = _datasets(config, store, data, channels)
     model, optimizer = _model_and_optimizer(config, preset, channels)
     step, frames_seen, wall_before = _restore(last, model, optimizer) if resume else (0, 0, 0.0)
+    initialised = _initialise(model, config.init_from) if config.init_from and not resume else None
+    if resume:  # what the run started from stays on record
+        initialised = json.loads((out / "train_config.json").read_text()).get("initialised_from")
     net = distributed.wrap(model)
     net.train()
 
@@ -277,8 +394,12 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     if steps_per_epoch == 0:
         raise TrainError(f"{len(train_set)} training windows are fewer than one global batch of {global_batch}")
     total, limit = config.step_limit(steps_per_epoch)
+    if config.lr_schedule == "cosine" and config.lr_decay_steps is None:
+        config.lr_decay_steps = total  # fixed now: a resumed run keeps this schedule
     meta = {"data": str(data), "data_fingerprint": store.fingerprint, "preset": preset, "channels": channels,
             "config": config.to_dict(), "world_size": world, "torch": torch.__version__}
+    if initialised is not None:
+        meta["initialised_from"] = initialised
     # every check has passed: only now is the run folder touched
     fresh, existed = not resume, out.is_dir()
     if rank == 0:
@@ -287,6 +408,9 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
         out.mkdir(parents=True, exist_ok=True)
     history = out / "history.jsonl"
     grid_dict = {"rows": grid.rows, "cols": grid.cols, "resolution": grid.resolution}
+
+    def checkpoint_dict() -> dict:
+        return {"channels": channels, "anchors": anchors.to_dict(), "grid": grid_dict}
 
     def save(kind: str) -> None:
         if rank != 0:
@@ -324,6 +448,9 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
                     if progress:
                         progress({"step": step, "total": total, "limit": limit, "epoch": epoch, "loss": last_loss,
                                   "frames_per_s": rate})
+                if rank == 0 and config.val_ap_every and step % config.val_ap_every == 0 and store.split("val"):
+                    _append(history, {"step": step, "epoch": epoch,
+                                      "val_ap": validation_ap(model, checkpoint_dict(), store, config.val_ap_frames)})
                 out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
                 if step % config.checkpoint_every == 0 or step == total or out_of_time:
                     save("periodic")
@@ -332,7 +459,7 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
                 if step >= total or step % steps_per_epoch == 0:
                     break
             if step % steps_per_epoch == 0 or step >= total:
-                val = _validate(model, val_set, config.loss, config.val_windows) if rank == 0 else None
+                val = _validate(model, val_set, config, config.val_windows) if rank == 0 else None
                 if rank == 0 and val is not None:
                     _append(history, {"step": step, "epoch": epoch, "validation": val})
                 save("epoch")

@@ -1,0 +1,46 @@
+"""AP on the val split during training: the learning curve that model cards show.
+
+A fixed part of the val split (the first ``frames`` frames of every val sequence, run online from
+frame 0 as prediction runs them) is predicted and scored with the harness's own scoring, at IoU
+0.5, against the truth (simulated stores) and against the labels (where the split is labelled).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from dogma_bench.evaluate.run import has_truth, reference_tables
+from dogma_bench.evaluate.scoring import score_detections
+from dogma_bench.models.interface import GridModel
+from dogma_bench.models.predict import predict_split
+from dogma_bench.store.read import Store
+
+__all__ = ["validation_ap"]
+
+
+def validation_ap(model: GridModel, config: dict, store: Store, frames: int) -> dict[str, float]:
+    """``{"truth": AP, "truth_iou_0.3": AP, "labels": AP}`` of ``model`` on the first ``frames``
+    frames of each val sequence (keys only where that reference exists).
+
+    ``config`` holds the checkpoint fields prediction needs (``channels``, ``anchors``, ``grid``).
+    The model is left in the mode it was in.
+    """
+    was_training = model.training
+    with torch.random.fork_rng():  # prediction draws nothing, but a training run's RNG must not move
+        boxes, _, _ = predict_split(model, config, store, "val", frames=frames)
+    model.train(was_training)
+    sequences = store.split("val")
+    half = store.grid.width / 2
+    out: dict[str, float] = {}
+    kinds = (["truth"] if has_truth(store) else []) + (["labels"] if all(store.is_labelled(s) for s in sequences) else [])
+    for kind in kinds:
+        reference = reference_tables(store, "val", kind)
+        reference = reference[reference["frame"] < frames]
+        if len(reference) == 0:
+            continue
+        # one pseudo-sequence: no bootstrap, which a learning curve does not need
+        scores = score_detections(boxes, reference, grid_half_extent=half, sequences=["val"])
+        out[kind] = round(scores["ap"], 4)
+        if kind == "truth":
+            out["truth_iou_0.3"] = round(scores["ap_iou_0.3"], 4)
+    return out
