@@ -256,3 +256,38 @@ def test_learning_rate_schedule_and_old_configs():
                        (dict(lr_schedule="step"), "lr_schedule must be one of")):
         with pytest.raises(TrainError, match=match):
             TrainConfig(**bad)
+
+
+def test_tune_decode_writes_the_best_into_the_checkpoint_and_predict_uses_it(tiny, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--model", "cnn", "--data", tiny, "--out", str(run), "--window", "2", "--max-steps", "2",
+                 "--supervision", "truth"]) == 0
+    capsys.readouterr()
+    assert main(["tune-decode", "--checkpoint", str(run / "model.pt"), "--data", tiny, "--split", "test"]) == 2
+    assert "test split is for the final table only" in capsys.readouterr().err
+    split = next(s for s in ("val", "train") if open_store(tiny).split(s))
+    assert main(["tune-decode", "--checkpoint", str(run / "model.pt"), "--data", tiny, "--split", split, "--frames", "3",
+                 "--write"]) == 0
+    assert "score_threshold" in capsys.readouterr().out
+    _, config = load_checkpoint(run / "model.pt")
+    assert set(config["decode"]) == {"score_threshold", "nms_iou", "max_candidates", "vote"}
+    assert json.loads((run / "config.json").read_text())["decode"] == config["decode"]
+    pred = tmp_path / "pred.zarr"
+    assert main(["predict", "--checkpoint", str(run / "model.pt"), "--data", tiny, "--out", str(pred)]) == 0
+    meta = read_predictions(pred).meta
+    assert meta["supervision"] == "truth"
+    boxes = read_predictions(pred).boxes
+    assert len(boxes) == 0 or float(boxes["score"].min()) >= config["decode"]["score_threshold"] - 1e-9
+    assert main(["learning-curve", str(run), "--out", str(tmp_path / "curve.png")]) == 0
+    assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["learning-curve", str(tmp_path / "nothing"), "--out", str(tmp_path / "c2.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err and not (tmp_path / "c2.png").exists()
+
+
+def test_score_form_is_checked():
+    from dogma_bench.models.loss import BalancedLoss
+
+    with pytest.raises(ValueError, match="score_form must be 'paper' or 'bce'"):
+        BalancedLoss(score_form="focal")
+    with pytest.raises(TrainError, match="score_form"):
+        TrainConfig(balanced_loss={"score_form": "focal"})

@@ -70,12 +70,13 @@ def leaderboard_add(
     """Recompute the metrics of PREDICTIONS on the benchmark and add the entry."""
     from dogma_bench.leaderboard import BENCHMARK_SMALL_FINGERPRINT
     from dogma_bench.leaderboard.board import submit
+    from dogma_bench.leaderboard.entries import BENCHMARK_SMALL
 
     entry = submit(predictions, data, board=board, baseline=baseline, dry_run=dry_run)
     m = entry["metrics"]
     if dry_run:
         fp = entry["data_fingerprint"]
-        verdict = ("it is the benchmark: `leaderboard add` without --dry-run would add this entry" if fp == BENCHMARK_SMALL_FINGERPRINT
+        verdict = ("it is the benchmark: `leaderboard add` without --dry-run would add this entry" if fp in BENCHMARK_SMALL.fingerprints
                    else f"not the benchmark's ({BENCHMARK_SMALL_FINGERPRINT[:12]}…): a real submission predicts on "
                         "`dogma-bench build benchmark-small --out benchmark-small.zarr`")
         typer.echo(f"dry run: {entry['model']} ({entry['team']}) passes every check of a submission; AP {m['ap']:.4f}, "

@@ -61,6 +61,7 @@ def train_cmd(
     lr_schedule: str = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Steps of linear learning-rate warm-up."),
     val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve; 0: none)."),
+    score_form: str = typer.Option("paper", "--score-form", help="With --loss balanced: the score term as the paper's weighted squared error ('paper') or cross-entropy ('bce')."),
     init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights where they fit (a warm start)."),
 ) -> None:
     """Train a model on a data set's train split (truncated BPTT, Adam); under torchrun, with DDP."""
@@ -79,7 +80,8 @@ def train_cmd(
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
                              dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss,
                              supervision=supervision, lr_schedule=lr_schedule, warmup_steps=warmup_steps,
-                             val_ap_every=val_ap_every, init_from=init_from)
+                             val_ap_every=val_ap_every, init_from=init_from,
+                             balanced_loss={"score_form": score_form})
     except ValueError as err:
         raise TrainError(str(err)) from None
     quiet = world_size() > 1 and int(__import__("os").environ.get("RANK", "0")) != 0
@@ -118,25 +120,22 @@ def predict_cmd(
     name: Optional[str] = typer.Option(None, "--name", help="Model name in the meta block (default: the model's)."),
     team: Team = DEFAULT_TEAM,
     code: Code = DEFAULT_CODE,
-    score_threshold: float = typer.Option(0.1, "--score-threshold", help="Lowest predicted IoU kept as a box."),
-    nms_iou: float = typer.Option(0.1, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (0.1: best of 0.1 and 0.3 on the val split)."),
+    score_threshold: Optional[float] = typer.Option(None, "--score-threshold", help="Lowest predicted IoU kept as a box (default: the checkpoint's tuned value, else 0.1)."),
+    nms_iou: Optional[float] = typer.Option(None, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (default: the checkpoint's tuned value, else 0.1)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
     overwrite: Overwrite = False,
 ) -> None:
     """Run a trained model over a split, online, and write a prediction set the harness scores."""
     import torch
 
-    from dogma_bench.models import ModelError
-    from dogma_bench.models.decode import DecodeParams
-    from dogma_bench.models.predict import predict_checkpoint
+    from dogma_bench.models.checkpoint import checkpoint_config
+    from dogma_bench.models.predict import checkpoint_decode, predict_checkpoint
     from dogma_bench.store import open_store
 
     if threads is not None:
         torch.set_num_threads(max(1, threads))
-    try:
-        params = DecodeParams(score_threshold=score_threshold, nms_iou=nms_iou)
-    except ValueError as err:
-        raise ModelError(str(err)) from None
+    params = checkpoint_decode({k: v for k, v in checkpoint_config(checkpoint).items() if k == "decode"},
+                               score_threshold=score_threshold, nms_iou=nms_iou)
     meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, params=params, name=name,
                                               model=model, team=team, code=code, overwrite=overwrite)
     frames = sum(v.shape[0] for v in dynamic.values())
@@ -158,3 +157,51 @@ def average_cmd(
     out.parent.mkdir(parents=True, exist_ok=True)
     path = average_checkpoints(checkpoints, out)
     typer.echo(f"wrote {path}: the average of {len(checkpoints)} checkpoints")
+
+
+@app.command("learning-curve")
+def learning_curve_cmd(
+    run: Path = typer.Argument(..., help="A training run's folder (or its history.jsonl / history.jsonl.gz)."),
+    out: Path = typer.Option(..., "--out", help="The PNG to write."),
+    title: str = typer.Option("", "--title", help="A title above the two panels."),
+    overwrite: Overwrite = False,
+) -> None:
+    """Plot a run's val AP (with --val-ap-every) and training loss against steps."""
+    from dogma_bench.outputs import check_target
+    from dogma_bench.train.curve import plot_learning_curve, read_history
+
+    history = read_history(run)
+    check_target(out, overwrite)
+    path = plot_learning_curve(history, out, title=title)
+    points = sum("val_ap" in r for r in history)
+    typer.echo(f"wrote {path}: {points} val AP point{'' if points == 1 else 's'}")
+
+
+@app.command("tune-decode")
+def tune_decode_cmd(
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A model.pt written by dogma-bench train.")],
+    data: DataStore,
+    split: str = typer.Option("val", "--split", help="The split to tune on (never test)."),
+    frames: int = typer.Option(30, "--frames", help="First frames of each sequence to score."),
+    write: bool = typer.Option(False, "--write", help="Store the best parameters in the checkpoint (prediction's default)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
+) -> None:
+    """Try score thresholds, NMS IoUs and box voting on the val split; print AP for each, best first."""
+    import torch
+
+    from dogma_bench.models.checkpoint import load_checkpoint, set_checkpoint_decode
+    from dogma_bench.models.predict import checkpoint_decode
+    from dogma_bench.models.tune import candidate_params, tune_decode
+    from dogma_bench.store import open_store
+
+    if threads is not None:
+        torch.set_num_threads(max(1, threads))
+    net, config = load_checkpoint(checkpoint)
+    table = tune_decode(net, config, open_store(data), candidate_params(checkpoint_decode(config)), split=split, frames=frames)
+    typer.echo(table.drop(columns=["max_candidates"]).head(12).to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    best = {k: table.iloc[0][k] for k in ("score_threshold", "nms_iou", "max_candidates", "vote")}
+    best = checkpoint_decode({"decode": {**best, "vote": bool(best["vote"]), "max_candidates": None if best["max_candidates"]
+                                         != best["max_candidates"] else int(best["max_candidates"])}}).to_dict()
+    if write:
+        set_checkpoint_decode(checkpoint, best)
+        typer.echo(f"stored in {checkpoint}: {best}")

@@ -43,6 +43,10 @@ META_FIELDS = {
     "model": str, "team": str, "code": str, "checkpoint_sha256": str, "data_fingerprint": str, "split": str,
     "hardware": str, "ms_per_frame": float,
 }
+#: optional meta fields and the values they take: what the model's training targets came from
+#: (``labels``: the automatic labels, the paper's protocol; ``truth``: the simulator's truth;
+#: ``none``: no training, e.g. the naive reference)
+OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none")}
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")
@@ -90,9 +94,13 @@ def check_meta(meta) -> dict:
     missing = [k for k in META_FIELDS if k not in meta]
     if missing:
         raise PredictionError(f"meta is missing {', '.join(missing)}; every prediction set states {', '.join(META_FIELDS)}")
-    extra = sorted(set(meta) - set(META_FIELDS))
+    extra = sorted(set(meta) - set(META_FIELDS) - set(OPTIONAL_META_FIELDS))
     if extra:
-        raise PredictionError(f"meta has unknown fields {', '.join(extra)}; allowed: {', '.join(META_FIELDS)}")
+        raise PredictionError(f"meta has unknown fields {', '.join(extra)}; allowed: "
+                              f"{', '.join([*META_FIELDS, *OPTIONAL_META_FIELDS])}")
+    for key, values in OPTIONAL_META_FIELDS.items():
+        if key in meta and meta[key] not in values:
+            raise PredictionError(f"meta.{key} must be one of {', '.join(values)}, got {meta[key]!r}")
     out = dict(meta)
     for key, kind in META_FIELDS.items():
         value = meta[key]
@@ -145,15 +153,18 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
 
 
 def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str, ms_per_frame: float, hardware: str,
-                    team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE) -> dict:
+                    team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE, supervision: str | None = None) -> dict:
     """The meta block of a prediction set made on ``split`` of ``store`` (``docs/predictions.md``).
 
     ``data_fingerprint`` is the store's, or :data:`NO_FINGERPRINT` for a store still being built
     (such predictions are refused when scored: the data set is not fixed yet).
     """
-    return {"model": model, "team": team, "code": code, "checkpoint_sha256": checkpoint_sha256,
+    meta = {"model": model, "team": team, "code": code, "checkpoint_sha256": checkpoint_sha256,
             "data_fingerprint": store.fingerprint or NO_FINGERPRINT, "split": split, "hardware": hardware,
             "ms_per_frame": float(ms_per_frame)}
+    if supervision is not None:
+        meta["supervision"] = supervision
+    return meta
 
 
 def check_new_path(path: str | Path) -> None:

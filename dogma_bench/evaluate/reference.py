@@ -34,7 +34,8 @@ def naive_prediction_set(store: Store, split: str, out: str | Path | None = None
     boxes, dynamic = naive_predict(store, split, progress=progress)
     frames = sum(v.shape[0] for v in dynamic.values())
     ms = 1e3 * (time.perf_counter() - t0) / max(frames, 1)
-    meta = prediction_meta(model, naive_sha256(), store, split, ms, naive_hardware(), team=team, code=code)
+    meta = prediction_meta(model, naive_sha256(), store, split, ms, naive_hardware(), team=team, code=code,
+                           supervision="none")
     if out is not None:
         write_prediction_set(out, meta, boxes, dynamic, overwrite=overwrite)
     return meta, boxes, dynamic

@@ -76,9 +76,17 @@ def _sort_key(e: dict):
     return (-e["metrics"]["ap"], -e["metrics"]["auc"], e["model"])
 
 
+def _fingerprints(required: str | tuple[str, ...]) -> tuple[str, ...]:
+    return (required,) if isinstance(required, str) else tuple(required)
+
+
+def _named(fingerprints: tuple[str, ...]) -> str:
+    return " or ".join(f"{f[:12]}…" for f in fingerprints)
+
+
 def is_current(entry: dict) -> bool:
     """Whether an entry was scored on the current version of the benchmark data set."""
-    return entry.get("data_fingerprint") == BENCHMARK_SMALL_FINGERPRINT
+    return entry.get("data_fingerprint") in BENCHMARK_SMALL.fingerprints
 
 
 def render_markdown(entries: list[dict]) -> str:
@@ -181,7 +189,7 @@ def _write_board(board: str | Path) -> None:
 
 
 def rescore_entries(predictions: list[str | Path], data: str | Path, board: str | Path = "leaderboard",
-                    required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT) -> list[dict]:
+                    required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints) -> list[dict]:
     """Recompute the scores of entries already on the board from their prediction sets (found by
     content digest), keeping everything else (model, team, date, timing); regenerate the table
     (:func:`dogma_bench.leaderboard.board.rescore` also rebuilds the site).
@@ -189,9 +197,10 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
     For a change of the scoring harness: the entries' numbers come from the harness of this toolkit.
     """
     store = open_store(data)
-    if store.fingerprint != required_fingerprint:
+    required = _fingerprints(required_fingerprint)
+    if store.fingerprint not in required:
         raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
-                               f"expected {required_fingerprint[:12]}…)")
+                               f"expected {_named(required)})")
     folder = Path(board) / "entries"
     files = {json.loads(f.read_text()).get("predictions_sha256"): f for f in sorted(folder.glob("*.json"))} if folder.is_dir() else {}
     updated = []
@@ -211,7 +220,7 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
 
 
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
-              date: str | None = None, required_fingerprint: str = BENCHMARK_SMALL_FINGERPRINT,
+              date: str | None = None, required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints,
               dry_run: bool = False) -> dict:
     """Score ``predictions`` on the benchmark's test split, add the entry and regenerate the table.
 
@@ -220,10 +229,10 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
     set's fingerprint is then reported in the entry's ``data_fingerprint`` rather than enforced.
     """
     store = open_store(data)
-    if store.fingerprint != required_fingerprint and not dry_run:
+    if store.fingerprint not in _fingerprints(required_fingerprint) and not dry_run:
         raise LeaderboardError(
             f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
-            f"expected {required_fingerprint[:12]}…): build it with `dogma-bench build benchmark-small --out "
+            f"expected {_named(_fingerprints(required_fingerprint))}): build it with `dogma-bench build benchmark-small --out "
             "benchmark-small.zarr` and predict on it (`leaderboard add --dry-run` checks a submission on any data set)"
         )
     pred = read_predictions(predictions)
@@ -240,6 +249,7 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
     result = score_prediction_set(pred, store, SPLIT, against)
     entry = {
         **{k: pred.meta[k] for k in ("model", "team", "code", "checkpoint_sha256", "hardware", "ms_per_frame")},
+        **({"supervision": pred.meta["supervision"]} if "supervision" in pred.meta else {}),
         "date": date or _dt.date.today().isoformat(),
         "data_fingerprint": store.fingerprint,
         "split": SPLIT,

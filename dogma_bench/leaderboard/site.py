@@ -20,12 +20,14 @@ import shutil
 from html import escape
 from pathlib import Path
 
-from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT, _slug, load_entries
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL, _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
 from dogma_bench.numbers import format_number, is_number
 from dogma_bench.paper import paper_curves
 from dogma_bench.store.versions import find_version, version_label
+
+BENCHMARK_SMALL_FINGERPRINTS = BENCHMARK_SMALL.fingerprints
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
 
@@ -34,6 +36,7 @@ TABLE_COLUMNS = [
     ("model", "Model", lambda e: e.get("model"), None, None),
     ("team", "Team", lambda e: e.get("team"), None, None),
     ("date", "Date", lambda e: e.get("date"), None, None),
+    ("supervision", "Trained on", lambda e: e.get("supervision"), None, None),
     ("ap", "AP", lambda e: _metric(e, "ap"), 3, "high"),
     ("auc", "AUC", lambda e: _metric(e, "auc"), 3, "high"),
     ("ap_iou_0.3", "AP@IoU 0.3", lambda e: _metric(e, "ap_iou_0.3"), 3, "high"),
@@ -173,7 +176,7 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
         tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
         return f'<td data-value="{_text(value)}"><a href="entries/{slug}.html">{_text(value)}</a>{tag}</td>'
     if key == "data_fingerprint":  # the published version (marked where older) or the short fingerprint
-        older = ' class="older"' if value != BENCHMARK_SMALL_FINGERPRINT else ""
+        older = ' class="older"' if value not in BENCHMARK_SMALL_FINGERPRINTS else ""
         if find_version(value) is not None:
             return f'<td data-value="{_text(value)}"{older}><span title="{_text(value)}">{_text(version_label(value))}</span></td>'
         short = _text(str(value or "")[:12]) + ("\u2026" if value and len(str(value)) > 12 else "")

@@ -5,7 +5,10 @@
     format "dogma-bench-checkpoint", format_version 1,
     model (registry name or package.module:Class), config {preset, in_channels, options},
     channels [store channel names fed to the model], anchors {shapes, orientations_deg},
-    grid {rows, cols, resolution}, data_fingerprint, train {...}, state_dict {...}
+    grid {rows, cols, resolution}, data_fingerprint, train {...}, state_dict {...},
+    and optionally decode {score_threshold, nms_iou, max_candidates, vote}: the decoding tuned
+    for this model on the val split (``dogma-bench tune-decode --write``), which prediction uses
+    unless told otherwise
 
 A ``config.json`` with the same fields less the weights is written beside it for people.
 """
@@ -26,7 +29,7 @@ from dogma_bench.atomic import replacing
 from dogma_bench.models.interface import GridModel, ModelError
 from dogma_bench.models.registry import create_model
 
-__all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "load_checkpoint", "checkpoint_config", "file_sha256", "average_checkpoints"]
+__all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "set_checkpoint_decode", "load_checkpoint", "checkpoint_config", "file_sha256", "average_checkpoints"]
 
 CHECKPOINT_FORMAT = "dogma-bench-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -57,6 +60,17 @@ def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], 
     }
     _atomic_save({**meta, "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, path)
     (path.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return path
+
+
+def set_checkpoint_decode(path: str | Path, decode: dict) -> Path:
+    """Store decoding parameters (``DecodeParams.to_dict()``) in a checkpoint, in place and
+    atomically, with its ``config.json`` beside it rewritten to match."""
+    path = Path(path)
+    data = checkpoint_config(path)
+    data["decode"] = dict(decode)
+    _atomic_save(data, path)
+    (path.parent / "config.json").write_text(json.dumps({k: v for k, v in data.items() if k != "state_dict"}, indent=2) + "\n")
     return path
 
 

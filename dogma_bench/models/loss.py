@@ -81,10 +81,13 @@ class BalancedLoss:
 
     - ``static``: binary cross-entropy of the static head, the mean over static, dynamic and
       other cells taken separately and averaged (dynamic cells are ~1 % of a grid);
-    - ``score``: cross-entropy of the ``iou`` head against the anchor IoUs (soft targets), the mean
-      over object cells plus the mean over background cells (``care`` cells outside every box),
-      plus ``hard_negatives`` × the mean over the ``hard_ratio`` × (object cells, at least 64)
-      background cells whose loss is largest, so that the score is quiet off objects;
+    - ``score``: the ``iou`` head against the anchor IoUs. ``score_form="paper"`` (the default):
+      the paper's weighted squared error (per cell the sum over anchors, cell weight
+      ``1 + foreground_gain · A(c)^focus``) divided by the window's sum of cell weights, a weighted
+      mean; ``"bce"``: cross-entropy with soft targets, the mean over object cells plus the mean
+      over background cells. Background cells are ``care`` cells outside every box. Plus
+      ``hard_negatives`` × the same per-cell loss averaged over the ``hard_ratio`` × (object
+      cells, at least 64) background cells whose loss is largest, so the score is quiet off objects;
     - ``size``: smooth-L1 of ``log(w / w_s)`` and ``log(l / l_s)`` for the anchor shapes that
       overlap the object (IoU ≥ ``offset_min_iou`` with some orientation) and the best one;
     - ``heading``: smooth-L1 of the heading error modulo π for the orientations that overlap the
@@ -95,6 +98,9 @@ class BalancedLoss:
 
     static: float = 1.0
     score: float = 1.0
+    score_form: str = "paper"
+    foreground_gain: float = 400.0
+    focus: float = 4.0
     hard_negatives: float = 1.0
     hard_ratio: float = 3.0
     size: float = 1.0
@@ -104,7 +110,11 @@ class BalancedLoss:
     weight_decay: float = 1e-7
 
     def __post_init__(self):
+        if self.score_form not in ("paper", "bce"):
+            raise ValueError(f"score_form must be 'paper' or 'bce', got {self.score_form!r}")
         for key, value in asdict(self).items():
+            if key == "score_form":
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0 or value == float("inf"):
                 raise ValueError(f"loss weight {key} must be a finite number >= 0, got {value!r}")
         if self.offset_min_iou > 1:
@@ -160,8 +170,13 @@ def _window_loss(output: ModelOutput, targets: dict[str, torch.Tensor], weights:
     iou_t = targets["iou"]
     object_cell = targets["a_max"] > 0                       # [B, T, r, c]
     background = ~object_cell & (targets["care"] > 0)
-    per_cell = F.binary_cross_entropy(output.iou.clamp(1e-6, 1 - 1e-6), iou_t, reduction="none").mean(dim=2)
-    score = _masked_mean(per_cell, object_cell.float()) + _masked_mean(per_cell, background.float())
+    if weights.score_form == "paper":
+        per_cell = (output.iou - iou_t).square().sum(dim=2)
+        cell_weight = (1.0 + weights.foreground_gain * targets["a_max"].pow(weights.focus)) * (object_cell | background)
+        score = (cell_weight * per_cell).sum() / cell_weight.sum().clamp(min=1.0)
+    else:
+        per_cell = F.binary_cross_entropy(output.iou.clamp(1e-6, 1 - 1e-6), iou_t, reduction="none").mean(dim=2)
+        score = _masked_mean(per_cell, object_cell.float()) + _masked_mean(per_cell, background.float())
     hard = per_cell.new_zeros(())
     if weights.hard_negatives > 0 and bool(background.any()):
         k = int(min(background.sum(), weights.hard_ratio * max(int(object_cell.sum()), 64)))

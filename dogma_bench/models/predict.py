@@ -19,7 +19,10 @@ from dogma_bench.models.checkpoint import file_sha256, load_checkpoint
 from dogma_bench.models.interface import GridModel, ModelError, run_model
 from dogma_bench.store.read import Store
 
-__all__ = ["predict_checkpoint", "predict_split", "hardware_name"]
+#: the dtypes of the numeric columns of a prediction set's boxes table
+BOX_DTYPES = {"frame": "int32", **{k: "float64" for k in ("x", "y", "width", "length", "yaw", "score")}}
+
+__all__ = ["BOX_DTYPES", "checkpoint_decode", "checkpoint_supervision", "predict_checkpoint", "predict_split", "hardware_name"]
 
 
 def hardware_name() -> str:
@@ -74,7 +77,26 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
         if progress:
             progress(seq, states.shape[0])
     boxes = pd.DataFrame(rows, columns=["sequence", "frame", "x", "y", "width", "length", "yaw", "score"])
-    return boxes.astype({"frame": "int32"}), dynamic, 1e3 * elapsed / max(frames_done, 1)
+    # typed even when empty: a model that finds nothing must still score (AP 0), not fail
+    return boxes.astype(BOX_DTYPES), dynamic, 1e3 * elapsed / max(frames_done, 1)
+
+
+def checkpoint_supervision(config: dict) -> str | None:
+    """What a checkpoint's training targets came from (``labels`` / ``truth``); None when it
+    holds no training record (a checkpoint saved outside ``dogma-bench train``). Runs from before
+    ``--supervision`` trained on the labels."""
+    run = (config.get("train") or {}).get("config")
+    return run.get("supervision", "labels") if isinstance(run, dict) else None
+
+
+def checkpoint_decode(config: dict, **changes) -> DecodeParams:
+    """The checkpoint's tuned decoding (``DecodeParams`` defaults where it has none), with ``changes``
+    (fields set to None are left as they are)."""
+    fields = {**dict(config.get("decode") or {}), **{k: v for k, v in changes.items() if v is not None}}
+    try:
+        return DecodeParams(**fields)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"decoding parameters {fields}: {err}") from None
 
 
 def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test", out: str | Path | None = None,
@@ -86,6 +108,7 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
     returns ``(meta, boxes, dynamic)``, written to ``out`` by
     :func:`~dogma_bench.evaluate.predictions.write_prediction_set` when given.
 
+    ``params`` None: the checkpoint's tuned decoding (:func:`checkpoint_decode`).
     ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
     given, must be the checkpoint's model (a check, not a choice).
     """
@@ -96,9 +119,11 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
     net, config = load_checkpoint(checkpoint)
     if model is not None and model != config["model"]:
         raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
+    if params is None:
+        params = checkpoint_decode(config)
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
     meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, hardware_name(),
-                           team=team, code=code)
+                           team=team, code=code, supervision=checkpoint_supervision(config))
     if out is not None:
         write_prediction_set(out, meta, boxes, dynamic, overwrite=overwrite)
     return meta, boxes, dynamic

@@ -6,6 +6,14 @@ the leaderboard or a checkpoint made on an older version is recognised as such
 (``docs/store-format.md``, "Data set versions"). ``LABELS_VERSION`` is the version of the label
 generation (``dogma_bench.labels``) a store's labels were made with; it is written into the root
 attributes of every store that is built or relabelled.
+
+A version can have more than one build: the same recipe, seed and code give one fingerprint per
+CPU family, because numpy's vectorised ``sin``/``cos``/``exp`` differ in the last bit between
+AVX-512 and AVX2 machines (found 2026-12-17: v2 built on an AMD EPYC with AVX2 and no AVX-512 gave
+``fa00ab05…``, on the Intel AVX-512 machine it was published from ``1e8330cd…``; numpy, scipy,
+pandas, shapely and numba versions swapped one by one left it unchanged). Within one CPU family a
+build is bit-identical for any number of workers and threads. ``other_builds`` lists the others,
+so that a store or an entry from any of them is recognised as that version.
 """
 
 from __future__ import annotations
@@ -30,23 +38,32 @@ class DatasetVersion:
     fingerprint: str
     labels_version: int
     note: str
+    other_builds: tuple[tuple[str, str], ...] = ()  # (fingerprint, the CPUs that build it)
 
     @property
     def label(self) -> str:
         return f"{self.name} v{self.version}"
+
+    @property
+    def fingerprints(self) -> tuple[str, ...]:
+        """Every build's fingerprint, the first published one first."""
+        return (self.fingerprint, *(f for f, _ in self.other_builds))
 
 
 VERSIONS: tuple[DatasetVersion, ...] = (
     DatasetVersion("benchmark-small", 1, "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead", 1,
                    "first release: labels from the spread of the cell centres"),
     DatasetVersion("benchmark-small", 2, "1e8330cd110ca0ee837d033dad0b558fffc1805bfd5c88958e3f00ef3379f88e", 2,
-                   "labels without size bias: footprint extents, face placement, fewer false tracks"),
+                   "labels without size bias: footprint extents, face placement, fewer false tracks (built on a CPU with "
+                   "AVX-512)",
+                   other_builds=(("fa00ab05f6afb6ae52563ee9d04b4e50405d03e31c3a9daeb76160a491af3542",
+                                  "CPUs with AVX2 and no AVX-512"),)),
 )
 
 
 def find_version(fingerprint: str | None) -> DatasetVersion | None:
     """The published version with this fingerprint, or None (a data set of your own)."""
-    return next((v for v in VERSIONS if fingerprint and v.fingerprint == fingerprint), None)
+    return next((v for v in VERSIONS if fingerprint and fingerprint in v.fingerprints), None)
 
 
 def current_version(name: str) -> DatasetVersion:

@@ -103,10 +103,13 @@ class TrainConfig:
     init_from: str | None = None        # start from this checkpoint's weights (see _initialise)
 
     def __post_init__(self):
-        if isinstance(self.paper_loss, dict):
-            self.paper_loss = LossWeights(**self.paper_loss)
-        if isinstance(self.balanced_loss, dict):
-            self.balanced_loss = BalancedLoss(**self.balanced_loss)
+        try:
+            if isinstance(self.paper_loss, dict):
+                self.paper_loss = LossWeights(**self.paper_loss)
+            if isinstance(self.balanced_loss, dict):
+                self.balanced_loss = BalancedLoss(**self.balanced_loss)
+        except (TypeError, ValueError) as err:
+            raise TrainError(f"loss: {err}") from None
         if self.loss not in LOSSES:
             raise TrainError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         if self.supervision not in SUPERVISIONS:

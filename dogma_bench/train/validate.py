@@ -3,6 +3,9 @@
 A fixed part of the val split (the first ``frames`` frames of every val sequence, run online from
 frame 0 as prediction runs them) is predicted and scored with the harness's own scoring, at IoU
 0.5, against the truth (simulated stores) and against the labels (where the split is labelled).
+Boxes are decoded down to a score of :data:`VALIDATION_SCORE_THRESHOLD`, so that the curve shows
+how well the scores rank boxes, not where a threshold tuned later would cut them (a model whose
+scores are still low early in training would otherwise show an AP near zero).
 """
 
 from __future__ import annotations
@@ -14,8 +17,11 @@ from dogma_bench.evaluate.scoring import score_detections
 from dogma_bench.models.interface import GridModel
 from dogma_bench.models.predict import predict_split
 from dogma_bench.store.read import Store
+from dogma_bench.targets import DecodeParams
 
-__all__ = ["validation_ap"]
+__all__ = ["VALIDATION_SCORE_THRESHOLD", "validation_ap"]
+
+VALIDATION_SCORE_THRESHOLD = 0.01
 
 
 def validation_ap(model: GridModel, config: dict, store: Store, frames: int) -> dict[str, float]:
@@ -27,7 +33,8 @@ def validation_ap(model: GridModel, config: dict, store: Store, frames: int) -> 
     """
     was_training = model.training
     with torch.random.fork_rng():  # prediction draws nothing, but a training run's RNG must not move
-        boxes, _, _ = predict_split(model, config, store, "val", frames=frames)
+        boxes, _, _ = predict_split(model, config, store, "val", frames=frames,
+                                    params=DecodeParams(score_threshold=VALIDATION_SCORE_THRESHOLD))
     model.train(was_training)
     sequences = store.split("val")
     half = store.grid.width / 2
