@@ -16,7 +16,7 @@ History:
 
 import pytest
 
-from dogma_bench.baselines import BASELINES, baseline_checkpoint
+from dogma_bench.baselines import BASELINES, SHIPPED, baseline_checkpoint
 from dogma_bench.evaluate.scoring import score_detections
 from dogma_bench.models import load_checkpoint
 from dogma_bench.models.checkpoint import checkpoint_config, file_sha256
@@ -51,12 +51,18 @@ def _run(store, name):
     return len(boxes), float(boxes["score"].sum()), float(dynamic[seq].mean()), float(ap)
 
 
-@pytest.mark.parametrize("name", BASELINES)
+@pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_checkpoint_is_complete(name):
+    from dogma_bench.store.versions import current_version
+
     data = checkpoint_config(baseline_checkpoint(name))
-    assert data["model"] == name and data["grid"] == {"rows": 192, "cols": 192, "resolution": 0.2}
-    # trained on benchmark-small v1 (retraining on v2 is a later issue)
-    assert data["data_fingerprint"] == "1f146c66026255ae59223438ea443a3dc1f56281aeb6ffe18fcfdd2573bbbead"
+    assert data["model"] == name.split("-")[0] and data["grid"] == {"rows": 192, "cols": 192, "resolution": 0.2}
+    # trained on the current benchmark-small (issue 15: v2, its AVX2 build), with the recipe its card gives
+    assert data["data_fingerprint"] in current_version("benchmark-small").fingerprints
+    run = data["train"]["config"]
+    assert run["supervision"] == ("truth" if name == "convlstm-truth" else "labels")
+    assert run["loss"] == ("paper" if name == "convlstm-paper-loss" else "balanced")
+    assert set(data["decode"]) == {"score_threshold", "nms_iou", "max_candidates", "vote"}  # tuned on val
     assert len(file_sha256(baseline_checkpoint(name))) == 64
 
 

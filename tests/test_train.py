@@ -291,3 +291,22 @@ def test_score_form_is_checked():
         BalancedLoss(score_form="focal")
     with pytest.raises(TrainError, match="score_form"):
         TrainConfig(balanced_loss={"score_form": "focal"})
+
+
+def test_dynamic_cells_without_a_box_are_not_background(tiny):
+    store = open_store(tiny)
+    windows = DogmaWindows(tiny, "train", window=2, stride=2)
+    data = TargetWindows(windows, store.grid, store_anchors(store))
+    found = 0
+    for i in range(len(data)):
+        item = data[i]
+        dynamic, boxed, care = item["dynamic"] > 0, item["a_max"] > 0, item["care"] > 0
+        assert torch.equal(dynamic, torch.from_numpy(item_cells(windows, i) == 2))
+        assert not (care & dynamic & ~boxed).any()  # left out of the score terms
+        assert care[~dynamic | boxed].all()  # everything else counts (the labels ignore no box)
+        found += int((dynamic & ~boxed).sum())
+    assert found > 0  # the tiny set has such cells: the rule is exercised
+
+
+def item_cells(windows, i):
+    return windows[i]["cells"].numpy()

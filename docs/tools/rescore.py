@@ -2,10 +2,12 @@
 
     .venv/bin/python docs/tools/rescore.py --data benchmark-small.zarr --work /tmp/rescore
 
-1. predicts the test split with the naive reference and both shipped checkpoints into WORK/
+1. predicts the test split with the naive reference and every shipped checkpoint into WORK/
    (reused when WORK/<name>.zarr is already a prediction set for this store's fingerprint);
-2. ``dogma-bench leaderboard rescore`` on them: the entries with the same prediction content get
-   fresh metrics (model, team, date, timing kept); ``leaderboard/README.md`` and the site regenerate;
+2. a shipped checkpoint whose entry holds other predictions (it was retrained) gets a new entry
+   (``leaderboard add --baseline``); ``dogma-bench leaderboard rescore`` on all of them: the
+   entries with the same prediction content get fresh metrics (model, team, date, timing kept);
+   ``leaderboard/README.md`` and the site regenerate;
 3. ``dogma-bench evaluate`` of the three side by side into WORK/report/;
 4. rewrites the score tables of ``README.md`` and ``baselines/*/MODEL_CARD.md`` (between their
    ``<!-- scores:begin -->`` / ``<!-- scores:end -->`` marks) from WORK/report/metrics.json.
@@ -27,7 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [str(Path(sys.executable).parent / "dogma-bench")]  # the console script of this environment
 NAMES = {"naive-velocity": "naive velocity clustering (no learning)", "cnn": "`cnn` (Hoermann 2018)",
-         "convlstm": "`convlstm` (Engel 2018)"}
+         "convlstm": "`convlstm` (Engel 2018)", "convlstm-truth": "`convlstm`, trained on the truth",
+         "convlstm-paper-loss": "`convlstm`, the paper's loss"}
+SHIPPED = ("cnn", "convlstm", "convlstm-truth", "convlstm-paper-loss")
 
 
 def _run(args: list[str]) -> None:
@@ -44,24 +48,29 @@ def _current(path: Path, fingerprint: str) -> bool:
         return False
 
 
-def predict(data: str, work: Path) -> dict[str, Path]:
+def predict(data: str, work: Path, jobs: int = 2) -> dict[str, Path]:
+    """The prediction sets, made ``jobs`` at a time (one torch thread each)."""
     import shutil
+    from concurrent.futures import ThreadPoolExecutor
 
     from dogma_bench.store import open_store
 
     fingerprint = open_store(data).fingerprint
     work.mkdir(parents=True, exist_ok=True)
-    paths = {"naive-velocity": work / "naive.zarr", "cnn": work / "cnn.zarr", "convlstm": work / "convlstm.zarr"}
+    paths = {"naive-velocity": work / "naive.zarr", **{name: work / f"{name}.zarr" for name in SHIPPED}}
+    todo = []
     for name, path in paths.items():
         if _current(path, fingerprint):
             print(f"reusing {path}")
             continue
         shutil.rmtree(path, ignore_errors=True)
         if name == "naive-velocity":
-            _run(["predict-naive", "--data", data, "--out", str(path)])
+            todo.append(["predict-naive", "--data", data, "--out", str(path)])
         else:
-            _run(["predict", "--checkpoint", str(ROOT / "baselines" / name / "model.pt"), "--data", data,
-                  "--split", "test", "--out", str(path), "--threads", "1"])
+            todo.append(["predict", "--checkpoint", str(ROOT / "baselines" / name / "model.pt"), "--data", data,
+                         "--split", "test", "--out", str(path), "--threads", "1", "--name", name])
+    with ThreadPoolExecutor(jobs) as pool:
+        list(pool.map(_run, todo))
     return paths
 
 
@@ -126,6 +135,28 @@ def replace_marked(path: Path, table: str) -> None:
     print(f"rewrote the score table of {path.relative_to(ROOT)}")
 
 
+def _entry_of(board: str, model: str) -> Path | None:
+    for path in sorted((Path(board) / "entries").glob("*.json")):
+        entry = json.loads(path.read_text())
+        if entry.get("model") == model and entry.get("baseline"):
+            return path
+    return None
+
+
+def renew_baselines(paths: dict[str, Path], board: str) -> None:
+    """Remove the entry of a shipped model whose predictions are no longer its predictions (the
+    checkpoint was retrained, or the data set was built on another CPU family, whose DOGMa differs
+    in the last bits): it is added again from the new ones."""
+    from dogma_bench.evaluate import read_predictions
+    from dogma_bench.leaderboard.entries import predictions_digest
+
+    for name in ("naive-velocity", *SHIPPED):
+        entry = _entry_of(board, name)
+        if entry and json.loads(entry.read_text()).get("predictions_sha256") != predictions_digest(read_predictions(paths[name])):
+            print(f"{name}: retrained, its entry {entry.name} is replaced")
+            entry.unlink()
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True, help="the benchmark-small store")
@@ -136,11 +167,15 @@ def main(argv=None) -> int:
     report = args.work / "report"
     if not args.tables_only:
         paths = predict(args.data, args.work)
+        renew_baselines(paths, args.board)
+        for name in ("naive-velocity", *SHIPPED):
+            if not _entry_of(args.board, name):
+                _run(["leaderboard", "add", str(paths[name]), "--data", args.data, "--board", args.board, "--baseline"])
         _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
         _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report), "--overwrite"])
     models = json.loads((report / "metrics.json").read_text())["models"]
     replace_marked(ROOT / "README.md", readme_table(models))
-    for name in ("cnn", "convlstm"):
+    for name in SHIPPED:
         replace_marked(ROOT / "baselines" / name / "MODEL_CARD.md", card_table(models[name]))
     return 0
 

@@ -89,6 +89,12 @@ def is_current(entry: dict) -> bool:
     return entry.get("data_fingerprint") in BENCHMARK_SMALL.fingerprints
 
 
+def _fingerprints_of(entries: list[dict]) -> list[str]:
+    """The current version's builds the entries were scored on (the first published one if none)."""
+    used = [f for f in BENCHMARK_SMALL.fingerprints if any(e.get("data_fingerprint") == f for e in entries)]
+    return used or [BENCHMARK_SMALL_FINGERPRINT]
+
+
 def render_markdown(entries: list[dict]) -> str:
     """The leaderboard table (best AP first), deterministic for the same entries. Entries scored on
     an older version of the data set are never ranked with the others: they follow in their own
@@ -96,14 +102,14 @@ def render_markdown(entries: list[dict]) -> str:
     from dogma_bench.evaluate.report import format_value
 
     against = sorted({str(e.get("against")) for e in entries if is_current(e)}) or ["truth"]
-    head = ("| # | Model | Team | Date | AP | AUC | AP@IoU0.3 | Width [m] | Length [m] | Position [m] | Orientation [deg] | "
+    head = ("| # | Model | Team | Date | Trained on | AP | AUC | AP@IoU0.3 | Width [m] | Length [m] | Position [m] | Orientation [deg] | "
             "mAP (centre dist.) | Occluded recall | HOTA | IDF1 | MOTA | AP (labels, paper protocol) | "
             "AUC (labels, paper protocol) | ms/frame | Hardware | Scored against |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [
         "# dogma-bench leaderboard",
         "",
-        f"Data set: {BENCHMARK_SMALL.label} (`{BENCHMARK_SMALL_FINGERPRINT}`), test split. Every number is recomputed from the",
+        f"Data set: {BENCHMARK_SMALL.label} (`{'` or `'.join(_fingerprints_of(entries))}`), test split. Every number is recomputed from the",
         "submitted predictions by `dogma-bench leaderboard add`. Baselines shipped with the toolkit are marked *(baseline)*.",
         "",
         f"Ranked by AP against the {' / '.join(against)} "
@@ -121,7 +127,8 @@ def render_markdown(entries: list[dict]) -> str:
         m, r = e["metrics"], e["metrics"]["rmse"]
         paper = m.get("paper_protocol") or {}
         name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "") + mark
-        return (f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {num(m['ap'], 3, m.get('ap_interval'))} | "
+        return (f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {e.get('supervision') or '–'} | "
+                f"{num(m['ap'], 3, m.get('ap_interval'))} | "
                 f"{num(m['auc'], 3, m.get('auc_interval'))} | {num(m.get('ap_iou_0.3'), 3)} | "
                 f"{num(r['width'], 3, r.get('width_interval'))} | {num(r['length'], 3, r.get('length_interval'))} | "
                 f"{num(r['position'], 3, r.get('position_interval'))} | "
@@ -213,6 +220,8 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
         entry = json.loads(files[digest].read_text())
         entry.update(_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto"))))
         entry["data_fingerprint"] = store.fingerprint
+        if "supervision" in pred.meta:  # entries from before the field: what the predictions say
+            entry.setdefault("supervision", pred.meta["supervision"])
         write_text_atomic(files[digest], json.dumps(entry, indent=2, sort_keys=True) + "\n")
         updated.append(entry)
     _write_board(board)

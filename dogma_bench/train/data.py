@@ -9,6 +9,8 @@ reproducible), with the targets of :func:`dogma_bench.targets.encode` computed o
 paper's protocol: label boxes, static and dynamic label cells) or ``truth`` (the simulator's
 truth boxes visible enough to be scored, the others ignored; static = occupied (``m_occ`` > 0.5)
 outside every road user, dynamic = occupied on one: the classes the segmentation is scored with).
+Dynamic cells outside every box are *ignored* by the score terms (``care`` 0), as are the cells of
+truth boxes too occluded to be scored.
 Crops let a CPU see many more windows per hour; the network is fully convolutional, so it runs
 on the whole grid at prediction time.
 """
@@ -85,6 +87,10 @@ class TargetWindows(Dataset):
             static, dynamic = occupied & ~road_user, occupied & road_user
         targets["static"] = torch.from_numpy(static.astype(np.float32))
         targets["dynamic"] = torch.from_numpy(dynamic.astype(np.float32))
+        # a moving object's cells without a box (the labels missed it, or it is not labelled yet)
+        # are no background: the score terms leave them out, or hard-negative mining would pick
+        # exactly them and teach the network to hide real objects
+        targets["care"][torch.from_numpy(dynamic) & (targets["a_max"] == 0)] = 0.0
         return {"x": x.contiguous(), **targets, "sequence": item["sequence"], "start": item["start"], "origin": (r0, c0)}
 
 
