@@ -12,6 +12,9 @@ History:
   so the AP against them moved (cnn 0.0704 -> 0.0126, convlstm 0.2214 -> 0.0390: the checkpoints
   learned the v1 labels' larger, sensor-side boxes); boxes, scores and dynamic probabilities are
   unchanged (same DOGMa, same checkpoints).
+- issue 15: both checkpoints retrained on v2 (balanced loss, tuned decoding stored in the
+  checkpoint, the dynamic score is 1 - static); pinned on the AVX2 build of the sequence (AMD EPYC).
+  The tolerances allow for the other CPU family's build, whose DOGMa differs in the last bits.
 """
 
 import pytest
@@ -28,8 +31,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": (971, 392.2816887497902, 0.012806521728634834, 0.012584098054945612),
-    "convlstm": (929, 368.82656940817833, 0.00813172198832035, 0.03901647565756014),
+    "cnn": (349, 84.1079235598445, 0.8791349530220032, 0.030707560180625138),
+    "convlstm": (206, 47.607471846044064, 0.919448971748352, 0.023840967713757842),
 }
 
 
@@ -73,7 +76,7 @@ def test_shipped_baseline_scores_are_reproduced(first_sequence, name):
     want = PINNED[name]
     assert want is not None, f"pin {name}: {(count, score_sum, dyn_mean, ap)!r}"
     # CPU float kernels may differ in the last bits across processors: tolerances, not equality
-    assert count == pytest.approx(want[0], rel=0.01)
-    assert score_sum == pytest.approx(want[1], rel=1e-3)
-    assert dyn_mean == pytest.approx(want[2], rel=1e-5)
+    assert count == pytest.approx(want[0], rel=0.03)
+    assert score_sum == pytest.approx(want[1], rel=0.03)
+    assert dyn_mean == pytest.approx(want[2], rel=1e-3)
     assert ap == pytest.approx(want[3], abs=0.01)
