@@ -178,7 +178,9 @@ def test_readme_torchrun_line_two_gloo_processes_match_one_process(tiny, tmp_pat
     assert single.returncode == 0, single.stderr[-2000:]
     a, b = _weights(tmp_path / "ddp" / "model.pt"), _weights(tmp_path / "one" / "model.pt")
     for k in a:
-        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-6)
+        # the balanced loss sums its windows in another order than two processes do: Adam turns last-bit
+        # gradient differences of near-zero weights into differences of a few 1e-6
+        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-5)
     assert json.loads((tmp_path / "ddp" / "train_config.json").read_text())["world_size"] == 2
 
 
