@@ -128,16 +128,14 @@ def predict_cmd(
     """Run a trained model over a split, online, and write a prediction set the harness scores."""
     import torch
 
-    from dogma_bench.models.checkpoint import checkpoint_config
-    from dogma_bench.models.predict import checkpoint_decode, predict_checkpoint
+    from dogma_bench.models.predict import predict_checkpoint
     from dogma_bench.store import open_store
 
     if threads is not None:
         torch.set_num_threads(max(1, threads))
-    params = checkpoint_decode({k: v for k, v in checkpoint_config(checkpoint).items() if k == "decode"},
-                               score_threshold=score_threshold, nms_iou=nms_iou)
-    meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, params=params, name=name,
-                                              model=model, team=team, code=code, overwrite=overwrite)
+    meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, name=name, model=model,
+                                              team=team, code=code, overwrite=overwrite,
+                                              decode_changes={"score_threshold": score_threshold, "nms_iou": nms_iou})
     frames = sum(v.shape[0] for v in dynamic.values())
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split "
                f"({meta['ms_per_frame']:.1f} ms per frame)")
@@ -197,11 +195,11 @@ def tune_decode_cmd(
     if threads is not None:
         torch.set_num_threads(max(1, threads))
     net, config = load_checkpoint(checkpoint)
-    table = tune_decode(net, config, open_store(data), candidate_params(checkpoint_decode(config)), split=split, frames=frames)
-    typer.echo(table.drop(columns=["max_candidates"]).head(12).to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-    best = {k: table.iloc[0][k] for k in ("score_threshold", "nms_iou", "max_candidates", "vote")}
-    best = checkpoint_decode({"decode": {**best, "vote": bool(best["vote"]), "max_candidates": None if best["max_candidates"]
-                                         != best["max_candidates"] else int(best["max_candidates"])}}).to_dict()
+    candidates = candidate_params(checkpoint_decode(config))
+    table = tune_decode(net, config, open_store(data), candidates, split=split, frames=frames)
+    shown = table.drop(columns=["max_candidates", "candidate"]).head(12)
+    typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+    best = candidates[int(table.iloc[0]["candidate"])].to_dict()
     if write:
         set_checkpoint_decode(checkpoint, best)
         typer.echo(f"stored in {checkpoint}: {best}")

@@ -103,12 +103,13 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
                        params: DecodeParams | None = None, name: str | None = None, model: str | None = None,
                        team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE,
                        progress: Callable[[str, int], None] | None = None,
-                       overwrite: bool = False) -> tuple[dict, pd.DataFrame, dict[str, np.ndarray]]:
+                       overwrite: bool = False, decode_changes: dict | None = None
+                       ) -> tuple[dict, pd.DataFrame, dict[str, np.ndarray]]:
     """Load a checkpoint, run it over ``split`` (:func:`predict_split`) and build the meta block;
     returns ``(meta, boxes, dynamic)``, written to ``out`` by
     :func:`~dogma_bench.evaluate.predictions.write_prediction_set` when given.
 
-    ``params`` None: the checkpoint's tuned decoding (:func:`checkpoint_decode`).
+    ``params`` None: the checkpoint's tuned decoding (:func:`checkpoint_decode`) with ``decode_changes``.
     ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
     given, must be the checkpoint's model (a check, not a choice).
     """
@@ -120,7 +121,7 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
     if model is not None and model != config["model"]:
         raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
     if params is None:
-        params = checkpoint_decode(config)
+        params = checkpoint_decode(config, **(decode_changes or {}))
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
     meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, hardware_name(),
                            team=team, code=code, supervision=checkpoint_supervision(config))

@@ -35,7 +35,8 @@ def candidate_params(base: DecodeParams, score_thresholds=(0.01, 0.03, 0.1, 0.3)
 def tune_decode(model: GridModel, config: dict, store: Store, candidates: list[DecodeParams], split: str = "val",
                 frames: int = 30, chunk: int = 10) -> pd.DataFrame:
     """AP (IoU 0.5 and 0.3) of each candidate on ``split``: a table, best AP first, with the
-    candidate's fields; ``frames`` first frames of each sequence."""
+    candidate's fields and its index in ``candidates`` (``candidate``); ``frames`` first frames of
+    each sequence."""
     if split == "test":
         raise ModelError("decoding is tuned on the val (or train) split; the test split is for the final table only")
     if split not in store.splits or not store.split(split):
@@ -63,9 +64,9 @@ def tune_decode(model: GridModel, config: dict, store: Store, candidates: list[D
     reference = reference[reference["frame"] < frames]
     columns = ["sequence", "frame", "x", "y", "width", "length", "yaw", "score"]
     table = []
-    for params, boxes in zip(candidates, rows):
+    for i, (params, boxes) in enumerate(zip(candidates, rows)):
         pred = pd.DataFrame(boxes, columns=columns).astype(BOX_DTYPES)
         scores = score_detections(pred, reference, grid_half_extent=grid.width / 2, sequences=[split])
-        table.append({**params.to_dict(), "ap": scores["ap"], "ap_iou_0.3": scores["ap_iou_0.3"],
+        table.append({"candidate": i, **params.to_dict(), "ap": scores["ap"], "ap_iou_0.3": scores["ap_iou_0.3"],
                       "boxes_per_frame": len(pred) / max(1, frames * len(store.split(split))), "against": against})
     return pd.DataFrame(table).sort_values("ap", ascending=False, kind="stable").reset_index(drop=True)
