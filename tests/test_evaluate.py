@@ -284,3 +284,22 @@ def test_console_table_goes_vertical_for_long_names():
     out = buf.getvalue()
     assert "0.262 [0.21, 0.31]" in out and all(n in out for n in names) and "…" not in out
     assert max(len(line) for line in out.splitlines()) <= 80
+
+
+def test_tracker_follows_the_stated_operating_point(setup, tmp_path):
+    """meta.track_min_score gates the boxes the tracker follows; without it the default 0.5."""
+    from dogma_bench.evaluate import read_predictions
+    from dogma_bench.evaluate.predictions import DEFAULT_TRACK_MIN_SCORE
+    from dogma_bench.evaluate.run import score_prediction_set
+
+    work, store_path, first, _ = setup
+    store = open_store(store_path)
+    pred = read_predictions(first)
+    default = score_prediction_set(pred, store, "test", "truth")["tracking"]
+    assert default["tracker"]["min_score"] == DEFAULT_TRACK_MIN_SCORE
+    gated = write_predictions(tmp_path / "gated.zarr", {**pred.meta, "track_min_score": 0.99}, pred.boxes,
+                              {s: pred.dynamic(s) for s in pred.sequences})
+    strict = score_prediction_set(read_predictions(gated), store, "test", "truth")["tracking"]
+    assert strict["tracker"]["min_score"] == 0.99
+    kept = int((pred.boxes["score"] >= 0.99).sum())
+    assert strict["tracked_boxes"] <= kept < default["tracked_boxes"] or kept == 0 == strict["tracked_boxes"]

@@ -93,7 +93,9 @@ def test_wrong_fingerprint_split_and_meta(store_path, naive, tmp_path):
     with pytest.raises(PredictionError, match="split"):
         validate_predictions(pred, store, "test")
     for bad, words in (({"code": "ftp://x"}, "http"), ({"checkpoint_sha256": "xyz"}, "sha256"), ({"ms_per_frame": -1}, "non-negative"),
-                       ({"model": ""}, "non-empty")):
+                       ({"model": ""}, "non-empty"), ({"track_min_score": 1.5}, r"track_min_score must be a number in \[0, 1\]"),
+                       ({"track_min_score": "0.3"}, "track_min_score must be a number"),
+                       ({"supervision": "oracle"}, "supervision must be one of")):
         with pytest.raises(PredictionError, match=words):
             write_predictions(tmp_path / "m.zarr", meta_for(store, **bad), *naive)
     meta = meta_for(store)
@@ -123,7 +125,7 @@ _JSONISH = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(al
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(meta_key=st.sampled_from(["model", "team", "code", "checkpoint_sha256", "data_fingerprint", "split", "hardware",
-                                 "ms_per_frame", "extra"]),
+                                 "ms_per_frame", "supervision", "track_min_score", "extra"]),
        meta_value=_JSONISH, column=st.sampled_from(["sequence", "frame", "x", "score", "yaw"]),
        values=st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=20),
        dtype=st.sampled_from(["float32", "int8", "int64", "uint16", "bool"]), which=st.integers(0, 2))

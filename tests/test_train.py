@@ -278,6 +278,12 @@ def test_tune_decode_writes_the_best_into_the_checkpoint_and_predict_uses_it(tin
     assert main(["predict", "--checkpoint", str(run / "model.pt"), "--data", tiny, "--out", str(pred)]) == 0
     meta = read_predictions(pred).meta
     assert meta["supervision"] == "truth"
+    # the operating point found on the tuning split is the tracker's score gate, checkpoint -> meta
+    if "tracking" in config:
+        assert 0.0 <= config["tracking"]["min_score"] <= 1.0
+        assert meta["track_min_score"] == config["tracking"]["min_score"]
+    else:  # no box matched on the tuning split: no operating point, the tracker's default applies
+        assert "track_min_score" not in meta
     boxes = read_predictions(pred).boxes
     assert len(boxes) == 0 or float(boxes["score"].min()) >= config["decode"]["score_threshold"] - 1e-9
     assert main(["learning-curve", str(run), "--out", str(tmp_path / "curve.png")]) == 0

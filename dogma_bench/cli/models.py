@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -181,7 +182,7 @@ def tune_decode_cmd(
     data: DataStore,
     split: str = typer.Option("val", "--split", help="The split to tune on (never test)."),
     frames: int = typer.Option(30, "--frames", help="First frames of each sequence to score."),
-    write: bool = typer.Option(False, "--write", help="Store the best parameters in the checkpoint (prediction's default)."),
+    write: bool = typer.Option(False, "--write", help="Store the best parameters, and their operating point as the tracker's score gate, in the checkpoint (prediction's default)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
 ) -> None:
     """Try score thresholds, NMS IoUs and box voting on the val split; print AP for each, best first."""
@@ -200,6 +201,8 @@ def tune_decode_cmd(
     shown = table.drop(columns=["max_candidates", "candidate"]).head(12)
     typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     best = candidates[int(table.iloc[0]["candidate"])].to_dict()
+    operating = float(table.iloc[0]["operating_score"])
+    track_min_score = operating if math.isfinite(operating) else None
     if write:
-        set_checkpoint_decode(checkpoint, best)
-        typer.echo(f"stored in {checkpoint}: {best}")
+        set_checkpoint_decode(checkpoint, best, track_min_score=track_min_score)
+        typer.echo(f"stored in {checkpoint}: {best}, tracker min_score {track_min_score}")

@@ -32,7 +32,7 @@ from dogma_bench.errors import DogmaBenchError
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
-__all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
+__all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "DEFAULT_TRACK_MIN_SCORE", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
            "read_predictions", "validate_predictions"]
 
 FORMAT_NAME = "dogma-bench-predictions"
@@ -43,10 +43,14 @@ META_FIELDS = {
     "model": str, "team": str, "code": str, "checkpoint_sha256": str, "data_fingerprint": str, "split": str,
     "hardware": str, "ms_per_frame": float,
 }
-#: optional meta fields and the values they take: what the model's training targets came from
-#: (``labels``: the automatic labels, the paper's protocol; ``truth``: the simulator's truth;
-#: ``none``: no training, e.g. the naive reference)
-OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none")}
+#: optional meta fields and the values they take: ``supervision``, what the model's training
+#: targets came from (``labels``: the automatic labels, the paper's protocol; ``truth``: the
+#: simulator's truth; ``none``: no training, e.g. the naive reference); ``track_min_score``, the
+#: least score of the boxes the harness's tracker follows (the model's operating point, a
+#: number in [0, 1]; default :data:`DEFAULT_TRACK_MIN_SCORE`)
+OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none"), "track_min_score": float}
+#: the tracker's score gate for prediction sets that name none
+DEFAULT_TRACK_MIN_SCORE = 0.5
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")
@@ -98,10 +102,17 @@ def check_meta(meta) -> dict:
     if extra:
         raise PredictionError(f"meta has unknown fields {', '.join(extra)}; allowed: "
                               f"{', '.join([*META_FIELDS, *OPTIONAL_META_FIELDS])}")
-    for key, values in OPTIONAL_META_FIELDS.items():
-        if key in meta and meta[key] not in values:
-            raise PredictionError(f"meta.{key} must be one of {', '.join(values)}, got {meta[key]!r}")
     out = dict(meta)
+    for key, values in OPTIONAL_META_FIELDS.items():
+        if key not in meta:
+            continue
+        value = meta[key]
+        if values is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+                raise PredictionError(f"meta.{key} must be a number in [0, 1], got {value!r}")
+            out[key] = float(value)
+        elif value not in values:
+            raise PredictionError(f"meta.{key} must be one of {', '.join(values)}, got {value!r}")
     for key, kind in META_FIELDS.items():
         value = meta[key]
         if kind is float:
@@ -153,7 +164,8 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
 
 
 def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str, ms_per_frame: float, hardware: str,
-                    team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE, supervision: str | None = None) -> dict:
+                    team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE, supervision: str | None = None,
+                    track_min_score: float | None = None) -> dict:
     """The meta block of a prediction set made on ``split`` of ``store`` (``docs/predictions.md``).
 
     ``data_fingerprint`` is the store's, or :data:`NO_FINGERPRINT` for a store still being built
@@ -164,6 +176,8 @@ def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str
             "ms_per_frame": float(ms_per_frame)}
     if supervision is not None:
         meta["supervision"] = supervision
+    if track_min_score is not None:
+        meta["track_min_score"] = float(track_min_score)
     return meta
 
 

@@ -12,21 +12,22 @@ import pandas as pd
 
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
-from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
+from dogma_bench.evaluate.predictions import DEFAULT_TRACK_MIN_SCORE, PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.outputs import check_target
 from dogma_bench.store.read import Store, open_store
-from dogma_bench.tracking import tracking_scores
+from dogma_bench.tracking import TrackerParams, tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "AGAINST",
+__all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "all_labelled", "AGAINST",
            "check_report_folder", "tracked_files"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
 
 
-def _labelled(store: Store, seqs: list[str]) -> bool:
+def all_labelled(store: Store, seqs: list[str]) -> bool:
+    """Every one of ``seqs`` has label boxes and label cells."""
     return all(store.is_labelled(s) for s in seqs)
 
 
@@ -41,8 +42,8 @@ def resolve_against(store: Store, split: str, against: str) -> str:
         raise DogmaBenchError(f"--against {against!r}: choose one of {', '.join(AGAINST)}")
     seqs = store.split(split)
     if against == "auto":
-        return "truth" if has_truth(store) or not _labelled(store, seqs) else "labels"
-    if against == "labels" and not _labelled(store, seqs):
+        return "truth" if has_truth(store) or not all_labelled(store, seqs) else "labels"
+    if against == "labels" and not all_labelled(store, seqs):
         raise DogmaBenchError(f"the {split} split of {store.path!r} has no labels yet; score --against truth, or label the store first")
     return against
 
@@ -67,14 +68,16 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     if care:  # recorded drives: only where truth was annotated (dogma_bench/evaluate/care.py)
         boxes, reference = where_annotated(boxes, store, sequences), where_annotated(reference, store, sequences)
     labels = None
-    if against == "truth" and _labelled(store, sequences):
+    if against == "truth" and all_labelled(store, sequences):
         labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
     # the paper protocol needs label boxes to score against (a labelled recorded drive may have none)
     paper = labels is not None and len(labels) > 0
     segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against], care)
     detection = score_detections(boxes, reference, grid_half_extent=half, sequences=sequences)
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
-    tracking = tracking_scores(boxes, reference, dt=store.dt, grid_half_extent=half)
+    # the tracker follows boxes from the model's stated operating point (meta.track_min_score)
+    params = TrackerParams(min_score=pred.meta.get("track_min_score", DEFAULT_TRACK_MIN_SCORE))
+    tracking = tracking_scores(boxes, reference, params=params, dt=store.dt, grid_half_extent=half)
     out = {"meta": pred.meta, "against": against, "split": split, "detection": detection,
            "segmentation": segmentation[against], "tracking": tracking}
     if paper:
@@ -164,7 +167,7 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     store.split(split)
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
-    paper = reference_tables(store, split, "labels") if against == "truth" and _labelled(store, store.split(split)) else None
+    paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
     results: dict[str, dict] = {}
     for path in predictions:
         pred = read_predictions(path)

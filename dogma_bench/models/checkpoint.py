@@ -8,7 +8,8 @@
     grid {rows, cols, resolution}, data_fingerprint, train {...}, state_dict {...},
     and optionally decode {score_threshold, nms_iou, max_candidates, vote}: the decoding tuned
     for this model on the val split (``dogma-bench tune-decode --write``), which prediction uses
-    unless told otherwise
+    unless told otherwise, and tracking {min_score}: the model's operating point on val (the
+    score of best F1), which prediction writes into the meta block for the tracker
 
 A ``config.json`` with the same fields less the weights is written beside it for people.
 """
@@ -63,12 +64,17 @@ def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], 
     return path
 
 
-def set_checkpoint_decode(path: str | Path, decode: dict) -> Path:
-    """Store decoding parameters (``DecodeParams.to_dict()``) in a checkpoint, in place and
+def set_checkpoint_decode(path: str | Path, decode: dict, track_min_score: float | None = None) -> Path:
+    """Store decoding parameters (``DecodeParams.to_dict()``) and, when given, the least score
+    the tracker follows (the operating point, in [0, 1]) in a checkpoint, in place and
     atomically, with its ``config.json`` beside it rewritten to match."""
     path = Path(path)
     data = checkpoint_config(path)
     data["decode"] = dict(decode)
+    if track_min_score is not None:
+        if not 0.0 <= float(track_min_score) <= 1.0:
+            raise ModelError(f"track_min_score must be in [0, 1], got {track_min_score!r}")
+        data["tracking"] = {"min_score": float(track_min_score)}
     _atomic_save(data, path)
     (path.parent / "config.json").write_text(json.dumps({k: v for k, v in data.items() if k != "state_dict"}, indent=2) + "\n")
     return path

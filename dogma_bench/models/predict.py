@@ -5,7 +5,7 @@ from __future__ import annotations
 import platform
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import pandas as pd
@@ -22,7 +22,8 @@ from dogma_bench.store.read import Store
 #: the dtypes of the numeric columns of a prediction set's boxes table
 BOX_DTYPES = {"frame": "int32", **{k: "float64" for k in ("x", "y", "width", "length", "yaw", "score")}}
 
-__all__ = ["BOX_DTYPES", "checkpoint_decode", "checkpoint_supervision", "predict_checkpoint", "predict_split", "hardware_name"]
+__all__ = ["BOX_DTYPES", "check_model_fits", "checkpoint_decode", "checkpoint_supervision", "checkpoint_track_min_score", "online_frames",
+           "predict_checkpoint", "predict_split", "hardware_name"]
 
 
 def hardware_name() -> str:
@@ -32,16 +33,9 @@ def hardware_name() -> str:
     return f"{platform.machine()} CPU, {n} thread{'' if n == 1 else 's'} (torch {torch.__version__})"
 
 
-def predict_split(model: GridModel, config: dict, store: Store, split: str = "test", chunk: int = 10,
-                  params: DecodeParams | None = None, progress: Callable[[str, int], None] | None = None,
-                  frames: int | None = None) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
-    """Boxes (``sequence, frame, x, y, width, length, yaw, score``), dynamic probabilities per
-    sequence ``[T, rows, cols]``, and the model's milliseconds per frame (forward + decode).
-
-    Each sequence runs from its first frame in chunks of ``chunk`` frames, the recurrent state
-    carried from chunk to chunk, as a car would run it; ``frames`` limits each sequence to its
-    first frames.
-    """
+def check_model_fits(config: dict, store: Store) -> list[int]:
+    """The store channel indices the model reads; a :class:`ModelError` when the store's cells or
+    channels are not the ones the model was trained on."""
     grid = store.grid
     if abs(config["grid"]["resolution"] - grid.resolution) > 1e-9:
         raise ModelError(f"the model was trained on {config['grid']['resolution']} m cells; this data set has "
@@ -51,7 +45,42 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     if missing:
         raise ModelError(f"the model needs channels {', '.join(missing)}, which the data set lacks: predict on a store "
                          "with all seven DOGMa channels, or train a model with --channels masses")
-    index = [store.channels.index(c) for c in config["channels"]]
+    return [store.channels.index(c) for c in config["channels"]]
+
+
+def online_frames(model: GridModel, config: dict, store: Store, seq: str, chunk: int = 10,
+                  frames: int | None = None) -> Iterator[tuple[int, dict[str, Any], float]]:
+    """The model's outputs for each frame of ``seq`` as a car would get them: the sequence runs
+    from its first frame in chunks of ``chunk`` frames, the recurrent state carried from chunk to
+    chunk; ``frames`` limits it to its first frames.
+
+    Yields ``(frame, outputs, seconds)``: ``seconds`` is the forward time of the chunk on its
+    first frame and 0 on the others. The model must be in eval mode.
+    """
+    index = check_model_fits(config, store)
+    states = store.dogma(seq, slice(0, frames))[:, index]
+    state = None
+    for start in range(0, states.shape[0], chunk):
+        x = torch.from_numpy(np.ascontiguousarray(states[start : start + chunk], dtype=np.float32))[None]
+        tick = time.perf_counter()
+        with torch.no_grad():
+            out, state = run_model(model, x, state)
+        seconds = time.perf_counter() - tick
+        for t in range(x.shape[1]):
+            yield start + t, out.frame(0, t), seconds if t == 0 else 0.0
+
+
+def predict_split(model: GridModel, config: dict, store: Store, split: str = "test", chunk: int = 10,
+                  params: DecodeParams | None = None, progress: Callable[[str, int], None] | None = None,
+                  frames: int | None = None) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
+    """Boxes (``sequence, frame, x, y, width, length, yaw, score``), dynamic probabilities per
+    sequence ``[T, rows, cols]``, and the model's milliseconds per frame (forward + decode).
+
+    Each sequence runs online (:func:`online_frames`); ``frames`` limits each sequence to its
+    first frames.
+    """
+    grid = store.grid
+    check_model_fits(config, store)
     anchors = Anchors.from_dict(config["anchors"])
     seqs = store.split(split)
     if not seqs:
@@ -60,22 +89,17 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     rows, dynamic, elapsed, frames_done = [], {}, 0.0, 0
     model.eval()
     for seq in seqs:
-        states = store.dogma(seq, slice(0, frames))[:, index]
-        probs = np.empty((states.shape[0], grid.rows, grid.cols), np.float32)
-        state = None
-        for start in range(0, states.shape[0], chunk):
-            x = torch.from_numpy(np.ascontiguousarray(states[start : start + chunk], dtype=np.float32))[None]
+        n = store.frames(seq) if frames is None else min(frames, store.frames(seq))
+        probs = np.empty((n, grid.rows, grid.cols), np.float32)
+        for t, frame, seconds in online_frames(model, config, store, seq, chunk, frames):
             tick = time.perf_counter()
-            with torch.no_grad():
-                out, state = run_model(model, x, state)
-            for t in range(x.shape[1]):
-                boxes, probs[start + t] = decode_frame(out.frame(0, t), grid, anchors, params)
-                rows += [(seq, start + t, *b) for b in boxes.tolist()]
-            elapsed += time.perf_counter() - tick
-            frames_done += x.shape[1]
+            boxes, probs[t] = decode_frame(frame, grid, anchors, params)
+            rows += [(seq, t, *b) for b in boxes.tolist()]
+            elapsed += seconds + time.perf_counter() - tick
+            frames_done += 1
         dynamic[seq] = probs
         if progress:
-            progress(seq, states.shape[0])
+            progress(seq, n)
     boxes = pd.DataFrame(rows, columns=["sequence", "frame", "x", "y", "width", "length", "yaw", "score"])
     # typed even when empty: a model that finds nothing must still score (AP 0), not fail
     return boxes.astype(BOX_DTYPES), dynamic, 1e3 * elapsed / max(frames_done, 1)
@@ -87,6 +111,12 @@ def checkpoint_supervision(config: dict) -> str | None:
     ``--supervision`` trained on the labels."""
     run = (config.get("train") or {}).get("config")
     return run.get("supervision", "labels") if isinstance(run, dict) else None
+
+
+def checkpoint_track_min_score(config: dict) -> float | None:
+    """The checkpoint's operating point for the tracker (``tune-decode --write``); None if untuned."""
+    value = (config.get("tracking") or {}).get("min_score")
+    return None if value is None else float(value)
 
 
 def checkpoint_decode(config: dict, **changes) -> DecodeParams:
@@ -124,7 +154,8 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
         params = checkpoint_decode(config, **(decode_changes or {}))
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
     meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, hardware_name(),
-                           team=team, code=code, supervision=checkpoint_supervision(config))
+                           team=team, code=code, supervision=checkpoint_supervision(config),
+                           track_min_score=checkpoint_track_min_score(config))
     if out is not None:
         write_prediction_set(out, meta, boxes, dynamic, overwrite=overwrite)
     return meta, boxes, dynamic

@@ -11,15 +11,13 @@ from __future__ import annotations
 import itertools
 from dataclasses import replace
 
-import numpy as np
 import pandas as pd
-import torch
 
 from dogma_bench.anchors import Anchors
 from dogma_bench.evaluate.run import reference_tables, resolve_against
 from dogma_bench.evaluate.scoring import score_detections
-from dogma_bench.models.interface import GridModel, ModelError, run_model
-from dogma_bench.models.predict import BOX_DTYPES
+from dogma_bench.models.interface import GridModel, ModelError
+from dogma_bench.models.predict import BOX_DTYPES, online_frames
 from dogma_bench.store.read import Store
 from dogma_bench.targets import DecodeParams, decode
 
@@ -35,8 +33,9 @@ def candidate_params(base: DecodeParams, score_thresholds=(0.01, 0.03, 0.1, 0.3)
 def tune_decode(model: GridModel, config: dict, store: Store, candidates: list[DecodeParams], split: str = "val",
                 frames: int = 30, chunk: int = 10) -> pd.DataFrame:
     """AP (IoU 0.5 and 0.3) of each candidate on ``split``: a table, best AP first, with the
-    candidate's fields and its index in ``candidates`` (``candidate``); ``frames`` first frames of
-    each sequence."""
+    candidate's fields, its index in ``candidates`` (``candidate``) and its operating point
+    (``operating_score``: the least score kept at the best F1 at IoU 0.5, NaN without boxes);
+    ``frames`` first frames of each sequence."""
     if split == "test":
         raise ModelError("decoding is tuned on the val (or train) split; the test split is for the final table only")
     if split not in store.splits or not store.split(split):
@@ -44,21 +43,13 @@ def tune_decode(model: GridModel, config: dict, store: Store, candidates: list[D
     if not candidates:
         raise ModelError("give at least one candidate")
     grid = store.grid
-    index = [store.channels.index(c) for c in config["channels"]]
     anchors = Anchors.from_dict(config["anchors"])
     rows: list[list] = [[] for _ in candidates]
     model.eval()
     for seq in store.split(split):
-        states = store.dogma(seq, slice(0, frames))[:, index]
-        state = None
-        for start in range(0, states.shape[0], chunk):
-            x = torch.from_numpy(np.ascontiguousarray(states[start : start + chunk], dtype=np.float32))[None]
-            with torch.no_grad():
-                out, state = run_model(model, x, state)
-            for t in range(x.shape[1]):
-                frame = out.frame(0, t)
-                for i, params in enumerate(candidates):
-                    rows[i] += [(seq, start + t, *b) for b in decode(frame, grid, anchors, params).tolist()]
+        for t, frame, _ in online_frames(model, config, store, seq, chunk, frames):
+            for i, params in enumerate(candidates):
+                rows[i] += [(seq, t, *b) for b in decode(frame, grid, anchors, params).tolist()]
     against = resolve_against(store, split, "auto")
     reference = reference_tables(store, split, against)
     reference = reference[reference["frame"] < frames]
@@ -66,7 +57,9 @@ def tune_decode(model: GridModel, config: dict, store: Store, candidates: list[D
     table = []
     for i, (params, boxes) in enumerate(zip(candidates, rows)):
         pred = pd.DataFrame(boxes, columns=columns).astype(BOX_DTYPES)
+        # the whole split as one bootstrap unit: no intervals, which ranking candidates does not need
         scores = score_detections(pred, reference, grid_half_extent=grid.width / 2, sequences=[split])
         table.append({"candidate": i, **params.to_dict(), "ap": scores["ap"], "ap_iou_0.3": scores["ap_iou_0.3"],
+                      "operating_score": scores["operating_score"],
                       "boxes_per_frame": len(pred) / max(1, frames * len(store.split(split))), "against": against})
     return pd.DataFrame(table).sort_values("ap", ascending=False, kind="stable").reset_index(drop=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from dogma_bench.evaluate.run import has_truth, reference_tables
+from dogma_bench.evaluate.run import all_labelled, has_truth, reference_tables
 from dogma_bench.evaluate.scoring import score_detections
 from dogma_bench.models.interface import GridModel
 from dogma_bench.models.predict import predict_split
@@ -39,7 +39,7 @@ def validation_ap(model: GridModel, config: dict, store: Store, frames: int) -> 
     sequences = store.split("val")
     half = store.grid.width / 2
     out: dict[str, float] = {}
-    kinds = (["truth"] if has_truth(store) else []) + (["labels"] if all(store.is_labelled(s) for s in sequences) else [])
+    kinds = (["truth"] if has_truth(store) else []) + (["labels"] if all_labelled(store, sequences) else [])
     for kind in kinds:
         reference = reference_tables(store, "val", kind)
         reference = reference[reference["frame"] < frames]
