@@ -27,7 +27,9 @@ def test_known_errors_on_hand_made_pairs():
         box(2, x=0.0, y=-5.0, w=1.1, l=3.3, yaw_deg=-60.0, score=0.7),  # +0.1 w, +0.3 l
     ])
     got = box_rmse(pred, truth, score_threshold=0.5)
-    assert set(got) == {"width", "length", "position", "orientation_deg", "n", "score_threshold"}
+    assert set(got) == {"width", "length", "position", "orientation_deg", "width_bias", "length_bias", "n", "score_threshold"}
+    assert got["width_bias"] == pytest.approx((0.2 + 0.0 + 0.1) / 3, abs=1e-12)
+    assert got["length_bias"] == pytest.approx((-0.4 + 0.0 + 0.3) / 3, abs=1e-12)
     assert got["n"] == 3 and got["score_threshold"] == 0.5
     assert got["width"] == pytest.approx(math.sqrt((0.2**2 + 0.0 + 0.1**2) / 3), abs=1e-12)
     assert got["length"] == pytest.approx(math.sqrt((0.4**2 + 0.0 + 0.3**2) / 3), abs=1e-12)

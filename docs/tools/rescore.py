@@ -4,7 +4,8 @@
 
 1. predicts the test split with the naive reference and every shipped checkpoint into WORK/
    (reused when WORK/<name>.zarr is already a prediction set for this store's fingerprint);
-2. a shipped checkpoint whose entry holds other predictions (it was retrained) gets a new entry
+2. a shipped checkpoint whose entry holds other predictions (it was retrained) or another
+   checkpoint (re-tuned) gets a new entry
    (``leaderboard add --baseline``); ``dogma-bench leaderboard rescore`` on all of them: the
    entries with the same prediction content get fresh metrics (model, team, date, timing kept);
    ``leaderboard/README.md`` and the site regenerate;
@@ -39,13 +40,16 @@ def _run(args: list[str]) -> None:
     subprocess.run(CLI + args, check=True, cwd=ROOT)
 
 
-def _current(path: Path, fingerprint: str) -> bool:
+def _current(path: Path, fingerprint: str, checkpoint: Path | None) -> bool:
+    """``path`` holds predictions on this store, by this checkpoint as it is now (when given)."""
     from dogma_bench.evaluate import read_predictions
+    from dogma_bench.models.checkpoint import file_sha256
 
     try:
-        return read_predictions(path).meta["data_fingerprint"] == fingerprint
+        meta = read_predictions(path).meta
     except Exception:  # noqa: BLE001 - anything unreadable is made again
         return False
+    return meta["data_fingerprint"] == fingerprint and (checkpoint is None or meta["checkpoint_sha256"] == file_sha256(checkpoint))
 
 
 def predict(data: str, work: Path, jobs: int = 2) -> dict[str, Path]:
@@ -60,7 +64,7 @@ def predict(data: str, work: Path, jobs: int = 2) -> dict[str, Path]:
     paths = {"naive-velocity": work / "naive.zarr", **{name: work / f"{name}.zarr" for name in SHIPPED}}
     todo = []
     for name, path in paths.items():
-        if _current(path, fingerprint):
+        if _current(path, fingerprint, None if name == "naive-velocity" else ROOT / "baselines" / name / "model.pt"):
             print(f"reusing {path}")
             continue
         shutil.rmtree(path, ignore_errors=True)
@@ -123,7 +127,36 @@ def card_table(r: dict) -> str:
             f"{_cell(prm.get('length'), prm.get('length_interval'), unit=' m')} | "
             f"{_cell(prm.get('position'), prm.get('position_interval'), unit=' m')} | "
             f"{_cell(prm.get('orientation_deg'), prm.get('orientation_deg_interval'), 1, '°')} | – | – | – | – | – | – |")
+    return "\n".join(lines) + "\n\n" + class_table(d) + "\n\n" + memory_line(r)
+
+
+def class_table(d: dict) -> str:
+    """Per class against the truth at IoU 0.5: AP, recall, size bias and RMSE, orientation RMSE."""
+    lines = ["| class (truth) | truth boxes | AP | recall | width / length bias | width / length RMSE | orient. RMSE |",
+             "|---|---|---|---|---|---|---|"]
+    for cls, e in (d.get("by_class") or {}).items():
+        rm, bias = e.get("rmse") or {}, e.get("bias") or {}
+        lines.append(f"| {cls} | {e['truth_boxes']} | {_cell(e.get('ap'))} | {_cell(e.get('recall'))} | "
+                     f"{_cell(bias.get('width'), digits=2)} / {_cell(bias.get('length'), digits=2)} m | "
+                     f"{_cell(rm.get('width'), digits=2)} / {_cell(rm.get('length'), digits=2)} m | "
+                     f"{_cell(rm.get('orientation_deg'), digits=1)}° |")
     return "\n".join(lines)
+
+
+def memory_line(r: dict) -> str:
+    """Occlusion survival and size spread of the tracks (the harness's tracker, gated at the
+    model's operating point), and the inference time."""
+    trk = r.get("tracking") or {}
+    occ, spread = trk.get("occlusion") or {}, trk.get("size_spread") or {}
+    gate = (trk.get("tracker") or {}).get("min_score") if isinstance(trk.get("tracker"), dict) else None
+    meta = r.get("meta") or {}
+    return (f"Memory at work (truth, IoU 0.5; tracker gate score ≥ {_cell(gate, digits=3)}): occlusion survival "
+            f"{_cell(occ.get('survival'))} ({occ.get('survived', 0)} of {occ.get('events_matched_before', 0)} occlusion "
+            f"events found before the occlusion kept their id; {occ.get('events', 0)} events in all; re-found "
+            f"{_cell(occ.get('refound'), digits=2)}, mean frames lost {_cell(occ.get('mean_frames_lost'), digits=1)}). "
+            f"Size spread along matched tracks (std of width / length): {_cell(spread.get('width_std'))} / "
+            f"{_cell(spread.get('length_std'))} m over {spread.get('tracks', 0)} tracks. Inference: "
+            f"{meta.get('ms_per_frame', float('nan')):.0f} ms per frame (forward + decoding, {meta.get('hardware', '?')}).")
 
 
 def replace_marked(path: Path, table: str) -> None:
@@ -152,8 +185,14 @@ def renew_baselines(paths: dict[str, Path], board: str) -> None:
 
     for name in ("naive-velocity", *SHIPPED):
         entry = _entry_of(board, name)
-        if entry and json.loads(entry.read_text()).get("predictions_sha256") != predictions_digest(read_predictions(paths[name])):
+        if not entry:
+            continue
+        held, pred = json.loads(entry.read_text()), read_predictions(paths[name])
+        if held.get("predictions_sha256") != predictions_digest(pred):
             print(f"{name}: retrained, its entry {entry.name} is replaced")
+            entry.unlink()
+        elif held.get("checkpoint_sha256") != pred.meta["checkpoint_sha256"]:
+            print(f"{name}: its checkpoint changed (e.g. decoding or tracker gate tuned), its entry {entry.name} is replaced")
             entry.unlink()
 
 

@@ -104,6 +104,7 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         "predicted_boxes": int(len(pred)),
         "operating_score": float(threshold),
         "rmse": {k: errors[k] for k in ("width", "length", "position", "orientation_deg")},
+        "bias": {"width": errors["width_bias"], "length": errors["length_bias"]},
         "matched_pairs": int(errors["n"]),
         "pr_curve": {"precision": precision.tolist(), "recall": recall.tolist(), "score": thresholds.tolist()},
     }
@@ -149,6 +150,7 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
             if care.any() and len(pc):
                 e = box_rmse(pc, tc, iou_threshold, score_threshold=threshold)
                 entry["rmse"] = {k: e[k] for k in ("width", "length", "position", "orientation_deg")}
+                entry["bias"] = {"width": e["width_bias"], "length": e["length_bias"]}
             out["by_class"][cls] = entry
     out["by_range"] = {}
     truth_range = np.hypot(truth["x"], truth["y"]).to_numpy()

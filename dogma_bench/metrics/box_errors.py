@@ -67,8 +67,9 @@ def box_rmse(
 
     Returns:
         ``{"width": m, "length": m, "position": m (centre distance), "orientation_deg":
-        degrees (heading error modulo 180, wrapped to [-90, 90)), "n": matched pairs,
-        "score_threshold": the threshold used}``. With no matched pairs the four errors are
+        degrees (heading error modulo 180, wrapped to [-90, 90)), "width_bias", "length_bias":
+        mean signed size error, predicted minus true (m), "n": matched pairs,
+        "score_threshold": the threshold used}``. With no matched pairs the six errors are
         NaN and ``n`` is 0; with no predictions and ``score_threshold=None`` the threshold
         is NaN too.
 
@@ -89,7 +90,8 @@ def box_rmse(
         threshold = float(score_threshold)
     pairs = matched[matched["matched"].to_numpy() & (matched["score"].to_numpy(dtype=np.float64) >= threshold)]
     result = {"width": float("nan"), "length": float("nan"), "position": float("nan"),
-              "orientation_deg": float("nan"), "n": len(pairs), "score_threshold": threshold}
+              "orientation_deg": float("nan"), "width_bias": float("nan"), "length_bias": float("nan"),
+              "n": len(pairs), "score_threshold": threshold}
     if len(pairs) == 0:
         return result
     t = truth.loc[pairs["truth_index"].to_numpy()]
@@ -99,6 +101,8 @@ def box_rmse(
     result["length"] = _rms(p["length"] - q["length"])
     result["position"] = _rms(np.hypot(p["x"] - q["x"], p["y"] - q["y"]))
     result["orientation_deg"] = _rms(np.degrees(orientation_error(p["yaw"], q["yaw"])))
+    result["width_bias"] = float(np.mean(p["width"] - q["width"]))
+    result["length_bias"] = float(np.mean(p["length"] - q["length"]))
     return result
 
 
