@@ -15,6 +15,9 @@ History:
 - issue 15: both checkpoints retrained on v2 (balanced loss, tuned decoding stored in the
   checkpoint, the dynamic score is 1 - static); pinned on the AVX2 build of the sequence (AMD EPYC).
   The tolerances allow for the other CPU family's build, whose DOGMa differs in the last bits.
+- issue 15, second runs: both checkpoints trained on from the first (lr 3e-4, fresh cosine; cnn
+  3 600 steps, convlstm 3 200) and re-tuned (cnn NMS IoU 0.05 -> 0.2, convlstm 0.3 -> 0.05); the
+  AP against this sequence's labels rose (cnn 0.031 -> 0.144, convlstm 0.024 -> 0.174).
 """
 
 import pytest
@@ -31,8 +34,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": (349, 84.1079235598445, 0.8791349530220032, 0.030707560180625138),
-    "convlstm": (206, 47.607471846044064, 0.919448971748352, 0.023840967713757842),
+    "cnn": (333, 119.25512313097715, 0.9518983960151672, 0.14395055436294607),
+    "convlstm": (263, 97.85320161283016, 0.9408378601074219, 0.17397707098036455),
 }
 
 
