@@ -243,6 +243,29 @@ def test_supervision_warm_start_and_val_ap_are_recorded(tiny, tmp_path):
     val_ap = [r["val_ap"] for r in rows if "val_ap" in r]
     assert len(val_ap) == 1 and set(val_ap[0]) == {"truth", "truth_iou_0.3", "labels"}
     assert all(0.0 <= v <= 1.0 for v in val_ap[0].values())
+    # best.pt: the weights at the best val AP, a checkpoint like model.pt that records its AP
+    best_net, best = load_checkpoint(tmp_path / "run" / "best.pt")
+    assert best["train"]["val_ap"] == val_ap[0] and best["train"]["steps"] == 2
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["steps"] == 2  # model.pt's, not best.pt's
+
+
+def test_best_checkpoint_keeps_the_best_val_ap_over_a_resume(tiny, tmp_path):
+    from dogma_bench.train.loop import _best_val_ap
+
+    run = tmp_path / "run"
+    base = dict(model="cnn", window=2, val_windows=0, val_ap_every=1, val_ap_frames=2, checkpoint_every=1)
+    train(TrainConfig(max_steps=2, **base), tiny, run)
+    rows = [json.loads(l) for l in (run / "history.jsonl").read_text().splitlines()]
+    scores = [r["val_ap"]["truth"] for r in rows if "val_ap" in r]
+    assert len(scores) == 2 and _best_val_ap(run / "history.jsonl") == max(scores)
+    first_best = load_checkpoint(run / "best.pt")[1]["train"]
+    assert first_best["val_ap"]["truth"] == max(scores) and first_best["steps"] == 1 + scores.index(max(scores))
+    train(TrainConfig(max_steps=3, **base), tiny, run, resume=True)
+    rows = [json.loads(l) for l in (run / "history.jsonl").read_text().splitlines()]
+    scores = [r["val_ap"]["truth"] for r in rows if "val_ap" in r]
+    best = load_checkpoint(run / "best.pt")[1]["train"]
+    assert len(scores) == 3 and best["val_ap"]["truth"] == max(scores)
+    assert best["steps"] == 1 + scores.index(max(scores))  # the first step that reached the best
 
 
 def test_learning_rate_schedule_and_old_configs():

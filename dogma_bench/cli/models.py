@@ -61,7 +61,7 @@ def train_cmd(
     supervision: str = typer.Option("labels", "--supervision", help="Targets from the automatic 'labels' (the paper's protocol) or the simulator's 'truth'."),
     lr_schedule: str = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Steps of linear learning-rate warm-up."),
-    val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve; 0: none)."),
+    val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve, and best.pt: the weights at the best; 0: none)."),
     score_form: str = typer.Option("paper", "--score-form", help="With --loss balanced: the score term as the paper's weighted squared error ('paper') or cross-entropy ('bce')."),
     init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights where they fit (a warm start)."),
 ) -> None:

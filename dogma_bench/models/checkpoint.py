@@ -50,8 +50,9 @@ def _atomic_save(obj, path: Path) -> None:
 
 
 def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], anchors: Anchors, grid: dict,
-                    data_fingerprint: str | None, train: dict | None = None) -> Path:
-    """Write ``model.pt``-style weights + config to ``path`` (atomically) and ``config.json`` beside it."""
+                    data_fingerprint: str | None, train: dict | None = None, config_json: bool = True) -> Path:
+    """Write ``model.pt``-style weights + config to ``path`` (atomically) and, with ``config_json``,
+    ``config.json`` beside it."""
     model = getattr(model, "module", model)  # unwrap DistributedDataParallel
     path = Path(path)
     meta = {
@@ -60,7 +61,8 @@ def save_checkpoint(path: str | Path, model: GridModel, *, channels: list[str], 
         "data_fingerprint": data_fingerprint, "train": dict(train or {}),
     }
     _atomic_save({**meta, "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}}, path)
-    (path.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
+    if config_json:
+        (path.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
     return path
 
 

@@ -9,7 +9,8 @@ and DistributedDataParallel averages the gradients, so ``W`` processes at batch 
 same path as one process at batch ``W · b`` (without dropout, whose masks each process draws).
 
 A run folder holds ``model.pt`` (weights + config, :mod:`dogma_bench.models.checkpoint`),
-``config.json``, ``last.pt`` (training state for ``--resume``), ``history.jsonl`` (one line per
+``config.json``, ``last.pt`` (training state for ``--resume``), with ``--val-ap-every`` ``best.pt``
+(the weights at the best val AP so far, same format as ``model.pt``), ``history.jsonl`` (one line per
 step and per validation) and ``train_config.json``, all written from the first checkpoint on.
 
 Output rule (:mod:`dogma_bench.outputs`): a non-empty ``out`` is refused unless ``resume`` or
@@ -201,6 +202,23 @@ def preset_for_grid(rows: int, cols: int) -> str:
     """The network preset that fits a grid: tiny up to 96 cells, small up to 400, else paper."""
     n = max(rows, cols)
     return "tiny" if n <= 96 else "small" if n <= 400 else "paper"
+
+
+def _deciding_ap(val_ap: dict) -> float | None:
+    """The val AP that decides which checkpoint is best: against the truth, else the labels."""
+    return val_ap.get("truth", val_ap.get("labels"))
+
+
+def _best_val_ap(history: Path) -> float | None:
+    """The best deciding val AP in a run's history (for a resumed run's ``best.pt``)."""
+    best = None
+    if history.is_file():
+        for line in history.read_text().splitlines():
+            row = json.loads(line)
+            score = _deciding_ap(row["val_ap"]) if "val_ap" in row else None
+            if score is not None and (best is None or score > best):
+                best = score
+    return best
 
 
 def _append(path: Path, row: dict) -> None:
@@ -428,8 +446,17 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
                         "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
 
+    def save_best(ap: dict) -> None:
+        """``best.pt``: the weights of the best val AP so far (against the truth where the store
+        has it, else the labels), for keeping the best point of a curve that falls later."""
+        summary = {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+                   "world_size": world, "config": config.to_dict(), "val_ap": ap}
+        save_checkpoint(out / "best.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
+                        data_fingerprint=store.fingerprint, train=summary, config_json=False)
+
     t0 = time.perf_counter()
     last_loss, val = None, None
+    best_ap = _best_val_ap(history) if resume else None
     frames_per_step = config.window * config.batch_size * world
     try:
         while step < total:
@@ -452,8 +479,12 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
                         progress({"step": step, "total": total, "limit": limit, "epoch": epoch, "loss": last_loss,
                                   "frames_per_s": rate})
                 if rank == 0 and config.val_ap_every and step % config.val_ap_every == 0 and store.split("val"):
-                    _append(history, {"step": step, "epoch": epoch,
-                                      "val_ap": validation_ap(model, checkpoint_dict(), store, config.val_ap_frames)})
+                    ap = validation_ap(model, checkpoint_dict(), store, config.val_ap_frames)
+                    _append(history, {"step": step, "epoch": epoch, "val_ap": ap})
+                    score = _deciding_ap(ap)
+                    if score is not None and (best_ap is None or score > best_ap):
+                        best_ap = score
+                        save_best(ap)
                 out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
                 if step % config.checkpoint_every == 0 or step == total or out_of_time:
                     save("periodic")
