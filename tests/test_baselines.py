@@ -17,7 +17,8 @@ History:
   The tolerances allow for the other CPU family's build, whose DOGMa differs in the last bits.
 - issue 15, second runs: both checkpoints trained on from the first (lr 3e-4, fresh cosine; cnn
   3 600 steps, convlstm 3 200) and re-tuned (cnn NMS IoU 0.05 -> 0.2, convlstm 0.3 -> 0.05); the
-  AP against this sequence's labels rose (cnn 0.031 -> 0.144, convlstm 0.024 -> 0.174).
+  AP against this sequence's labels rose (cnn 0.031 -> 0.144, convlstm 0.024 -> 0.188; convlstm is
+  the run's step of best val AP, 1 500 of 3 200).
 """
 
 import pytest
@@ -35,7 +36,7 @@ FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
     "cnn": (333, 119.25512313097715, 0.9518983960151672, 0.14395055436294607),
-    "convlstm": (263, 97.85320161283016, 0.9408378601074219, 0.17397707098036455),
+    "convlstm": (271, 85.54388971626759, 0.9338090419769287, 0.18802113274897478),
 }
 
 
