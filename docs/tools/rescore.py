@@ -148,7 +148,8 @@ def memory_line(r: dict) -> str:
     model's operating point), and the inference time."""
     trk = r.get("tracking") or {}
     occ, spread = trk.get("occlusion") or {}, trk.get("size_spread") or {}
-    gate = (trk.get("tracker") or {}).get("min_score") if isinstance(trk.get("tracker"), dict) else None
+    tracker = trk.get("tracker")  # the parameters, or "given ids" for a model's own track ids
+    gate = tracker.get("min_score") if isinstance(tracker, dict) else None
     meta = r.get("meta") or {}
     return (f"Memory at work (truth, IoU 0.5; tracker gate score ≥ {_cell(gate, digits=3)}): occlusion survival "
             f"{_cell(occ.get('survival'))} ({occ.get('survived', 0)} of {occ.get('events_matched_before', 0)} occlusion "

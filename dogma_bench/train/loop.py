@@ -54,6 +54,7 @@ from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, gr
 from dogma_bench.store import open_store
 from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
 from dogma_bench.train import distributed
+from dogma_bench.train.curve import read_history
 from dogma_bench.train.validate import validation_ap
 from dogma_bench.train.data import SUPERVISIONS, TARGETS, TargetWindows, collate_targets, store_anchors
 
@@ -211,14 +212,8 @@ def _deciding_ap(val_ap: dict) -> float | None:
 
 def _best_val_ap(history: Path) -> float | None:
     """The best deciding val AP in a run's history (for a resumed run's ``best.pt``)."""
-    best = None
-    if history.is_file():
-        for line in history.read_text().splitlines():
-            row = json.loads(line)
-            score = _deciding_ap(row["val_ap"]) if "val_ap" in row else None
-            if score is not None and (best is None or score > best):
-                best = score
-    return best
+    scores = [_deciding_ap(row["val_ap"]) for row in read_history(history) if "val_ap" in row] if history.is_file() else []
+    return max((s for s in scores if s is not None), default=None)
 
 
 def _append(path: Path, row: dict) -> None:
@@ -433,11 +428,14 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     def checkpoint_dict() -> dict:
         return {"channels": channels, "anchors": anchors.to_dict(), "grid": grid_dict}
 
+    def run_summary() -> dict:
+        return {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
+                "world_size": world, "config": config.to_dict()}
+
     def save(kind: str) -> None:
         if rank != 0:
             return
-        summary = {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
-                   "world_size": world, "config": config.to_dict()}
+        summary = run_summary()
         save_checkpoint(out / "model.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
                         data_fingerprint=store.fingerprint, train=summary)
         with replacing(out / "train_config.json") as tmp:
@@ -449,10 +447,8 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     def save_best(ap: dict) -> None:
         """``best.pt``: the weights of the best val AP so far (against the truth where the store
         has it, else the labels), for keeping the best point of a curve that falls later."""
-        summary = {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
-                   "world_size": world, "config": config.to_dict(), "val_ap": ap}
         save_checkpoint(out / "best.pt", model, channels=channels, anchors=anchors, grid=grid_dict,
-                        data_fingerprint=store.fingerprint, train=summary, config_json=False)
+                        data_fingerprint=store.fingerprint, train={**run_summary(), "val_ap": ap}, config_json=False)
 
     t0 = time.perf_counter()
     last_loss, val = None, None
