@@ -10,8 +10,10 @@ Targets (issue 3): small <= 15 ms per step; paper scale (901 x 901, 2e6 particle
 <= 150 ms per step; issue 18: filter <= 8 / 50 ms, sensor model <= 3 / 25 ms per frame.
 
 The sensor model is measured beside its original per-frame form (``measurement_grid_reference``,
-the same arrays bit for bit), the filter with its default Box–Muller normals beside the
-``inverse-cdf`` option, and the parallel counting sort beside the sequential one, all in one run;
+the same arrays bit for bit), the filter with each normal generator (``box-muller``, the small
+preset's default; ``inverse-cdf``; ``box-muller-simd``, the paper preset's default), and the
+parallel counting sort beside the sequential one, all in one run; earlier code beside today's:
+``python -m benchmarks.versus --rev <commit>``;
 per-stage times of the step come from ``DogmaFilter.stage_times`` (wall and process CPU time: on a
 shared machine the CPU time, divided by the threads, is the steadier figure). Every scale records
 the 1-minute load average it ran under.
@@ -27,6 +29,7 @@ import numpy as np
 import os
 
 from dogma_bench.dogma import DogmaFilter, kernels, measurement_grid, params_for_preset
+from dogma_bench.dogma.params import NORMALS
 from dogma_bench.dogma.sensor_model import measurement_grid_reference
 from dogma_bench.dogma.reference import NumpyDogmaFilter
 from dogma_bench.grid import preset
@@ -109,16 +112,20 @@ def _stages(f, grids, dt: float, steps: int) -> dict:
 def _sort_baseline(f, grid, repeats: int) -> dict:
     """The sequential counting sort beside the parallel one, on the filter's last particles."""
     n_cells = grid.rows * grid.cols
-    out = [np.empty_like(f.x) for _ in range(4)]
+    out = np.empty((f.x.shape[0], 4), np.float32)
     offsets = np.zeros(n_cells + 1, np.int64)
     hist = np.empty((numba.get_num_threads(), n_cells), np.int32)
-    seq = lambda: kernels.counting_sort(f._cell, f.x, f.y, f.vx, f.vy, n_cells, *out, offsets)  # noqa: E731
-    par = lambda: kernels.counting_sort_parallel(f._cell, f.x, f.y, f.vx, f.vy, n_cells, *out, offsets, hist)  # noqa: E731
+    seq = lambda: kernels.counting_sort(f._cell, f.x, f.y, f.vx, f.vy, n_cells, out, offsets)  # noqa: E731
+    par = lambda: kernels.counting_sort_parallel(f._cell, f.x, f.y, f.vx, f.vy, n_cells, out, offsets, hist)  # noqa: E731
     seq(), par()
     s_ms, s_cpu = _time_calls(seq, repeats)
     p_ms, p_cpu = _time_calls(par, repeats)
     return {"sequential_sort_ms": round(s_ms, 2), "sequential_sort_cpu_ms": round(s_cpu, 2),
             "parallel_sort_ms": round(p_ms, 2), "parallel_sort_cpu_ms": round(p_cpu, 2)}
+
+
+def _slug(normals: str) -> str:
+    return normals.replace("-", "_")
 
 
 def measure_scale(name: str, recipe: str, steps: int, numpy_steps: int, bandwidth: float) -> dict:
@@ -128,42 +135,43 @@ def measure_scale(name: str, recipe: str, steps: int, numpy_steps: int, bandwidt
     seq = simulate(load_recipe(DATASETS / recipe), seed=0, frames=6)
     ism = measure_ism(grid, seq, repeats=max(3, steps // 2))
     grids = [measurement_grid(seq.scan(t), grid) for t in range(seq.frames)]
-    fast = DogmaFilter(grid, params, seed=0)
-    for occ, free in grids:  # compile, warm up, and fill the particle set
-        fast.step(occ, free, seq.dt)
-    fast_s, fast_cpu = _time_steps(fast, grids, seq.dt, steps)
-    stages = _stages(fast, grids, seq.dt, max(2, steps // 2))
-    sort = _sort_baseline(fast, grid, max(2, steps // 2))
-    inv = DogmaFilter(grid, params_for_preset(name, normals="inverse-cdf"), seed=0)
-    for occ, free in grids:
-        inv.step(occ, free, seq.dt)
-    inv_s, inv_cpu = _time_steps(inv, grids, seq.dt, steps)
-    inv_stages = _stages(inv, grids, seq.dt, max(2, steps // 2))
+    by_normals, stages_by_normals, sort = {}, {}, {}
+    for normals in NORMALS:  # every generator, the preset's default among them
+        f = DogmaFilter(grid, params_for_preset(name, normals=normals), seed=0)
+        for occ, free in grids:  # compile, warm up, and fill the particle set
+            f.step(occ, free, seq.dt)
+        wall_s, cpu_s = _time_steps(f, grids, seq.dt, steps)
+        by_normals[normals] = (1e3 * wall_s, 1e3 * cpu_s)
+        stages_by_normals[normals] = _stages(f, grids, seq.dt, max(2, steps // 2))
+        if normals == params.normals:
+            sort = _sort_baseline(f, grid, max(2, steps // 2))
     ref = NumpyDogmaFilter(grid, params, seed=0)
     for occ, free in grids[:2]:
         ref.step(occ, free, seq.dt)
     ref_s, _ = _time_steps(ref, grids, seq.dt, numpy_steps)
-    fast_ms, ref_ms = 1e3 * fast_s, 1e3 * ref_s
+    fast_ms, fast_cpu = by_normals[params.normals]
+    ref_ms = 1e3 * ref_s
     moved = step_bytes(grid.rows * grid.cols, params.particles, params.birth_particles)
     bound_ms = 1e3 * moved / bandwidth
     return {
         "grid": f"{grid.rows}x{grid.cols} @ {grid.resolution} m",
         "particles": params.particles,
         "birth_particles": params.birth_particles,
+        "default_normals": params.normals,
         "load_average_1min": round(load, 2),
         "load_average_1min_end": round(os.getloadavg()[0], 2),
         "filter_ms_per_step": round(fast_ms, 2),
-        "filter_cpu_ms_per_step": round(1e3 * fast_cpu, 2),
-        "inverse_cdf_ms_per_step": round(1e3 * inv_s, 2),
-        "inverse_cdf_cpu_ms_per_step": round(1e3 * inv_cpu, 2),
+        "filter_cpu_ms_per_step": round(fast_cpu, 2),
+        **{f"{_slug(n)}_ms_per_step": round(v[0], 2) for n, v in by_normals.items()},
+        **{f"{_slug(n)}_cpu_ms_per_step": round(v[1], 2) for n, v in by_normals.items()},
         "numpy_ms_per_step": round(ref_ms, 1),
         "speedup_vs_numpy": round(ref_ms / fast_ms, 1),
         "bandwidth_bound_ms": round(bound_ms, 2),
         "ratio_to_bound": round(fast_ms / bound_ms, 1),
         **ism,
         **sort,
-        "stages": stages,
-        "stages_inverse_cdf": inv_stages,
+        "stages": stages_by_normals[params.normals],
+        "stages_by_normals": stages_by_normals,
     }
 
 
@@ -178,12 +186,15 @@ def run(quick: bool = False) -> dict:
         print(f"  {name:5s} {r['grid']:>18s}, {r['particles']:>9,d} particles, {r['birth_particles']:>7,d} births: "
               f"filter {r['filter_ms_per_step']:7.2f} ms/step | NumPy {r['numpy_ms_per_step']:8.1f} ms "
               f"({r['speedup_vs_numpy']:.0f}x) | bandwidth bound {r['bandwidth_bound_ms']:.2f} ms "
-              f"(x{r['ratio_to_bound']:.1f}) | inverse-cdf {r['inverse_cdf_ms_per_step']:.1f} ms | load {r['load_average_1min']:.1f}")
+              f"(x{r['ratio_to_bound']:.1f}) | load {r['load_average_1min']:.1f}")
         print(f"        sensor model {r['measurement_grid_ms_per_frame']:.1f} ms/frame (cpu {r['measurement_grid_cpu_ms']:.1f}) | "
               f"original form {r['reference_ism_ms_per_frame']:.1f} ms (cpu {r['reference_ism_cpu_ms']:.1f}): "
               f"{r['ism_speedup']:.1f}x | sort {r['parallel_sort_ms']:.1f} ms vs sequential {r['sequential_sort_ms']:.1f} ms")
-        for stage, v in r["stages"].items():
-            w = r["stages_inverse_cdf"].get(stage, {})
-            print(f"        {stage:24s} {v['wall_ms']:8.2f} ms (cpu {v['cpu_ms']:7.2f}) | inverse-cdf {w.get('wall_ms', 0):8.2f} ms (cpu {w.get('cpu_ms', 0):7.2f})")
+        print("        " + " | ".join(f"{n} {r[_slug(n) + '_ms_per_step']:.1f} ms (cpu {r[_slug(n) + '_cpu_ms_per_step']:.1f})"
+                                     for n in NORMALS) + f"; default {r['default_normals']}")
+        for stage in r["stages"]:
+            print(f"        {stage:24s} " + " | ".join(
+                f"{n} {r['stages_by_normals'][n][stage]['wall_ms']:7.2f} ms (cpu {r['stages_by_normals'][n][stage]['cpu_ms']:7.2f})"
+                for n in NORMALS))
     result["target"] = "filter small <= 8 ms/step, paper <= 50 ms/step; sensor model small <= 3 ms, paper <= 25 ms"
     return result

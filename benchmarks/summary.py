@@ -85,12 +85,16 @@ def _dogma(r: _Rows) -> None:
         res = r.result.get(scale) or {}
         grid = f"{res['grid']}, " if "grid" in res else ""
         parts = f"{res['particles']:.0e} particles".replace("e+0", "e") if "particles" in res else ""
-        r.add(f"{scale}: filter step ({grid}{parts})", (scale, "filter_ms_per_step"), "ms/step", "NumPy step",
+        normals = f", {res['default_normals']}" if "default_normals" in res else ""
+        r.add(f"{scale}: filter step ({grid}{parts}{normals})", (scale, "filter_ms_per_step"), "ms/step", "NumPy step",
               (scale, "numpy_ms_per_step"), (scale, "speedup_vs_numpy"), target=target)
         r.add(f"{scale}: filter step vs memory-bandwidth bound", (scale, "filter_ms_per_step"), "ms/step",
               "bytes moved / copy bandwidth", (scale, "bandwidth_bound_ms"), (scale, "ratio_to_bound"), kind="of baseline")
+        default = res.get("default_normals", "box-muller")
+        r.add(f"{scale}: filter step, box-muller-simd normals", (scale, "box_muller_simd_ms_per_step"), "ms/step",
+              "Box–Muller", (scale, "box_muller_ms_per_step"), target=target if default == "box-muller-simd" else "")
         r.add(f"{scale}: filter step, inverse-cdf normals", (scale, "inverse_cdf_ms_per_step"), "ms/step",
-              "Box–Muller (default)", (scale, "filter_ms_per_step"))
+              "Box–Muller", (scale, "box_muller_ms_per_step"))
         r.add(f"{scale}: inverse sensor model (measurement grid)", (scale, "measurement_grid_ms_per_frame"), "ms/frame",
               "original per-frame form", (scale, "reference_ism_ms_per_frame"), (scale, "ism_speedup"), target=ism_target)
         r.add(f"{scale}: inverse sensor model, CPU time (all threads)", (scale, "measurement_grid_cpu_ms"), "ms/frame",

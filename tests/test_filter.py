@@ -181,6 +181,9 @@ def test_bad_parameters_are_named(field, value):
 def test_presets():
     assert params_for_preset("paper").particles == 2_000_000
     assert params_for_preset("paper").birth_particles == 200_000
+    # no data set at the paper scale was published with Box–Muller: it takes the vectorised generator
+    assert params_for_preset("paper").normals == "box-muller-simd"
+    assert params_for_preset("small").normals == "box-muller"  # benchmark-small v1/v2 stay as built
     assert params_for_preset("small") == FilterParams()
     with pytest.raises(ValueError, match="preset"):
         params_for_preset("huge")
@@ -233,17 +236,23 @@ def test_parallel_counting_sort_equals_the_sequential_one_for_any_chunking():
 
     rng = np.random.default_rng(1)
     n, cells = 50_001, 997
-    cell = rng.integers(-1, cells, n).astype(np.int64)
     x, y, vx, vy = (rng.random(n).astype(np.float32) for _ in range(4))
-    ref = [np.empty(n, np.float32) for _ in range(4)]
-    ref_offsets = np.zeros(cells + 1, np.int64)
-    kept = kernels.counting_sort(cell, x, y, vx, vy, cells, *ref, ref_offsets)
-    for chunks in (1, 2, 3, 7):
-        out = [np.zeros(n, np.float32) for _ in range(4)]
-        offsets = np.zeros(cells + 1, np.int64)
-        got = kernels.counting_sort_parallel(cell, x, y, vx, vy, cells, *out, offsets, np.empty((chunks, cells), np.int32))
-        assert got == kept and np.array_equal(offsets, ref_offsets)
-        assert all(np.array_equal(a[:kept], b[:kept]) for a, b in zip(out, ref))
+    for cell in (rng.integers(-1, cells, n), np.sort(rng.integers(-1, cells, n))):
+        for dtype in (np.int64, np.int32):
+            cell = cell.astype(dtype)
+            ref = np.empty((n, 4), np.float32)
+            ref_offsets = np.zeros(cells + 1, np.int64)
+            kept = kernels.counting_sort(cell, x, y, vx, vy, cells, ref, ref_offsets)
+            order = np.argsort(np.where(cell < 0, cells, cell), kind="stable")[:kept]  # stable: ties keep their order
+            assert np.array_equal(ref[:kept], np.stack([x, y, vx, vy], axis=1)[order])
+            assert np.array_equal(np.diff(ref_offsets), np.bincount(cell[cell >= 0], minlength=cells))
+            for chunks in (1, 2, 3, 7):
+                out = np.zeros((n, 4), np.float32)
+                offsets = np.zeros(cells + 1, np.int64)
+                got = kernels.counting_sort_parallel(cell, x, y, vx, vy, cells, out, offsets,
+                                                     np.empty((chunks, cells), np.int32))
+                assert got == kept and np.array_equal(offsets, ref_offsets)
+                assert np.array_equal(out[:kept], ref[:kept])
 
 
 def test_inverse_cdf_normals_are_the_normal_quantile():
@@ -257,8 +266,45 @@ def test_inverse_cdf_normals_are_the_normal_quantile():
     assert np.abs(got - ndtri(u.astype(np.float64))).max() < 1e-6
 
 
-def test_inverse_cdf_normals_track_the_block_and_keep_the_wall_still_and_are_thread_independent():
-    params = FilterParams(particles=150_000, birth_particles=15_000, normals="inverse-cdf")
+def test_simd_logarithm_is_exact_to_float32_over_its_whole_lattice():
+    from dogma_bench.dogma import kernels
+
+    j = np.arange(1, 2**24, 2, dtype=np.float32)  # every odd j below 2**24: u = j / 2**24
+    got = kernels.log_lattice(j).astype(np.float64)
+    ref = np.log(j.astype(np.float64) / 2**24)
+    assert np.max(np.abs(got - ref) / np.abs(ref)) < 3e-7
+
+
+def test_simd_sine_and_cosine_are_exact_to_float32_over_their_whole_lattice():
+    from dogma_bench.dogma import kernels
+
+    worst = 0.0
+    for start in range(0, 2**24, 2**22):  # every k below 2**24: angle 2 pi (k + 0.5) / 2**24
+        k = np.arange(start, start + 2**22, dtype=np.float32)
+        sine, cosine = kernels.sincos_lattice(k)
+        angle = 2 * np.pi * (k.astype(np.float64) + 0.5) / 2**24
+        worst = max(worst, np.abs(sine - np.sin(angle)).max(), np.abs(cosine - np.cos(angle)).max())
+    assert worst < 2e-7
+
+
+def test_simd_normals_are_standard_normal_and_independent():
+    from scipy import stats
+
+    from dogma_bench.dogma import kernels
+
+    pairs = kernels.normal_pairs_simd(np.uint64(kernels.step_key(3, 7)), 1_000_000).astype(np.float64)
+    z = pairs.ravel()
+    assert abs(z.mean()) < 0.005 and abs(z.std() - 1.0) < 0.005
+    assert abs(stats.skew(z)) < 0.01 and abs(stats.kurtosis(z)) < 0.02
+    assert stats.kstest(z, "norm").pvalue > 1e-3
+    assert abs(np.corrcoef(pairs[:, 0], pairs[:, 1])[0, 1]) < 0.005  # the two of a pair
+    assert abs(np.corrcoef(pairs[:-1, 0], pairs[1:, 0])[0, 1]) < 0.005  # neighbouring counters
+    assert 4.5 < np.abs(z).max() < 5.8  # the tails are there, and bounded by the lattice (5.77 sigma)
+
+
+@pytest.mark.parametrize("normals", ["inverse-cdf", "box-muller-simd"])
+def test_other_normals_track_the_block_and_keep_the_wall_still_and_are_thread_independent(normals):
+    params = FilterParams(particles=150_000, birth_particles=15_000, normals=normals)
     threads = numba.get_num_threads()
 
     def run(n_threads, steps=15):

@@ -130,8 +130,8 @@ class DogmaFilter:
         self.particle_weight = 0.0  # every particle's weight (equal after resampling)
         self.free = np.zeros(g)  # m(F) of the last step
         # work arrays, reused every step
-        self._cell = np.empty(n, np.int64)
-        self._sorted = [np.empty(n, np.float32) for _ in range(4)]
+        self._cell = np.empty(n, np.int32 if g < 2**31 else np.int64)  # each particle's cell (-1: off the grid)
+        self._sorted = np.empty((n, 4), np.float32)  # x, y, vx, vy per row, in cell order
         self._offsets = np.zeros(g + 1, np.int64)
         self._occ = np.empty(g)
         self._free_new = np.empty(g)
@@ -151,6 +151,12 @@ class DogmaFilter:
             acc[0] += t1[0] - t0[0]
             acc[1] += t1[1] - t0[1]
         return t1
+
+    def _chunk_counts(self, chunks: int, n_cells: int) -> np.ndarray:
+        """The counting sort's work space, int32 ``[chunks, n_cells]`` (kept between steps)."""
+        if self._hist is None or self._hist.shape[0] != chunks:
+            self._hist = np.empty((chunks, n_cells), np.int32)
+        return self._hist
 
     # --- one step ---------------------------------------------------------------------------
 
@@ -179,20 +185,21 @@ class DogmaFilter:
         sqrt_dt = np.sqrt(dt)
         normals = kernels.NORMALS.index(p.normals)
         # 2, 3: predict, assign, sort
-        kernels.predict(self.x, self.y, self.vx, self.vy, key, float(dt), p.noise_position * sqrt_dt,
-                        p.noise_velocity * sqrt_dt, g.rows, g.cols, g.resolution, self._cell, normals)
+        args = (self.x, self.y, self.vx, self.vy, key, float(dt), p.noise_position * sqrt_dt, p.noise_velocity * sqrt_dt,
+                g.rows, g.cols, g.resolution, self._cell)
+        if p.normals == "box-muller-simd":
+            kernels.predict_simd(*args)
+        else:
+            kernels.predict(*args, normals)
         t = self._lap("2 predict", t)
-        sx, sy, svx, svy = self._sorted
         # both sorts give the same order; the chunked one pays two passes over [chunks, cells]
         # of counts, which only pays off with many particles (docs/dogma.md, "Speed")
         chunks = max(1, min(numba.get_num_threads(), 8))
         if chunks > 1 and p.particles >= PARALLEL_SORT_PARTICLES:
-            if self._hist is None or self._hist.shape[0] != chunks:
-                self._hist = np.empty((chunks, n_cells), np.int32)
-            kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy,
-                                           self._offsets, self._hist)
+            kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, self._sorted,
+                                           self._offsets, self._chunk_counts(chunks, n_cells))
         else:
-            kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, sx, sy, svx, svy, self._offsets)
+            kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, self._sorted, self._offsets)
         t = self._lap("3 sort by cell", t)
         state = np.empty((len(CHANNELS), n_cells), np.float32)
         # 4, 5: occupancy update and the persistent / new-born split
@@ -201,17 +208,16 @@ class DogmaFilter:
                              state[0], state[1])
         t = self._lap("4-5 update, split", t)
         # 7: moments of the persistent particles, straight into the output
-        kernels.cell_moments(self._offsets, svx, svy, p.birth_prior_variance, *state[2:])
+        kernels.cell_moments(self._offsets, self._sorted, p.birth_prior_variance, *state[2:])
         t = self._lap("7 moments", t)
         # 6, 8: births and resampling
-        total_p = kernels.prefix_sum(self._rho_p, self._cum_p)
-        total_b = kernels.prefix_sum(self._rho_b, self._cum_b)
+        total_p, total_b = kernels.prefix_sums(self._rho_p, self._cum_p, self._rho_b, self._cum_b)
         total = total_p + total_b
         t = self._lap("prefix sums", t)
         if total > 0:
             u0 = kernels._uniform(key, np.uint64(2**62))  # the systematic offset of this step
             kernels.resample(self._offsets, self._cum_p, total_p, self._rho_p, self._cum_b, total_b,
-                             p.birth_particles, sx, sy, svx, svy, key, u0, g.rows, g.cols, g.resolution,
+                             p.birth_particles, self._sorted, key, u0, g.rows, g.cols, g.resolution,
                              p.birth_static_fraction, p.birth_sigma_static, p.birth_sigma_wide,
                              self.x, self.y, self.vx, self.vy, normals)
         t = self._lap("6, 8 births, resample", t)

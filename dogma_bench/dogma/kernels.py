@@ -108,13 +108,126 @@ def _quantile32(u32):
                 (((((_B[0] * r + _B[1]) * r + _B[2]) * r + _B[3]) * r + _B[4]) * r + 1.0))
 
 
+# "box-muller-simd": Box–Muller again, but both uniforms from one hash and the logarithm, sine and
+# cosine as branch-free float32 polynomials, so that LLVM vectorises the prediction loop (numba has
+# no vector math library here: without SVML, np.log / np.cos in a loop are scalar libm calls). The
+# uniforms are lattice points: u1 = j / 2**24 for odd j < 2**24 (23 random bits; the smallest,
+# 2**-24, reaches 5.77 sigma) and the angle 2 pi (k + 0.5) / 2**24 (24 bits). Accuracy, checked
+# exhaustively over both lattices (tests): log within 2.1e-7 relative, sine and cosine within
+# 1e-7 absolute, i.e. a float32 rounding or two.
+_LN2_32 = _F32(np.log(2.0))
+_SQRT2_32 = _F32(np.sqrt(2.0))
+_QUARTER = _F32(2**22)  # a quarter turn in angle-lattice steps
+_HALF_STEP_ANGLE = _F32(np.pi / 2**23)  # radians per half lattice step
+_S41 = np.uint64(41)
+_S16 = np.uint64(16)
+_LOW24 = np.uint64(0xFFFFFF)
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _log_lattice(j):
+    """``ln(j / 2**24)`` for a float32 holding an integer ``1 <= j < 2**24`` (so exactly).
+
+    ``j = m 2**e`` with ``m`` in ``[1/√2, √2)`` by exact power-of-two scalings (a branch-free
+    binary search over the exponent), then ``ln m = 2 atanh(s)``, ``s = (m − 1) / (m + 1)``,
+    ``|s| <= 0.172``, by its series to ``s⁹`` (truncation < 1e-9 relative)."""
+    m = j
+    e = _F32(0.0)
+    big = m >= _F32(65536.0)
+    m = m * _F32(1.0 / 65536.0) if big else m
+    e = e + _F32(16.0) if big else e
+    big = m >= _F32(256.0)
+    m = m * _F32(1.0 / 256.0) if big else m
+    e = e + _F32(8.0) if big else e
+    big = m >= _F32(16.0)
+    m = m * _F32(1.0 / 16.0) if big else m
+    e = e + _F32(4.0) if big else e
+    big = m >= _F32(4.0)
+    m = m * _F32(0.25) if big else m
+    e = e + _F32(2.0) if big else e
+    big = m >= _F32(2.0)
+    m = m * _F32(0.5) if big else m
+    e = e + _F32(1.0) if big else e
+    big = m > _SQRT2_32
+    m = m * _F32(0.5) if big else m
+    e = e + _F32(1.0) if big else e
+    s = (m - _F32(1.0)) / (m + _F32(1.0))
+    s2 = s * s
+    series = s * (_F32(2.0) + s2 * (_F32(2.0 / 3.0) + s2 * (_F32(2.0 / 5.0) + s2 * (_F32(2.0 / 7.0) + s2 * _F32(2.0 / 9.0)))))
+    return (e - _F32(24.0)) * _LN2_32 + series
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _sincos_lattice(k):
+    """``sin`` and ``cos`` of ``2π (k + 0.5) / 2**24`` for a float32 holding an integer
+    ``0 <= k < 2**24``: reduced exactly to the nearest quarter turn, then Taylor polynomials on
+    ``[−π/4, π/4]`` (to θ⁹ and θ⁸: truncation < 3e-8), then the quarter's swap and signs.
+    Written with one-level selects only: a chained conditional expression stops LLVM's
+    vectoriser."""
+    q = np.floor(k * _F32(1.0 / 2**22) + _F32(0.5))  # the nearest quarter turn, 0..4
+    d = k - q * _QUARTER  # exact: an integer in [-2**21, 2**21)
+    th = (d + _F32(0.5)) * _HALF_STEP_ANGLE
+    t2 = th * th
+    s = th * (_F32(1.0) + t2 * (_F32(-1.0 / 6) + t2 * (_F32(1.0 / 120) + t2 * (_F32(-1.0 / 5040) + t2 * _F32(1.0 / 362880)))))
+    c = _F32(1.0) + t2 * (_F32(-0.5) + t2 * (_F32(1.0 / 24) + t2 * (_F32(-1.0 / 720) + t2 * _F32(1.0 / 40320))))
+    quarter = q - _F32(4.0) * np.floor(q * _F32(0.25))  # 0..3
+    swap = (quarter == _F32(1.0)) | (quarter == _F32(3.0))
+    sine = c if swap else s
+    cosine = s if swap else c
+    sine = -sine if quarter >= _F32(2.0) else sine
+    cosine = -cosine if (quarter == _F32(1.0)) | (quarter == _F32(2.0)) else cosine
+    return sine, cosine
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _normal_pair_simd(key, counter):
+    """Two independent standard normals (Box–Muller, float32) from the one hash at ``counter``."""
+    z = _mix(key + (counter + np.uint64(1)) * _GOLDEN)
+    j = _F32(np.int32(z >> _S41)) * _F32(2.0) + _F32(1.0)  # odd, below 2**24
+    k = _F32(np.int32((z >> _S16) & _LOW24))
+    radius = np.sqrt(_F32(-2.0) * _log_lattice(j))
+    sine, cosine = _sincos_lattice(k)
+    return radius * cosine, radius * sine
+
+
 @numba.njit(inline="always")
 def _normals(method, key, counter):
     """Two standard normals from the hash counters ``counter`` and ``counter + 1``: Box–Muller
-    (``method`` 0) or the inverse CDF of each uniform (1)."""
+    (``method`` 0), the inverse CDF of each uniform (1) or the vectorisable Box–Muller of
+    ``counter`` alone (2)."""
     if method == 0:
         return _normal_pair(key, counter)
+    if method == 2:
+        return _normal_pair_simd(key, counter)
     return _quantile32(_uniform32(key, counter)), _quantile32(_uniform32(key, counter + np.uint64(1)))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def log_lattice(j):
+    """:func:`_log_lattice` over a float32 array (for tests)."""
+    out = np.empty_like(j)
+    for i in range(j.shape[0]):
+        out[i] = _log_lattice(j[i])
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def sincos_lattice(k):
+    """:func:`_sincos_lattice` over a float32 array (for tests): ``(sin, cos)``."""
+    sine = np.empty_like(k)
+    cosine = np.empty_like(k)
+    for i in range(k.shape[0]):
+        sine[i], cosine[i] = _sincos_lattice(k[i])
+    return sine, cosine
+
+
+@numba.njit(cache=True, error_model="numpy")
+def normal_pairs_simd(key, n):
+    """``n`` pairs of :func:`_normal_pair_simd` at counters ``0 .. n - 1``, float32 ``[n, 2]`` (for tests)."""
+    out = np.empty((n, 2), np.float32)
+    for i in range(n):
+        out[i, 0], out[i, 1] = _normal_pair_simd(key, np.uint64(i))
+    return out
 
 
 @numba.njit(cache=True)
@@ -182,10 +295,39 @@ def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell, 
             cell[i] = -1
 
 
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def predict_simd(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell):
+    """:func:`predict` with the ``"box-muller-simd"`` normals, written so that LLVM vectorises the
+    loop: no calls, no exceptions (``error_model="numpy"``), one-level selects, and the cell
+    computed in float64 (the same value as :func:`predict`'s) and converted once. (Counting the
+    cells in this pass, for the sort, costs the vectorisation: measured 4x slower.)"""
+    n = x.shape[0]
+    half_w = cols * res / 2.0
+    half_h = rows * res / 2.0
+    for i in numba.prange(n):
+        base = np.uint64(i) * _STREAMS + np.uint64(STREAM_PREDICT)
+        n1, n2 = _normal_pair_simd(key, base)
+        n3, n4 = _normal_pair_simd(key, base + np.uint64(2))
+        nvx = vx[i] + sigma_vel * n3
+        nvy = vy[i] + sigma_vel * n4
+        nx = x[i] + nvx * dt + sigma_pos * n1
+        ny = y[i] + nvy * dt + sigma_pos * n2
+        x[i] = nx
+        y[i] = ny
+        vx[i] = nvx
+        vy[i] = nvy
+        c = np.floor((nx + half_w) / res)
+        r = np.floor((ny + half_h) / res)
+        inside = (c >= 0.0) & (c < cols) & (r >= 0.0) & (r < rows)
+        cell[i] = np.int32(r * cols + c) if inside else np.int32(-1)
+
+
 @numba.njit(cache=True)
-def counting_sort(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets):
-    """Stable counting sort of the particles by cell into ``s*``; particles off the grid are
-    dropped. ``offsets`` (``[n_cells + 1]``) receives each cell's range. Returns the count kept."""
+def counting_sort(cell, x, y, vx, vy, n_cells, out, offsets):
+    """Stable counting sort of the particles by cell into ``out`` (float32 ``[n, 4]``: x, y, vx,
+    vy per row, so that each particle is one 16-byte write and one read later); particles off the
+    grid are dropped. ``offsets`` (``[n_cells + 1]``) receives each cell's range. Returns the count
+    kept."""
     offsets[:] = 0
     for i in range(cell.shape[0]):
         c = cell[i]
@@ -199,15 +341,15 @@ def counting_sort(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets):
         if c >= 0:
             j = fill[c]
             fill[c] = j + 1
-            sx[j] = x[i]
-            sy[j] = y[i]
-            svx[j] = vx[i]
-            svy[j] = vy[i]
+            out[j, 0] = x[i]
+            out[j, 1] = y[i]
+            out[j, 2] = vx[i]
+            out[j, 3] = vy[i]
     return offsets[n_cells]
 
 
 @numba.njit(cache=True, parallel=True)
-def counting_sort_parallel(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offsets, hist):
+def counting_sort_parallel(cell, x, y, vx, vy, n_cells, out, offsets, hist):
     """The stable counting sort of :func:`counting_sort`, in ``hist.shape[0]`` contiguous chunks of
     particles at once (``hist``: int32 ``[chunks, n_cells]`` work space). A stable sort's output is
     unique, so it equals the sequential one whatever the number of chunks or threads."""
@@ -238,10 +380,10 @@ def counting_sort_parallel(cell, x, y, vx, vy, n_cells, sx, sy, svx, svy, offset
             if c >= 0:
                 j = offsets[c] + h[c]
                 h[c] += 1
-                sx[j] = x[i]
-                sy[j] = y[i]
-                svx[j] = vx[i]
-                svy[j] = vy[i]
+                out[j, 0] = x[i]
+                out[j, 1] = y[i]
+                out[j, 2] = vx[i]
+                out[j, 3] = vy[i]
     return offsets[n_cells]
 
 
@@ -276,11 +418,12 @@ def update_cells(offsets, particle_weight, free_prev, free_discount, meas_occ, m
 
 
 @numba.njit(cache=True, parallel=True)
-def cell_moments(offsets, vx, vy, prior_var, v_east, v_north, var_east, var_north, cov_en):
+def cell_moments(offsets, particles, prior_var, v_east, v_north, var_east, var_north, cov_en):
     """Step 7: per-cell mean velocity, variances and covariance of the persistent particles.
 
     Within a cell every persistent particle has the same weight, so these are plain means,
-    computed in two passes over the cell's contiguous particles. Cells without persistent
+    computed in two passes over the cell's contiguous particles (``particles``: the sorted
+    ``[n, 4]`` rows of :func:`counting_sort`). Cells without persistent
     particles report zero velocity and the birth prior's variance.
     """
     n = v_east.shape[0]
@@ -298,16 +441,16 @@ def cell_moments(offsets, vx, vy, prior_var, v_east, v_north, var_east, var_nort
         mx = 0.0
         my = 0.0
         for j in range(a, b):
-            mx += vx[j]
-            my += vy[j]
+            mx += particles[j, 2]
+            my += particles[j, 3]
         mx /= k
         my /= k
         sxx = 0.0
         syy = 0.0
         sxy = 0.0
         for j in range(a, b):
-            dx = vx[j] - mx
-            dy = vy[j] - my
+            dx = particles[j, 2] - mx
+            dy = particles[j, 3] - my
             sxx += dx * dx
             syy += dy * dy
             sxy += dx * dy
@@ -328,6 +471,19 @@ def prefix_sum(values, out):
     return total
 
 
+@numba.njit(cache=True)
+def prefix_sums(a, out_a, b, out_b):
+    """:func:`prefix_sum` of two arrays of one length in one pass (the same sums); their totals."""
+    total_a = 0.0
+    total_b = 0.0
+    for i in range(a.shape[0]):
+        total_a += a[i]
+        out_a[i] = total_a
+        total_b += b[i]
+        out_b[i] = total_b
+    return total_a, total_b
+
+
 @numba.njit(inline="always")
 def _search(cum, target):
     """First index whose inclusive cumulative value exceeds ``target``."""
@@ -342,65 +498,128 @@ def _search(cum, target):
     return lo
 
 
+@numba.njit(cache=True)
+def _first_at_least(u0, step, bound, n):
+    """The first ``k`` in ``[0, n]`` with ``(u0 + k) * step >= bound`` (the targets grow with ``k``)."""
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if (u0 + mid) * step >= bound:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
 @numba.njit(cache=True, parallel=True)
 def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_birth, n_birth,
-             sx, sy, svx, svy, key, u0, rows, cols, res, birth_static_fraction, sigma_static, sigma_wide,
+             particles, key, u0, rows, cols, res, birth_static_fraction, sigma_static, sigma_wide,
              ox, oy, ovx, ovy, normals=0):
     """Steps 6 and 8: systematic resampling of ``n_out`` particles from the persistent particles
-    (weight ``ρ_p(c) / count(c)`` each) and ``n_birth`` new-born ones (weight ``Σρ_b / n_birth``
-    each, spread over cells in proportion to ``ρ_b`` by the same systematic rule, so that the
-    birth mass is conserved however many cells carry it).
+    (``particles``: the sorted ``[n, 4]`` rows of :func:`counting_sort`, weight ``ρ_p(c) / count(c)``
+    each) and ``n_birth`` new-born ones (weight ``Σρ_b / n_birth`` each, spread over cells in
+    proportion to ``ρ_b`` by the same systematic rule, so that the birth mass is conserved however
+    many cells carry it).
 
     A new-born particle is made on demand from its index: uniform in its cell, velocity from the
-    birth prior (a mixture: a narrow "static" part and a wide part). Output is in cell order.
+    birth prior (a mixture: a narrow "static" part and a wide part). Output is in cell order: the
+    persistent draws first (targets below ``total_persistent``), then the new-born ones; each part
+    is its own parallel loop, so that the costlier births are shared by all threads.
     """
     n_out = ox.shape[0]
     total = total_persistent + total_birth
     step = total / n_out
-    half_w = cols * res / 2.0
-    half_h = rows * res / 2.0
-    birth_step = total_birth / n_birth if n_birth > 0 else 0.0
     n_cells = offsets.shape[0] - 1
-    # the targets grow with k, so each chunk searches once and then walks forward (a merge);
-    # the chunking is fixed, so the result does not depend on the thread count
+    k_birth = _first_at_least(u0, step, total_persistent, n_out)
+    # the targets grow with k, so each chunk searches once and then walks forward (a merge); a
+    # draw's cell does not depend on where its chunk starts, so neither does the result
     chunk = 4096
-    for first in numba.prange((n_out + chunk - 1) // chunk):
+    for first in numba.prange((k_birth + chunk - 1) // chunk):
         k0 = first * chunk
-        k1 = min(k0 + chunk, n_out)
+        k1 = min(k0 + chunk, k_birth)
         c = _search(cum_persistent, (u0 + k0) * step)
-        cb = 0
-        cb_started = False
         for k in range(k0, k1):
             t = (u0 + k) * step
-            if t < total_persistent:
-                while c < n_cells - 1 and cum_persistent[c] <= t:
-                    c += 1
-                count = offsets[c + 1] - offsets[c]
-                start = cum_persistent[c] - rho_p[c]
-                j = int((t - start) / rho_p[c] * count) if rho_p[c] > 0.0 else 0
-                j = min(max(j, 0), count - 1) + offsets[c]
-                ox[k] = sx[j]
-                oy[k] = sy[j]
-                ovx[k] = svx[j]
-                ovy[k] = svy[j]
-            else:
-                b = min(int((t - total_persistent) / birth_step), n_birth - 1)
-                # the cell of birth particle b: systematic over cumulative ρ_b, half a share in
-                target = (b + 0.5) * birth_step
-                if not cb_started:
-                    cb = _search(cum_birth, target)
-                    cb_started = True
-                while cb < n_cells - 1 and cum_birth[cb] <= target:
-                    cb += 1
-                base = np.uint64(b) * _STREAMS + np.uint64(STREAM_BIRTH)
-                ux = _uniform(key, base)
-                uy = _uniform(key, base + np.uint64(1))
-                choice = _uniform(key, base + np.uint64(2))
-                n1, n2 = _normals(normals, key, base + np.uint64(3))
-                sigma = sigma_static if choice < birth_static_fraction else sigma_wide
+            while c < n_cells - 1 and cum_persistent[c] <= t:
+                c += 1
+            count = offsets[c + 1] - offsets[c]
+            start = cum_persistent[c] - rho_p[c]
+            j = int((t - start) / rho_p[c] * count) if rho_p[c] > 0.0 else 0
+            j = min(max(j, 0), count - 1) + offsets[c]
+            ox[k] = particles[j, 0]
+            oy[k] = particles[j, 1]
+            ovx[k] = particles[j, 2]
+            ovy[k] = particles[j, 3]
+    if n_out > k_birth:
+        _births(cum_birth, total_persistent, total_birth, n_birth, key, u0, step, k_birth, rows, cols, res,
+                birth_static_fraction, sigma_static, sigma_wide, ox, oy, ovx, ovy, normals)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _births(cum_birth, total_persistent, total_birth, n_birth, key, u0, step, k_birth, rows, cols, res,
+            birth_static_fraction, sigma_static, sigma_wide, ox, oy, ovx, ovy, normals):
+    """The new-born part of :func:`resample`: outputs ``k_birth ..`` (targets at or above
+    ``total_persistent``). Per chunk, a first pass finds each output's birth index and cell (a
+    walk), a second makes the particles from them: a loop without searches, which LLVM
+    vectorises with the ``"box-muller-simd"`` normals."""
+    n_out = ox.shape[0]
+    n_cells = cum_birth.shape[0]
+    half_w = cols * res / 2.0
+    half_h = rows * res / 2.0
+    birth_step = total_birth / n_birth
+    chunk = 4096
+    for first in numba.prange((n_out - k_birth + chunk - 1) // chunk):
+        k0 = k_birth + first * chunk
+        k1 = min(k0 + chunk, n_out)
+        index = np.empty(k1 - k0, np.int64)
+        row = np.empty(k1 - k0, np.int64)
+        column = np.empty(k1 - k0, np.int64)
+        cb = -1
+        r = 0
+        col = 0
+        for k in range(k0, k1):
+            t = (u0 + k) * step
+            b = min(int((t - total_persistent) / birth_step), n_birth - 1)
+            # the cell of birth particle b: systematic over cumulative ρ_b, half a share in
+            target = (b + 0.5) * birth_step
+            if cb < 0:
+                cb = _search(cum_birth, target)
                 r = cb // cols
                 col = cb - r * cols
-                ox[k] = (col + ux) * res - half_w
-                oy[k] = (r + uy) * res - half_h
-                ovx[k] = sigma * n1
-                ovy[k] = sigma * n2
+            while cb < n_cells - 1 and cum_birth[cb] <= target:
+                cb += 1  # its row and column follow without a division
+                col += 1
+                if col == cols:
+                    col = 0
+                    r += 1
+            index[k - k0] = b
+            row[k - k0] = r
+            column[k - k0] = col
+        if normals == 2:  # its own loop: a call to libm anywhere in the body stops the vectoriser
+            for i in range(k1 - k0):
+                base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
+                n1, n2 = _normal_pair_simd(key, base + np.uint64(3))
+                _born(key, base, n1, n2, row[i], column[i], res, half_w, half_h, birth_static_fraction, sigma_static,
+                      sigma_wide, ox, oy, ovx, ovy, k0 + i)
+        else:
+            for i in range(k1 - k0):
+                base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
+                n1, n2 = _normals(normals, key, base + np.uint64(3))
+                _born(key, base, n1, n2, row[i], column[i], res, half_w, half_h, birth_static_fraction, sigma_static,
+                      sigma_wide, ox, oy, ovx, ovy, k0 + i)
+
+
+@numba.njit(inline="always")
+def _born(key, base, n1, n2, r, col, res, half_w, half_h, birth_static_fraction, sigma_static, sigma_wide,
+          ox, oy, ovx, ovy, k):
+    """Output ``k``: a new-born particle uniform in cell (r, col), its velocity ``sigma * (n1, n2)``
+    with ``sigma`` from the mixture choice."""
+    ux = _uniform(key, base)
+    uy = _uniform(key, base + np.uint64(1))
+    choice = _uniform(key, base + np.uint64(2))
+    sigma = sigma_static if choice < birth_static_fraction else sigma_wide
+    ox[k] = (col + ux) * res - half_w
+    oy[k] = (r + uy) * res - half_h
+    ovx[k] = sigma * n1
+    ovy[k] = sigma * n2

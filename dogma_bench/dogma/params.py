@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields, replace
 
 __all__ = ["FilterParams", "NORMALS", "PRESET_PARAMS", "params_for_preset"]
 
-NORMALS = ("box-muller", "inverse-cdf")  # FilterParams.normals; the kernels take the index
+NORMALS = ("box-muller", "inverse-cdf", "box-muller-simd")  # FilterParams.normals; the kernels take the index
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,7 @@ PRESET_PARAMS: dict[str, FilterParams] = {
     # 192 x 192 cells: the default data set
     "small": FilterParams(),
     # 901 x 901 cells: Nuss et al.'s published scale
-    "paper": FilterParams(particles=2_000_000, birth_particles=200_000),
+    "paper": FilterParams(particles=2_000_000, birth_particles=200_000, normals="box-muller-simd"),
 }
 
 

@@ -213,9 +213,9 @@ def measurement_grid(
     sigma = np.array([max(float(s.sensor.range_sigma), model.min_sigma) for s in scans])
     occ = np.empty(grid.shape, np.float32)
     free = np.empty(grid.shape, np.float32)
-    _apply_coverage(table.starts, table.beam, table.t_in, table.t_out, table.beam_offset, table.ox, table.oy,
+    _apply_coverage(table.starts, table.beam, table.t_in, table.t_out, table.beam_offset, table.range_share,
                     table.max_range, hits, reach, sigma, model.p_occupied, model.p_free_near, grid.rows, grid.cols,
-                    grid.resolution, occ, free)
+                    occ, free)
     return occ, free
 
 
@@ -322,23 +322,37 @@ def _fill_pairs(ox, oy, a0, step, full_circle, n_beams, corner_angle, cos_b, sin
 
 
 @numba.njit(cache=True, parallel=True)
-def _apply_coverage(starts, beam, t_in, t_out, beam_offset, oxs, oys, max_ranges, hits, reach, sigmas, p_occ,
-                    p_free_near, rows, cols, res, out_occ, out_free):
-    """Per cell: each sensor's evidence from its (beam, t_in, t_out) pairs, exactly as
-    ``_sensor_evidence`` decides it, Dempster's rule over the sensors in order (as
-    :func:`dempster_combine`), then the float32 clamp of :func:`_clamp`."""
-    n_sensors = starts.shape[0]
+def _range_share(ox, oy, max_range, rows, cols, res, out):
+    """``min(ρ / max_range, 1)`` per flattened cell, ``ρ`` the cell centre's distance from the
+    sensor at (ox, oy): the arithmetic of ``_apply_coverage``'s former per-frame form, so that the
+    free mass ``p_F`` built from it is the same number."""
     x_left = -cols * res / 2.0
     y_bottom = -rows * res / 2.0
-    lo32 = np.float32(MASS_EPS)
-    hi32 = np.float32(1.0 - MASS_EPS)
-    one32 = np.float32(1.0)
     for r in numba.prange(rows):
         ya = y_bottom + r * res
         yb = ya + res
         for c in range(cols):
             xa = x_left + c * res
             xb = xa + res
+            cx = 0.5 * (xa + xb) - ox
+            cy = 0.5 * (ya + yb) - oy
+            rho = np.sqrt(cx * cx + cy * cy)
+            out[r * cols + c] = min(rho / max_range, 1.0)
+
+
+@numba.njit(cache=True, parallel=True)
+def _apply_coverage(starts, beam, t_in, t_out, beam_offset, range_share, max_ranges, hits, reach, sigmas, p_occ,
+                    p_free_near, rows, cols, out_occ, out_free):
+    """Per cell: each sensor's evidence from its (beam, t_in, t_out) pairs, exactly as
+    ``_sensor_evidence`` decides it, Dempster's rule over the sensors in order (as
+    :func:`dempster_combine`), then the float32 clamp of :func:`_clamp`. ``range_share``: the
+    table's ``min(ρ / max_range, 1)`` per sensor and cell."""
+    n_sensors = starts.shape[0]
+    lo32 = np.float32(MASS_EPS)
+    hi32 = np.float32(1.0 - MASS_EPS)
+    one32 = np.float32(1.0)
+    for r in numba.prange(rows):
+        for c in range(cols):
             cell = r * cols + c
             occ = 0.0
             free = 0.0
@@ -348,8 +362,6 @@ def _apply_coverage(starts, beam, t_in, t_out, beam_offset, oxs, oys, max_ranges
                 o = 0.0
                 f = 0.0
                 if last > first:
-                    ox = oxs[s]
-                    oy = oys[s]
                     max_range = max_ranges[s]
                     sigma = sigmas[s]
                     cut = 6.0 * sigma * (1.0 + 1e-9)
@@ -377,10 +389,7 @@ def _apply_coverage(starts, beam, t_in, t_out, beam_offset, oxs, oys, max_ranges
                                         p_o_max = p_o
                         elif t_in[j] < min(max_range, reach[idx]):
                             free_pass = True
-                    cx = 0.5 * (xa + xb) - ox
-                    cy = 0.5 * (ya + yb) - oy
-                    rho = np.sqrt(cx * cx + cy * cy)
-                    p_f = p_free_near + (1.0 - p_free_near) * min(rho / max_range, 1.0)
+                    p_f = p_free_near + (1.0 - p_free_near) * range_share[s, cell]
                     if p_o_max > p_f or (not free_pass and p_o_max > 0.5):
                         o = p_o_max
                     elif free_pass:
@@ -393,8 +402,11 @@ def _apply_coverage(starts, beam, t_in, t_out, beam_offset, oxs, oys, max_ranges
                     theta_b = 1.0 - o - f
                     conflict = occ * f + free * o
                     norm = 1.0 - conflict
-                    occ, free = ((occ * o + occ * theta_b + theta_a * o) / norm,
-                                 (free * f + free * theta_b + theta_a * f) / norm)
+                    occ = occ * o + occ * theta_b + theta_a * o
+                    free = free * f + free * theta_b + theta_a * f
+                    if norm != 1.0:  # x / 1 is x exactly: most fusions (free with free) skip two divisions
+                        occ /= norm
+                        free /= norm
             o32 = min(max(np.float32(occ), lo32), hi32)
             f32 = min(max(np.float32(free), lo32), hi32)
             out_occ[r, c] = min(o32, one32 - f32)
@@ -434,6 +446,10 @@ class CoverageTable:
         self.starts[:, 1:] = flat.reshape(len(scans), n_cells)
         self.starts[1:, 0] = self.starts[:-1, -1]
         total = int(flat[-1]) if flat.size else 0
+        self.range_share = np.empty((len(scans), n_cells))
+        for i in range(len(scans)):
+            _range_share(self.ox[i], self.oy[i], self.max_range[i], grid.rows, grid.cols, grid.resolution,
+                         self.range_share[i])
         self.beam = np.empty(total, np.int32)
         self.t_in = np.empty(total)
         self.t_out = np.empty(total)
@@ -445,7 +461,7 @@ class CoverageTable:
 
     @property
     def nbytes(self) -> int:
-        return self.starts.nbytes + self.beam.nbytes + self.t_in.nbytes + self.t_out.nbytes
+        return self.starts.nbytes + self.beam.nbytes + self.t_in.nbytes + self.t_out.nbytes + self.range_share.nbytes
 
 
 class _CoverageCache:
