@@ -27,18 +27,26 @@ LABELLED = LABELS_GENERATED
 UNAVAILABLE = LABELS_UNAVAILABLE  # written before moving-ego labels existed; such sequences are relabelled
 
 
-def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams) -> dict:
-    """Label one (complete) sequence group in place; returns counts."""
+def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams, masses=None,
+                   known: dict | None = None) -> dict:
+    """Label one (complete) sequence group in place; returns counts.
+
+    ``masses`` (float16 ``[T, 2, rows, cols]``, the stored ``m_occ, m_free``) and ``known`` (the
+    digests of arrays written in this process, :func:`restamp_digest`) spare a build reading back
+    what it has just written; without them both come from the store.
+    """
     labels = group["labels"]
     labels.attrs["status"] = "writing"
     poses = group["ego_pose"][...]
-    masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
+    if masses is None:
+        masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
     cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses)
     arr = labels["cells"]
     for t in range(cells.shape[0]):
         arr[t] = cells[t]
     write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS)
-    restamp_digest(group)
+    # the labels' arrays were just rewritten: never taken from ``known``
+    restamp_digest(group, {k: v for k, v in (known or {}).items() if not k.startswith("labels/")})
     labels.attrs.update({"status": LABELLED, "params": params_dict(params)})
     return {"boxes": int(len(boxes)), "tracks": int(boxes["track_id"].nunique()) if len(boxes) else 0}
 

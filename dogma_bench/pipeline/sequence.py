@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+import numpy as np
 import zarr
 
 from dogma_bench.dogma import SensorModel, iter_sequence, params_for_preset
@@ -40,15 +41,20 @@ def write_labelled_sequence(root: zarr.Group, seq_id: str, source, grid: GridSpe
     ``extra(group)`` adds what else belongs to the sequence (a recording's annotated region, its
     attributes) before the digest is stamped and the sequence marked complete.
     """
-    result = write_sequence(root, seq_id, source, grid, states, seconds=seconds, seed=seed, complete=False)
+    masses: list = []
+    result = write_sequence(root, seq_id, source, grid, states, seconds=seconds, seed=seed, complete=False,
+                            keep_masses=masses)
     group = root[SEQUENCES][seq_id]
     t0 = time.perf_counter()
-    label_sequence(group, grid, source.dt, label_params or LabelParams())  # restamps the digest
+    # the masses and digests of what was just written: nothing is read back (restamps the digest)
+    label_sequence(group, grid, source.dt, label_params or LabelParams(), masses=np.stack(masses) if masses else None,
+                   known=result.entries)
+    del masses
     result.digest = group.attrs["digest"]
     result.seconds["labels"] = time.perf_counter() - t0
     if extra is not None:
         extra(group)
-        result.digest = restamp_digest(group)
+        result.digest = restamp_digest(group, {k: v for k, v in result.entries.items() if not k.startswith("labels/")})
     return mark_complete(group, result)
 
 

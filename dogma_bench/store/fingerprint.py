@@ -82,13 +82,24 @@ def fingerprint_header(attrs: dict) -> dict:
     }
 
 
-def restamp_digest(group: zarr.Group) -> str:
-    """Recompute a sequence's digest from every array and table column stored in it."""
+def restamp_digest(group: zarr.Group, known: dict[str, tuple] | None = None) -> str:
+    """Recompute a sequence's digest from every array and table column stored in it.
+
+    ``known``: ``{path: (dtype, shape, digest)}`` of arrays the caller wrote itself and has not
+    changed since (what :func:`dogma_bench.store.write.write_sequence` hashed on the way); an
+    array of that path, dtype and shape is not read back. Every other array is read and hashed.
+    """
     entries = {}
+    known = known or {}
 
     def walk(g: zarr.Group, prefix: str) -> None:
         for name, arr in g.arrays():
-            entries[prefix + name] = (str(arr.dtype), tuple(arr.shape), stored_array_digest(arr))
+            path = prefix + name
+            entry = known.get(path)
+            if entry is not None and entry[:2] == (str(arr.dtype), tuple(arr.shape)):
+                entries[path] = (entry[0], tuple(entry[1]), entry[2])
+            else:
+                entries[path] = (str(arr.dtype), tuple(arr.shape), stored_array_digest(arr))
         for name, sub in g.groups():
             walk(sub, f"{prefix}{name}/")
 

@@ -34,10 +34,26 @@ from dogma_bench.store.format import (
 from dogma_bench.store.read import root_attrs
 from dogma_bench.store.tables import write_table
 
-__all__ = ["FrameArray", "SequenceResult", "ensure_writable", "mark_complete", "object_counts", "prepare_store", "store_header", "update_root_attrs",
+__all__ = ["FrameArray", "SequenceResult", "ensure_writable", "float16_frame", "mark_complete", "object_counts", "prepare_store", "store_header", "update_root_attrs",
            "write_sequence"]
 
 _ZSTD = ZstdCodec(level=3)
+# the per-frame arrays: level 1 compresses a DOGMa frame 1.6-1.8x faster than level 3 for 0-2 %
+# more bytes (float16 velocities and variances are noise to any level; docs/store-format.md)
+_FRAME_ZSTD = ZstdCodec(level=1)
+
+
+def float16_frame(values: np.ndarray) -> np.ndarray:
+    """``values`` as float16, rounded to nearest even as NumPy's ``astype`` does, bit for bit.
+
+    Through torch because NumPy converts float32 to float16 one value at a time (22 ms for one
+    paper-scale frame of 5.7·10⁶ values, a fifth of writing it), where torch uses the CPU's
+    F16C conversion instructions (2 ms); both are IEEE round-to-nearest-even, overflow to inf and
+    subnormals included (tested against NumPy)."""
+    import torch  # lazily: the store's readers and the CLI's start-up need no torch
+
+    array = np.ascontiguousarray(values, dtype=np.float32)
+    return torch.from_numpy(array).to(torch.float16).numpy()
 
 
 def store_header(recipe: dict, grid: GridSpec, dt: float, seed: int, sequences: list[str], splits: dict,
@@ -72,7 +88,7 @@ class FrameArray:
         parent, _, name = path.rpartition("/")
         target = group.require_group(parent) if parent else group
         self.array = target.create_array(
-            name, shape=shape, chunks=(1, *shape[1:]), dtype=dtype, compressors=_ZSTD, fill_value=0,
+            name, shape=shape, chunks=(1, *shape[1:]), dtype=dtype, compressors=_FRAME_ZSTD, fill_value=0,
             dimension_names=dims, attributes=attrs or {}, overwrite=True,
         )
         self.path = path
@@ -101,6 +117,8 @@ class SequenceResult:
     digest: str
     objects: dict
     seconds: dict = field(default_factory=dict)
+    #: ``{path: (dtype, shape, digest)}`` of the arrays written, for a digest restamped in the same process
+    entries: dict = field(default_factory=dict, repr=False)
 
 
 def _truth_cells_frame(truth_frame: pd.DataFrame, grid: GridSpec) -> np.ndarray:
@@ -120,7 +138,7 @@ def object_counts(truth: pd.DataFrame) -> dict:
 
 
 def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, seconds: dict | None = None,
-                   seed: int | None = None, complete: bool = True) -> SequenceResult:
+                   seed: int | None = None, complete: bool = True, keep_masses: list | None = None) -> SequenceResult:
     """Write one sequence group from a simulation (or recording) and its DOGMa states.
 
     ``sim`` is a :class:`dogma_bench.sim.SimSequence` or a recording with the same ``frames``,
@@ -128,6 +146,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     ``[7, rows, cols]``. The labels are left empty (status ``none``). A group of the same id is
     replaced. With ``complete`` the completion marker is written last (:func:`mark_complete`);
     without it the caller adds to the group (the labels) and marks it complete itself.
+    ``keep_masses``: a list that receives each frame's stored ``m_occ, m_free`` (float16
+    ``[2, rows, cols]``, the values written), so that the labelling need not read them back.
     """
     check_sequence_id(seq_id)
     seconds = dict(seconds or {})
@@ -154,7 +174,10 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     for t, state in states:
         t1 = time.perf_counter()
         filter_s += t1 - t0
-        dogma.write(t, state.astype(np.float16))
+        stored = float16_frame(state)
+        dogma.write(t, stored)
+        if keep_masses is not None:
+            keep_masses.append(stored[:2].copy())
         truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t, empty), grid))
         label_cells.write(t, zeros)
         t0 = time.perf_counter()
@@ -172,7 +195,7 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     digest = sequence_digest(entries)
     seconds["dogma"] = seconds.get("dogma", 0.0) + filter_s  # sensor model and filter
     seconds["write"] = write_s + time.perf_counter() - t1
-    result = SequenceResult(seq_id, T, digest, object_counts(sim.truth), seconds)
+    result = SequenceResult(seq_id, T, digest, object_counts(sim.truth), seconds, entries)
     group.attrs["digest"] = digest
     return mark_complete(group, result) if complete else result
 
