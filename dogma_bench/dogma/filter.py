@@ -153,9 +153,10 @@ class DogmaFilter:
         return t1
 
     def _chunk_counts(self, chunks: int, n_cells: int) -> np.ndarray:
-        """The counting sort's work space, int32 ``[chunks, n_cells]`` (kept between steps)."""
+        """The counting sort's work space, ``[chunks, n_cells]`` of counts, then of output
+        positions (int32 below 2**31 particles; kept between steps)."""
         if self._hist is None or self._hist.shape[0] != chunks:
-            self._hist = np.empty((chunks, n_cells), np.int32)
+            self._hist = np.empty((chunks, n_cells), np.int32 if self.params.particles < 2**31 else np.int64)
         return self._hist
 
     # --- one step ---------------------------------------------------------------------------

@@ -351,7 +351,8 @@ def counting_sort(cell, x, y, vx, vy, n_cells, out, offsets):
 @numba.njit(cache=True, parallel=True)
 def counting_sort_parallel(cell, x, y, vx, vy, n_cells, out, offsets, hist):
     """The stable counting sort of :func:`counting_sort`, in ``hist.shape[0]`` contiguous chunks of
-    particles at once (``hist``: int32 ``[chunks, n_cells]`` work space). A stable sort's output is
+    particles at once (``hist``: integer ``[chunks, n_cells]`` work space, wide enough for a particle
+    index). A stable sort's output is
     unique, so it equals the sequential one whatever the number of chunks or threads."""
     chunks = hist.shape[0]
     n = cell.shape[0]
@@ -363,23 +364,27 @@ def counting_sort_parallel(cell, x, y, vx, vy, n_cells, out, offsets, hist):
             c = cell[i]
             if c >= 0:
                 h[c] += 1
-    for c in numba.prange(n_cells):  # each chunk's first place within the cell; the cell's count
+    for c in numba.prange(n_cells):  # each cell's count
         acc = 0
         for k in range(chunks):
-            v = hist[k, c]
-            hist[k, c] = acc
-            acc += v
+            acc += hist[k, c]
         offsets[c + 1] = acc
     offsets[0] = 0
     for c in range(n_cells):
         offsets[c + 1] += offsets[c]
+    for c in numba.prange(n_cells):  # each chunk's first place in the output, so that the scatter reads one array
+        acc = offsets[c]
+        for k in range(chunks):
+            v = hist[k, c]
+            hist[k, c] = acc
+            acc += v
     for k in numba.prange(chunks):
         h = hist[k]
         for i in range(k * size, min(n, (k + 1) * size)):
             c = cell[i]
             if c >= 0:
-                j = offsets[c] + h[c]
-                h[c] += 1
+                j = h[c]
+                h[c] = j + 1
                 out[j, 0] = x[i]
                 out[j, 1] = y[i]
                 out[j, 2] = vx[i]
@@ -596,30 +601,41 @@ def _births(cum_birth, total_persistent, total_birth, n_birth, key, u0, step, k_
             index[k - k0] = b
             row[k - k0] = r
             column[k - k0] = col
-        if normals == 2:  # its own loop: a call to libm anywhere in the body stops the vectoriser
-            for i in range(k1 - k0):
-                base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
-                n1, n2 = _normal_pair_simd(key, base + np.uint64(3))
-                _born(key, base, n1, n2, row[i], column[i], res, half_w, half_h, birth_static_fraction, sigma_static,
-                      sigma_wide, ox, oy, ovx, ovy, k0 + i)
+        # the hashed numbers in loops of their own, which LLVM vectorises (the Box–Muller and
+        # inverse-CDF normals call libm and stay scalar); then the particles from them
+        m = k1 - k0
+        ux = np.empty(m)
+        uy = np.empty(m)
+        choice = np.empty(m)
+        _birth_uniforms(key, index, ux, uy, choice)
+        first_normal = np.empty(m, np.float32)
+        second_normal = np.empty(m, np.float32)
+        if normals == 2:
+            _birth_normals_simd(key, index, first_normal, second_normal)
         else:
-            for i in range(k1 - k0):
+            for i in range(m):
                 base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
-                n1, n2 = _normals(normals, key, base + np.uint64(3))
-                _born(key, base, n1, n2, row[i], column[i], res, half_w, half_h, birth_static_fraction, sigma_static,
-                      sigma_wide, ox, oy, ovx, ovy, k0 + i)
+                first_normal[i], second_normal[i] = _normals(normals, key, base + np.uint64(3))
+        for i in range(m):
+            sigma = sigma_static if choice[i] < birth_static_fraction else sigma_wide
+            ox[k0 + i] = (column[i] + ux[i]) * res - half_w
+            oy[k0 + i] = (row[i] + uy[i]) * res - half_h
+            ovx[k0 + i] = sigma * first_normal[i]
+            ovy[k0 + i] = sigma * second_normal[i]
 
 
-@numba.njit(inline="always")
-def _born(key, base, n1, n2, r, col, res, half_w, half_h, birth_static_fraction, sigma_static, sigma_wide,
-          ox, oy, ovx, ovy, k):
-    """Output ``k``: a new-born particle uniform in cell (r, col), its velocity ``sigma * (n1, n2)``
-    with ``sigma`` from the mixture choice."""
-    ux = _uniform(key, base)
-    uy = _uniform(key, base + np.uint64(1))
-    choice = _uniform(key, base + np.uint64(2))
-    sigma = sigma_static if choice < birth_static_fraction else sigma_wide
-    ox[k] = (col + ux) * res - half_w
-    oy[k] = (r + uy) * res - half_h
-    ovx[k] = sigma * n1
-    ovy[k] = sigma * n2
+@numba.njit(cache=True, error_model="numpy")
+def _birth_uniforms(key, index, ux, uy, choice):
+    """The three uniforms of each birth particle ``index``: its place in the cell and its mixture choice."""
+    for i in range(index.shape[0]):
+        base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
+        ux[i] = _uniform(key, base)
+        uy[i] = _uniform(key, base + np.uint64(1))
+        choice[i] = _uniform(key, base + np.uint64(2))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _birth_normals_simd(key, index, first, second):
+    """The ``"box-muller-simd"`` velocity normals of the birth particles ``index``."""
+    for i in range(index.shape[0]):
+        first[i], second[i] = _normal_pair_simd(key, np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH + 3))
