@@ -174,3 +174,25 @@ def test_ratio_text_reads_both_ways():
     assert summary.fmt_ratio({"ratio": 3.16, "ratio_kind": "smaller"}) == "3.16x smaller"
     assert summary.fmt_ratio({"ratio": 0.77, "ratio_kind": "of baseline"}) == "0.77x baseline"
     assert summary.fmt_ratio({"ratio": None, "ratio_kind": ""}) == ""
+
+
+@pytest.mark.slow
+def test_versus_runs_an_earlier_commit_beside_this_tree(tmp_path):
+    import json
+    import subprocess
+
+    from benchmarks import versus
+
+    inside = subprocess.run(["git", "-C", str(versus.ROOT), "rev-parse", "--is-inside-work-tree"], capture_output=True, text=True)
+    if inside.returncode != 0 or inside.stdout.strip() != "true":
+        pytest.skip("not a git checkout: versus needs one to check out the earlier commit")
+    out = tmp_path / "versus.json"
+    assert versus.main(["--rev", "HEAD", "--scales", "tiny", "--rounds", "1", "--steps", "2", "--out", str(out)]) == 0
+    tiny = json.loads(out.read_text())["scales"]["tiny"]
+    # HEAD beside the working tree: the filter and the sensor model must give the same numbers
+    # unless this checkout changes them (then the test says which)
+    assert tiny["ism_identical"], "the working tree's measurement grids differ from HEAD's"
+    assert all(g["identical"] for g in tiny["generators"].values() if g["old"] is not None), tiny
+    assert tiny["generators"]["box-muller"]["new"]["step_ms"] > 0
+    with pytest.raises(SystemExit, match="cannot check out"):
+        versus.main(["--rev", "no-such-revision-anywhere", "--scales", "tiny"])

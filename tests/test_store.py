@@ -262,3 +262,34 @@ def test_label_in_place_is_resumable(serial_store, tmp_path):
     back = label_store(str(out))
     assert back["fingerprint"] == serial.fingerprint  # the same labels give the same content again
     assert main(["label", str(out)]) == 0
+
+
+def test_float16_frames_round_exactly_as_numpy():
+    from dogma_bench.store.write import float16_frame
+
+    rng = np.random.default_rng(0)
+    values = (rng.standard_normal(1_000_000) * np.exp(rng.uniform(-30.0, 12.0, 1_000_000))).astype(np.float32)
+    edges = np.float32([0.0, -0.0, 5.96e-8, 2.98e-8, 2.9802326e-8, 6.1e-5, 6.097e-5, 0.1, 1 / 3, 65504, 65519, 65520,
+                        7e4, -7e4, np.inf, -np.inf])  # subnormals, ties, the largest float16, overflow
+    for v in (values, edges, values.reshape(1000, 1000)):
+        with np.errstate(over="ignore"):
+            want = v.astype(np.float16)
+        got = float16_frame(v)
+        assert got.dtype == np.float16 and got.shape == v.shape
+        assert np.array_equal(got.view(np.uint16), want.view(np.uint16))
+
+
+def test_restamp_takes_known_digests_only_where_they_fit(serial_store, tmp_path):
+    from dogma_bench.store.fingerprint import restamp_digest
+
+    src, _ = serial_store
+    out = tmp_path / "copy.zarr"
+    shutil.copytree(src, out)
+    group = zarr.open_group(str(out / "sequences" / "seq-00000"), mode="r+")
+    stored = group.attrs["digest"]
+    arr = group["dogma"]
+    assert restamp_digest(group) == stored  # everything read back
+    right = {"dogma": (str(arr.dtype), tuple(arr.shape), "0" * 64)}
+    assert restamp_digest(group, right) != stored  # a known digest is taken as it is
+    stale = {"dogma": (str(arr.dtype), (1, *arr.shape[1:]), "0" * 64)}
+    assert restamp_digest(group, stale) == stored  # of another shape: read back instead
