@@ -36,7 +36,7 @@ from dogma_bench.grid import GridSpec
 __all__ = ["CHANNELS", "DogmaFilter", "check_step_args", "compensate_ego_motion", "validate_measurement"]
 
 #: from this many particles on, the counting sort runs in parallel chunks (same result either way)
-PARALLEL_SORT_PARTICLES = 1_000_000
+PARALLEL_SORT_PARTICLES = 200_000
 
 
 def validate_measurement(m_occ, m_free, grid: GridSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +194,8 @@ class DogmaFilter:
             kernels.predict(*args, normals)
         t = self._lap("2 predict", t)
         # both sorts give the same order; the chunked one pays two passes over [chunks, cells]
-        # of counts, which only pays off with many particles (docs/dogma.md, "Speed")
+        # of counts, which pays off from the small preset's 3·10⁵ particles on, not at the tiny
+        # preset's 10⁵ in 64² cells (docs/dogma.md, "Speed")
         chunks = max(1, min(numba.get_num_threads(), 8))
         if chunks > 1 and p.particles >= PARALLEL_SORT_PARTICLES:
             kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, self._sorted,
