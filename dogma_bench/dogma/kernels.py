@@ -536,7 +536,9 @@ def resample(offsets, cum_persistent, total_persistent, rho_p, cum_birth, total_
     total = total_persistent + total_birth
     step = total / n_out
     n_cells = offsets.shape[0] - 1
-    k_birth = _first_at_least(u0, step, total_persistent, n_out)
+    # without birth mass every draw is a persistent one (a target rounded up to total_persistent
+    # included), so the births' division by their share never sees a zero
+    k_birth = _first_at_least(u0, step, total_persistent, n_out) if total_birth > 0.0 else n_out
     # the targets grow with k, so each chunk searches once and then walks forward (a merge); a
     # draw's cell does not depend on where its chunk starts, so neither does the result
     chunk = 4096
