@@ -152,13 +152,6 @@ class DogmaFilter:
             acc[1] += t1[1] - t0[1]
         return t1
 
-    def _chunk_counts(self, chunks: int, n_cells: int) -> np.ndarray:
-        """The counting sort's work space, ``[chunks, n_cells]`` of counts, then of output
-        positions (int32 below 2**31 particles; kept between steps)."""
-        if self._hist is None or self._hist.shape[0] != chunks:
-            self._hist = np.empty((chunks, n_cells), np.int32 if self.params.particles < 2**31 else np.int64)
-        return self._hist
-
     # --- one step ---------------------------------------------------------------------------
 
     def step(self, m_occ, m_free, dt: float, ego_motion=None) -> np.ndarray:
@@ -198,8 +191,10 @@ class DogmaFilter:
         # preset's 10⁵ in 64² cells (docs/dogma.md, "Speed")
         chunks = max(1, min(numba.get_num_threads(), 8))
         if chunks > 1 and p.particles >= PARALLEL_SORT_PARTICLES:
+            if self._hist is None or self._hist.shape[0] != chunks:  # counts, then output positions
+                self._hist = np.empty((chunks, n_cells), np.int32 if p.particles < 2**31 else np.int64)
             kernels.counting_sort_parallel(self._cell, self.x, self.y, self.vx, self.vy, n_cells, self._sorted,
-                                           self._offsets, self._chunk_counts(chunks, n_cells))
+                                           self._offsets, self._hist)
         else:
             kernels.counting_sort(self._cell, self.x, self.y, self.vx, self.vy, n_cells, self._sorted, self._offsets)
         t = self._lap("3 sort by cell", t)

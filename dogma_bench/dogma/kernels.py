@@ -267,6 +267,21 @@ def check_masses(occ, free):
     return bad_o, bad_f, out_o, out_f, over
 
 
+@numba.njit(inline="always")
+def _move(x, y, vx, vy, i, n1, n2, n3, n4, dt, sigma_pos, sigma_vel):
+    """Particle ``i`` one step on: constant velocity plus the process noise of the standard normals
+    ``n1, n2`` (position) and ``n3, n4`` (velocity), in place; returns its new position."""
+    nvx = vx[i] + sigma_vel * n3
+    nvy = vy[i] + sigma_vel * n4
+    nx = x[i] + nvx * dt + sigma_pos * n1
+    ny = y[i] + nvy * dt + sigma_pos * n2
+    x[i] = nx
+    y[i] = ny
+    vx[i] = nvx
+    vy[i] = nvy
+    return nx, ny
+
+
 @numba.njit(cache=True, parallel=True)
 def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell, normals=0):
     """Constant velocity plus Gaussian process noise, and each particle's cell (-1: left the grid).
@@ -279,14 +294,7 @@ def predict(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, cell, 
         base = np.uint64(i) * _STREAMS + np.uint64(STREAM_PREDICT)
         n1, n2 = _normals(normals, key, base)
         n3, n4 = _normals(normals, key, base + np.uint64(2))
-        nvx = vx[i] + sigma_vel * n3
-        nvy = vy[i] + sigma_vel * n4
-        nx = x[i] + nvx * dt + sigma_pos * n1
-        ny = y[i] + nvy * dt + sigma_pos * n2
-        x[i] = nx
-        y[i] = ny
-        vx[i] = nvx
-        vy[i] = nvy
+        nx, ny = _move(x, y, vx, vy, i, n1, n2, n3, n4, dt, sigma_pos, sigma_vel)
         c = int(np.floor((nx + half_w) / res))
         r = int(np.floor((ny + half_h) / res))
         if 0 <= c < cols and 0 <= r < rows:
@@ -308,14 +316,7 @@ def predict_simd(x, y, vx, vy, key, dt, sigma_pos, sigma_vel, rows, cols, res, c
         base = np.uint64(i) * _STREAMS + np.uint64(STREAM_PREDICT)
         n1, n2 = _normal_pair_simd(key, base)
         n3, n4 = _normal_pair_simd(key, base + np.uint64(2))
-        nvx = vx[i] + sigma_vel * n3
-        nvy = vy[i] + sigma_vel * n4
-        nx = x[i] + nvx * dt + sigma_pos * n1
-        ny = y[i] + nvy * dt + sigma_pos * n2
-        x[i] = nx
-        y[i] = ny
-        vx[i] = nvx
-        vy[i] = nvy
+        nx, ny = _move(x, y, vx, vy, i, n1, n2, n3, n4, dt, sigma_pos, sigma_vel)
         c = np.floor((nx + half_w) / res)
         r = np.floor((ny + half_h) / res)
         inside = (c >= 0.0) & (c < cols) & (r >= 0.0) & (r < rows)
@@ -467,18 +468,9 @@ def cell_moments(offsets, particles, prior_var, v_east, v_north, var_east, var_n
 
 
 @numba.njit(cache=True)
-def prefix_sum(values, out):
-    """Inclusive prefix sum in a fixed order (float64)."""
-    total = 0.0
-    for i in range(values.shape[0]):
-        total += values[i]
-        out[i] = total
-    return total
-
-
-@numba.njit(cache=True)
 def prefix_sums(a, out_a, b, out_b):
-    """:func:`prefix_sum` of two arrays of one length in one pass (the same sums); their totals."""
+    """Inclusive prefix sums (float64, in a fixed order) of two arrays of one length, in one pass;
+    returns their totals."""
     total_a = 0.0
     total_b = 0.0
     for i in range(a.shape[0]):
@@ -616,8 +608,7 @@ def _births(cum_birth, total_persistent, total_birth, n_birth, key, u0, step, k_
             _birth_normals_simd(key, index, first_normal, second_normal)
         else:
             for i in range(m):
-                base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
-                first_normal[i], second_normal[i] = _normals(normals, key, base + np.uint64(3))
+                first_normal[i], second_normal[i] = _normals(normals, key, _birth_counter(index[i]) + np.uint64(3))
         for i in range(m):
             sigma = sigma_static if choice[i] < birth_static_fraction else sigma_wide
             ox[k0 + i] = (column[i] + ux[i]) * res - half_w
@@ -626,11 +617,17 @@ def _births(cum_birth, total_persistent, total_birth, n_birth, key, u0, step, k_
             ovy[k0 + i] = sigma * second_normal[i]
 
 
+@numba.njit(inline="always")
+def _birth_counter(b):
+    """The hash counter of birth particle ``b``'s stream: 0-2 its uniforms, 3 its normal pair."""
+    return np.uint64(b) * _STREAMS + np.uint64(STREAM_BIRTH)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _birth_uniforms(key, index, ux, uy, choice):
     """The three uniforms of each birth particle ``index``: its place in the cell and its mixture choice."""
     for i in range(index.shape[0]):
-        base = np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH)
+        base = _birth_counter(index[i])
         ux[i] = _uniform(key, base)
         uy[i] = _uniform(key, base + np.uint64(1))
         choice[i] = _uniform(key, base + np.uint64(2))
@@ -640,4 +637,4 @@ def _birth_uniforms(key, index, ux, uy, choice):
 def _birth_normals_simd(key, index, first, second):
     """The ``"box-muller-simd"`` velocity normals of the birth particles ``index``."""
     for i in range(index.shape[0]):
-        first[i], second[i] = _normal_pair_simd(key, np.uint64(index[i]) * _STREAMS + np.uint64(STREAM_BIRTH + 3))
+        first[i], second[i] = _normal_pair_simd(key, _birth_counter(index[i]) + np.uint64(3))

@@ -220,20 +220,24 @@ def measurement_grid(
 
 
 @numba.njit(inline="always")
+def _cell_centre(r, c, ox, oy, rows, cols, res):
+    """Cell (r, c)'s centre relative to the sensor at (ox, oy), ``(cx, cy)``, and its distance
+    ``rho``: one arithmetic for the beam ranges and the free mass, so that the tables reproduce
+    ``_sensor_evidence`` exactly."""
+    ya = -rows * res / 2.0 + r * res
+    xa = -cols * res / 2.0 + c * res
+    cx = 0.5 * (xa + (xa + res)) - ox
+    cy = 0.5 * (ya + (ya + res)) - oy
+    return cx, cy, np.sqrt(cx * cx + cy * cy)
+
+
+@numba.njit(inline="always")
 def _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, max_range, rows, cols, res):
     """The beam index range ``[b_lo, b_hi]`` over a cell, and its centre distance ``rho``
     (``b_hi < b_lo``: out of range or the sensor's own cell). The arithmetic of
     ``_sensor_evidence``, operation for operation, so that the tables reproduce it exactly."""
-    x_left = -cols * res / 2.0
-    y_bottom = -rows * res / 2.0
     reach = res * 0.7072
-    ya = y_bottom + r * res
-    yb = ya + res
-    xa = x_left + c * res
-    xb = xa + res
-    cx = 0.5 * (xa + xb) - ox
-    cy = 0.5 * (ya + yb) - oy
-    rho = np.sqrt(cx * cx + cy * cy)
+    cx, cy, rho = _cell_centre(r, c, ox, oy, rows, cols, res)
     if rho - reach > max_range or rho < reach:
         return 0, -1, rho
     phi_c = np.arctan2(cy, cx)
@@ -324,19 +328,10 @@ def _fill_pairs(ox, oy, a0, step, full_circle, n_beams, corner_angle, cos_b, sin
 @numba.njit(cache=True, parallel=True)
 def _range_share(ox, oy, max_range, rows, cols, res, out):
     """``min(ρ / max_range, 1)`` per flattened cell, ``ρ`` the cell centre's distance from the
-    sensor at (ox, oy): the arithmetic of ``_apply_coverage``'s former per-frame form, so that the
-    free mass ``p_F`` built from it is the same number."""
-    x_left = -cols * res / 2.0
-    y_bottom = -rows * res / 2.0
+    sensor at (ox, oy), as ``_sensor_evidence`` computes it for the free mass ``p_F``."""
     for r in numba.prange(rows):
-        ya = y_bottom + r * res
-        yb = ya + res
         for c in range(cols):
-            xa = x_left + c * res
-            xb = xa + res
-            cx = 0.5 * (xa + xb) - ox
-            cy = 0.5 * (ya + yb) - oy
-            rho = np.sqrt(cx * cx + cy * cy)
+            rho = _cell_centre(r, c, ox, oy, rows, cols, res)[2]
             out[r * cols + c] = min(rho / max_range, 1.0)
 
 

@@ -41,20 +41,19 @@ def write_labelled_sequence(root: zarr.Group, seq_id: str, source, grid: GridSpe
     ``extra(group)`` adds what else belongs to the sequence (a recording's annotated region, its
     attributes) before the digest is stamped and the sequence marked complete.
     """
-    masses: list = []
+    masses = np.empty((source.frames, 2, grid.rows, grid.cols), np.float16)
     result = write_sequence(root, seq_id, source, grid, states, seconds=seconds, seed=seed, complete=False,
-                            keep_masses=masses)
+                            masses=masses)
     group = root[SEQUENCES][seq_id]
     t0 = time.perf_counter()
     # the masses and digests of what was just written: nothing is read back (restamps the digest)
-    label_sequence(group, grid, source.dt, label_params or LabelParams(), masses=np.stack(masses) if masses else None,
-                   known=result.entries)
+    label_sequence(group, grid, source.dt, label_params or LabelParams(), masses=masses, known=result.entries)
     del masses
     result.digest = group.attrs["digest"]
     result.seconds["labels"] = time.perf_counter() - t0
     if extra is not None:
         extra(group)
-        result.digest = restamp_digest(group, {k: v for k, v in result.entries.items() if not k.startswith("labels/")})
+        result.digest = restamp_digest(group, result.entries)
     return mark_complete(group, result)
 
 

@@ -117,7 +117,9 @@ class SequenceResult:
     digest: str
     objects: dict
     seconds: dict = field(default_factory=dict)
-    #: ``{path: (dtype, shape, digest)}`` of the arrays written, for a digest restamped in the same process
+    #: ``{path: (dtype, shape, digest)}`` of the arrays written that stay as written (the labels'
+    #: empty placeholders are left out: the labeller rewrites them), for a digest restamped in the
+    #: same process
     entries: dict = field(default_factory=dict, repr=False)
 
 
@@ -138,7 +140,7 @@ def object_counts(truth: pd.DataFrame) -> dict:
 
 
 def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, seconds: dict | None = None,
-                   seed: int | None = None, complete: bool = True, keep_masses: list | None = None) -> SequenceResult:
+                   seed: int | None = None, complete: bool = True, masses: np.ndarray | None = None) -> SequenceResult:
     """Write one sequence group from a simulation (or recording) and its DOGMa states.
 
     ``sim`` is a :class:`dogma_bench.sim.SimSequence` or a recording with the same ``frames``,
@@ -146,8 +148,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     ``[7, rows, cols]``. The labels are left empty (status ``none``). A group of the same id is
     replaced. With ``complete`` the completion marker is written last (:func:`mark_complete`);
     without it the caller adds to the group (the labels) and marks it complete itself.
-    ``keep_masses``: a list that receives each frame's stored ``m_occ, m_free`` (float16
-    ``[2, rows, cols]``, the values written), so that the labelling need not read them back.
+    ``masses``: float16 ``[frames, 2, rows, cols]`` that receives each frame's stored ``m_occ,
+    m_free`` (the values written), so that the labelling need not read them back.
     """
     check_sequence_id(seq_id)
     seconds = dict(seconds or {})
@@ -176,8 +178,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
         filter_s += t1 - t0
         stored = float16_frame(state)
         dogma.write(t, stored)
-        if keep_masses is not None:
-            keep_masses.append(stored[:2].copy())
+        if masses is not None:
+            masses[t] = stored[:2]
         truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t, empty), grid))
         label_cells.write(t, zeros)
         t0 = time.perf_counter()
@@ -195,7 +197,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     digest = sequence_digest(entries)
     seconds["dogma"] = seconds.get("dogma", 0.0) + filter_s  # sensor model and filter
     seconds["write"] = write_s + time.perf_counter() - t1
-    result = SequenceResult(seq_id, T, digest, object_counts(sim.truth), seconds, entries)
+    as_written = {k: v for k, v in entries.items() if not k.startswith("labels/")}
+    result = SequenceResult(seq_id, T, digest, object_counts(sim.truth), seconds, as_written)
     group.attrs["digest"] = digest
     return mark_complete(group, result) if complete else result
 
