@@ -1,0 +1,68 @@
+"""Folders read from strangers (prediction sets, stores) are read only inside themselves.
+
+Zarr's local store opens whatever a path names: a chunk that is a symbolic link to another
+store's truth, or to ``/dev/zero``, is read as if it were part of the folder. Before such a folder
+is read, :func:`check_confined` walks it (never following a link) and refuses any link that
+resolves outside it and anything that is not a plain file or folder (devices, FIFOs, sockets).
+Links that stay inside the folder are allowed.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from dogma_bench.errors import DogmaBenchError
+
+__all__ = ["EscapingPathError", "check_confined", "check_relative_key"]
+
+
+class EscapingPathError(DogmaBenchError, ValueError):
+    """A folder holds a link out of itself, a special file, or names a path outside itself."""
+
+
+def _inside(path: str, root: str) -> bool:
+    return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
+
+
+def check_confined(folder: str | Path, what: str) -> None:
+    """Refuse ``folder`` (``what`` names it in the message: "prediction set 'x.zarr'") when it holds
+    a symbolic link resolving outside it, a dangling link, or a file that is not a regular file
+    or folder. A folder that is itself a link is resolved first. Non-local paths (``s3://``…)
+    pass: an object store has no links."""
+    text = str(folder)
+    if "://" in text:
+        return
+    root = os.path.realpath(text)
+    if not os.path.isdir(root):
+        return  # the reader reports a missing folder in its own words
+    for top, dirs, files in os.walk(root, followlinks=False):
+        for name in dirs + files:
+            full = os.path.join(top, name)
+            relative = os.path.relpath(full, root)
+            try:
+                mode = os.lstat(full).st_mode
+            except OSError as err:
+                raise EscapingPathError(f"{what}: cannot read {relative!r} ({err.strerror})") from None
+            if stat.S_ISLNK(mode):
+                target = os.path.realpath(full)
+                if not _inside(target, root):
+                    raise EscapingPathError(f"{what}: {relative!r} is a link to {target!r}, outside the folder; "
+                                            "copy the file in (e.g. cp -rL) instead of linking it")
+                if not os.path.exists(target):
+                    raise EscapingPathError(f"{what}: {relative!r} is a dangling link; remove it")
+                mode = os.stat(target).st_mode
+            if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+                raise EscapingPathError(f"{what}: {relative!r} is not a regular file or folder "
+                                        "(a device, FIFO or socket); remove it")
+
+
+def check_relative_key(key: str, what: str) -> str:
+    """``key`` (a name read from a file, used as a path inside a folder) if it stays inside:
+    no absolute path, no ``..`` part, no backslash, no empty part, no control character."""
+    if (not isinstance(key, str) or not key or key.startswith("/") or "\\" in key
+            or any(part in ("", ".", "..") for part in key.split("/")) or any(ord(c) < 32 for c in key)):
+        raise EscapingPathError(f"{what}: {key!r} is not a name inside the folder (no leading '/', no '..' or empty "
+                                "parts, no backslash or control character)")
+    return key
