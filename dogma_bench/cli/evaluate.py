@@ -72,18 +72,32 @@ def leaderboard_add(
     from dogma_bench.leaderboard.board import submit
     from dogma_bench.leaderboard.entries import BENCHMARK_SMALL
 
+    from dogma_bench.untrusted_text import one_line
+
     entry = submit(predictions, data, board=board, baseline=baseline, dry_run=dry_run)
     m = entry["metrics"]
+    who = f"{one_line(entry['model'])} ({one_line(entry['team'])})"
     if dry_run:
-        fp = entry["data_fingerprint"]
-        verdict = ("it is the benchmark: `leaderboard add` without --dry-run would add this entry" if fp in BENCHMARK_SMALL.fingerprints
-                   else f"not the benchmark's ({BENCHMARK_SMALL_FINGERPRINT[:12]}…): a real submission predicts on "
-                        "`dogma-bench build benchmark-small --out benchmark-small.zarr`")
-        typer.echo(f"dry run: {entry['model']} ({entry['team']}) passes every check of a submission; AP {m['ap']:.4f}, "
-                   f"AUC {m['auc']:.4f} against the {entry['against']}; nothing written")
-        typer.echo(f"data set fingerprint {fp[:12]}…: {verdict}")
+        fp, problems = str(entry["data_fingerprint"]), entry["data_problems"]
+        if problems:
+            verdict = (f"the store's content contradicts what it states ({problems[0]}): `leaderboard add` would refuse it")
+        elif fp in BENCHMARK_SMALL.fingerprints:
+            verdict = "it is the benchmark (content verified): `leaderboard add` without --dry-run would add this entry"
+        else:
+            verdict = (f"not the benchmark's ({BENCHMARK_SMALL_FINGERPRINT[:12]}…): a real submission predicts on "
+                       "`dogma-bench build benchmark-small --out benchmark-small.zarr`")
+        typer.echo(f"dry run: {who} passes every check of a submission; AP {_shown(m['ap'])}, "
+                   f"AUC {_shown(m['auc'])} against the {entry['against']}; nothing written")
+        typer.echo(f"data set fingerprint {fp[:12]}… (recomputed from its content): {verdict}")
         return
-    typer.echo(f"added {entry['model']} ({entry['team']}): AP {m['ap']:.4f}, AUC {m['auc']:.4f}; {board}/README.md and {board}/site/ regenerated")
+    typer.echo(f"added {who}: AP {_shown(m['ap'])}, AUC {_shown(m['auc'])}; {board}/README.md and {board}/site/ regenerated")
+
+
+def _shown(value) -> str:
+    """A score for the console: four decimals, or a dash where there is none."""
+    from dogma_bench.numbers import format_number
+
+    return format_number(value, 4)
 
 
 @leaderboard_app.command("rescore")
@@ -96,10 +110,12 @@ def leaderboard_rescore(
     prediction content); model, team, date and timing stay. Regenerates README.md and the site."""
     from dogma_bench.leaderboard.board import rescore
 
+    from dogma_bench.untrusted_text import one_line
+
     for entry in rescore(predictions, data, board=board):
         m = entry["metrics"]
-        typer.echo(f"rescored {entry['model']} ({entry['team']}) against the {entry['against']}: AP {m['ap']:.4f}, "
-                   f"AUC {m['auc']:.4f}")
+        typer.echo(f"rescored {one_line(entry['model'])} ({one_line(entry['team'])}) against the {entry['against']}: "
+                   f"AP {_shown(m['ap'])}, AUC {_shown(m['auc'])}")
     typer.echo(f"{board}/README.md and {board}/site/ regenerated")
 
 

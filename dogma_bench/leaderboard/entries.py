@@ -2,7 +2,9 @@
 
 ``leaderboard/entries/<slug>.json`` holds one entry; ``leaderboard/README.md`` (here) and the static
 site ``leaderboard/site/`` (:mod:`dogma_bench.leaderboard.site`) are generated from all of them. An entry is accepted only for the benchmark
-data set (its published fingerprint) and its test split, and only once per model and team and per prediction content.
+data set (its published fingerprint, recomputed from the store's content: :mod:`.verify`) and its test split, and only
+once per entry file name (``<slug(team)>--<slug(model)>``: "Dogma Bench" and "dogma-bench" are one team) and per
+prediction content. Every write to a board happens under its lock (:mod:`.lock`), each file replaced atomically.
 """
 
 from __future__ import annotations
@@ -10,17 +12,23 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import re
+import os
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-from dogma_bench.atomic import write_text_atomic
+from dogma_bench.atomic import replacing, write_text_atomic
+from dogma_bench.confined import check_confined
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
-from dogma_bench.store.read import open_store
+from dogma_bench.leaderboard.lock import board_lock, check_board_folder, remove_stale_temporaries
+from dogma_bench.leaderboard.validate import MAX_ENTRY_BYTES, EntryError, check_entry, check_names, entry_key, slug
+from dogma_bench.leaderboard.verify import check_split_digests, content_fingerprint
+from dogma_bench.store.read import Store, open_store
 from dogma_bench.store.versions import current_version, find_version, version_label
+from dogma_bench.untrusted_text import markdown_cell
 
 __all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "add_entry", "rescore_entries", "load_entries",
            "render_markdown", "predictions_digest"]
@@ -48,8 +56,7 @@ def predictions_digest(pred) -> str:
     return h.hexdigest()
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")[:60] or "entry"
+_slug = slug  # the site names its pages like the entries' files
 
 
 def _thin(xs: list, ys: list, n: int = 200) -> dict:
@@ -59,21 +66,47 @@ def _thin(xs: list, ys: list, n: int = 200) -> dict:
     return {"x": [round(float(xs[i]), 5) for i in idx], "y": [round(float(ys[i]), 5) for i in idx]}
 
 
-def load_entries(board: str | Path) -> list[dict]:
+def _read_entry(path: Path) -> dict:
+    """One entry file, checked: a plain file of sensible size holding a valid entry."""
+    try:
+        size = os.stat(path).st_size
+        if size > MAX_ENTRY_BYTES:
+            raise EntryError(f"leaderboard entry {str(path)!r} has {size} bytes, more than an entry's "
+                             f"{MAX_ENTRY_BYTES >> 20} MiB; fix or remove the file")
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise EntryError(f"cannot read the leaderboard entry {str(path)!r} ({err.strerror}); fix its permissions") from None
+    except UnicodeDecodeError:
+        raise EntryError(f"leaderboard entry {str(path)!r} is not UTF-8 text; fix or remove the file") from None
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as err:
+        raise LeaderboardError(f"leaderboard entry {str(path)!r} is not valid JSON ({str(err)[:80]}); fix or remove it") from None
+    return check_entry(data, path)
+
+
+def _board_files(board: str | Path) -> list[tuple[Path, dict]]:
+    """Every entry of ``board`` with its file, in file-name order; a malformed one is an error naming its file."""
+    check_board_folder(board)
     folder = Path(board) / "entries"
     if not folder.is_dir():
         return []
-    entries = []
-    for f in sorted(folder.glob("*.json")):
-        try:
-            entries.append(json.loads(f.read_text()))
-        except json.JSONDecodeError as err:
-            raise LeaderboardError(f"leaderboard entry {f} is not valid JSON ({err}); fix or remove it") from None
-    return entries
+    check_confined(folder, f"the leaderboard's entries folder {str(folder)!r}")
+    return [(f, _read_entry(f)) for f in sorted(folder.glob("*.json"))]
+
+
+def load_entries(board: str | Path) -> list[dict]:
+    """The entries of the board folder ``board`` (none where it has no ``entries/``), each validated.
+
+    A board that is a file, an entry that is a link out of ``entries/``, not a plain file, not JSON,
+    or lacks a field the leaderboard reads is a :class:`~dogma_bench.errors.DogmaBenchError` naming the file.
+    """
+    return [entry for _, entry in _board_files(board)]
 
 
 def _sort_key(e: dict):
-    return (-e["metrics"]["ap"], -e["metrics"]["auc"], e["model"])
+    ap, auc = e["metrics"].get("ap"), e["metrics"].get("auc")  # a missing value ranks last
+    return (-(ap if ap is not None else -float("inf")), -(auc if auc is not None else -float("inf")), e["model"])
 
 
 def _fingerprints(required: str | tuple[str, ...]) -> tuple[str, ...]:
@@ -126,8 +159,9 @@ def render_markdown(entries: list[dict]) -> str:
     def row(i, e, mark=""):
         m, r = e["metrics"], e["metrics"]["rmse"]
         paper = m.get("paper_protocol") or {}
-        name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "") + mark
-        return (f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {e.get('supervision') or '–'} | "
+        name = markdown_cell(e["model"]) + (" *(baseline)*" if e.get("baseline") else "") + mark
+        return (f"| {i} | {name} | {markdown_cell(e['team'])} | {markdown_cell(e['date'])} | "
+                f"{markdown_cell(e.get('supervision') or '–')} | "
                 f"{num(m['ap'], 3, m.get('ap_interval'))} | "
                 f"{num(m['auc'], 3, m.get('auc_interval'))} | {num(m.get('ap_iou_0.3'), 3)} | "
                 f"{num(r['width'], 3, r.get('width_interval'))} | {num(r['length'], 3, r.get('length_interval'))} | "
@@ -136,7 +170,7 @@ def render_markdown(entries: list[dict]) -> str:
                 f"{num((m.get('distance') or {}).get('map'), 3)} | {num(m.get('occluded_recall'), 3)} | "
                 f"{num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | {num(_track(e, 'mota'), 3)} | "
                 f"{num(paper.get('ap'), 3, paper.get('ap_interval'))} | {num(paper.get('auc'), 3, paper.get('auc_interval'))} | "
-                f"{num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |")
+                f"{num(e['ms_per_frame'], 1)} | {markdown_cell(e['hardware'])} | {markdown_cell(e['against'])} |")
 
     current = [e for e in entries if is_current(e)]
     older = [e for e in entries if not is_current(e)]
@@ -190,87 +224,179 @@ def _scored(result: dict) -> dict:
     }
 
 
-def _write_board(board: str | Path) -> None:
-    """``board/README.md`` from every entry (the site: :mod:`dogma_bench.leaderboard.board`)."""
-    write_text_atomic(Path(board) / "README.md", render_markdown(load_entries(board)))
+
+# ---------------------------------------------------------------- checks of a submission
+
+def _verified_store(data: str | Path, required: tuple[str, ...], dry_run: bool) -> tuple[Store, str | None, list[str]]:
+    """The store, its fingerprint recomputed from its content, and what differs from what it states.
+
+    Outside a dry run a store that is not the benchmark is refused: a stated fingerprint that is
+    not the content's, a content fingerprint that is not a published one, or (read last, the only
+    slow check) a scored sequence whose data is not its recorded digest's.
+    """
+    store = open_store(data)
+    fingerprint, problems = content_fingerprint(store)
+    how = ("build it with `dogma-bench build benchmark-small --out benchmark-small.zarr` and predict on it "
+           "(`leaderboard add --dry-run` checks a submission on any data set)")
+    if not dry_run:
+        if problems:
+            raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark: {problems[0]}; {how}")
+        if fingerprint not in required:
+            raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark (fingerprint {str(fingerprint)[:12]}…, "
+                                   f"expected {_named(required)}): {how}")
+    if fingerprint is not None:
+        problems += check_split_digests(store, SPLIT)
+        if problems and not dry_run:
+            raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark as published: {problems[0]}")
+    return store, fingerprint, problems
+
+
+def _refuse_duplicate(existing: list[tuple[Path, dict]], team: str, model: str, digest: str) -> None:
+    """Refuse an entry whose file name (:func:`~dogma_bench.leaderboard.validate.entry_key`) or
+    prediction content is already on the board."""
+    key = entry_key(team, model)
+    for path, e in existing:
+        if key in (entry_key(e["team"], e["model"]), path.stem):
+            same = "" if (e["team"], e["model"]) == (team, model) else (
+                f", the same entry as {model!r} by {team!r} (names are compared as the entry's file name, "
+                f"{key}.json: lower case, every run of other characters one '-')")
+            raise LeaderboardError(f"the leaderboard already has {e['model']!r} by {e['team']!r} ({path}){same}; "
+                                   "give a new model name")
+        if e.get("predictions_sha256") == digest:
+            raise LeaderboardError(f"these predictions are already on the leaderboard as {e['model']!r} ({path})")
+
+
+# ---------------------------------------------------------------- writing the board
+
+def _write_failed(board: Path, err: OSError, what: str) -> LeaderboardError:
+    where = err.filename or board
+    return LeaderboardError(f"cannot write the leaderboard {str(board)!r} ({err.strerror or err} on {str(where)!r}); "
+                            f"{what}: free disk space or fix the permissions and run the command again")
+
+
+def _create_entry_file(board: Path, key: str, entry: dict) -> Path:
+    """``board/entries/<key>.json``, created exclusively (never replacing a file) and complete when it appears."""
+    folder = board / "entries"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{key}.json"
+    tmp = folder / f".{path.name}.{os.getpid()}.tmp"  # the name atomic.replacing() gives its temporaries
+    try:
+        tmp.write_text(json.dumps(entry, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        os.link(tmp, path)  # unlike a rename, fails where the name exists
+    except FileExistsError:
+        raise LeaderboardError(f"the leaderboard already has an entry file {str(path)!r}; give a new model name") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _write_board(board: Path, publish: Callable[[Path], None] | None) -> None:
+    """``board/README.md`` from every entry, replaced only once ``publish(board)`` (the site) has succeeded."""
+    with replacing(board / "README.md") as tmp:
+        tmp.write_text(render_markdown(load_entries(board)), encoding="utf-8")
+        if publish is not None:
+            publish(board)
 
 
 def rescore_entries(predictions: list[str | Path], data: str | Path, board: str | Path = "leaderboard",
-                    required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints) -> list[dict]:
+                    required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints,
+                    publish: Callable[[Path], None] | None = None) -> list[dict]:
     """Recompute the scores of entries already on the board from their prediction sets (found by
     content digest), keeping everything else (model, team, date, timing); regenerate the table
-    (:func:`dogma_bench.leaderboard.board.rescore` also rebuilds the site).
+    (:func:`dogma_bench.leaderboard.board.rescore` also rebuilds the site, as ``publish``).
 
     For a change of the scoring harness: the entries' numbers come from the harness of this toolkit.
+    The store's content is verified as for :func:`add_entry`. Every set is scored before any file
+    is written; under the board's lock, each entry is then replaced atomically, and if a write
+    fails the entries already replaced get their old text back.
     """
-    store = open_store(data)
-    required = _fingerprints(required_fingerprint)
-    if store.fingerprint not in required:
-        raise LeaderboardError(f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
-                               f"expected {_named(required)})")
-    folder = Path(board) / "entries"
-    files = {json.loads(f.read_text()).get("predictions_sha256"): f for f in sorted(folder.glob("*.json"))} if folder.is_dir() else {}
-    updated = []
-    for path in predictions:
-        pred = read_predictions(path)
-        digest = predictions_digest(pred)
-        if digest not in files:
-            raise LeaderboardError(f"{str(path)!r} is not the prediction set of any entry on {board}/ (content sha256 "
-                                   f"{digest[:12]}…); add it with `dogma-bench leaderboard add`")
-        entry = json.loads(files[digest].read_text())
-        entry.update(_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto"))))
-        entry["data_fingerprint"] = store.fingerprint
-        if "supervision" in pred.meta:  # entries from before the field: what the predictions say
-            entry.setdefault("supervision", pred.meta["supervision"])
-        write_text_atomic(files[digest], json.dumps(entry, indent=2, sort_keys=True) + "\n")
-        updated.append(entry)
-    _write_board(board)
-    return updated
+    board = Path(board)
+    check_board_folder(board)
+    store, fingerprint, _ = _verified_store(data, _fingerprints(required_fingerprint), dry_run=False)
+    with board_lock(board):
+        remove_stale_temporaries(board)
+        files = {e.get("predictions_sha256"): (f, e) for f, e in _board_files(board)}
+        updated: list[tuple[Path, dict]] = []
+        for path in predictions:
+            pred = read_predictions(path)
+            digest = predictions_digest(pred)
+            if digest not in files:
+                raise LeaderboardError(f"{str(path)!r} is not the prediction set of any entry on {board}/ (content sha256 "
+                                       f"{digest[:12]}…); add it with `dogma-bench leaderboard add`")
+            file, entry = files[digest]
+            entry = {**entry, **_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto")))}
+            entry["data_fingerprint"] = fingerprint
+            if "supervision" in pred.meta:  # entries from before the field: what the predictions say
+                entry.setdefault("supervision", pred.meta["supervision"])
+            updated.append((file, entry))
+        before = {file: file.read_text(encoding="utf-8") for file, _ in updated}
+        written: list[Path] = []
+        try:
+            for file, entry in updated:
+                write_text_atomic(file, json.dumps(entry, indent=2, sort_keys=True) + "\n")
+                written.append(file)
+            _write_board(board, publish)
+        except BaseException as err:
+            for file in written:
+                write_text_atomic(file, before[file])
+            if isinstance(err, OSError):
+                raise _write_failed(board, err, "no entry was rescored") from None
+            raise
+    return [entry for _, entry in updated]
 
 
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
               date: str | None = None, required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints,
-              dry_run: bool = False) -> dict:
+              dry_run: bool = False, publish: Callable[[Path], None] | None = None) -> dict:
     """Score ``predictions`` on the benchmark's test split, add the entry and regenerate the table.
 
-    The site is built from the entries by :func:`dogma_bench.leaderboard.board.submit`, which calls this.
-    ``dry_run`` makes every check and computes the entry on any data set, writing nothing: the data
-    set's fingerprint is then reported in the entry's ``data_fingerprint`` rather than enforced.
+    The store's content is verified first (:mod:`.verify`: the fingerprint recomputed from its
+    header and digests, the test sequences re-hashed). Team and model must be one line, with a slug
+    that no entry on the board has. The entry's file is created exclusively under the board's
+    lock, held from the duplicate check to the last write; ``publish(board)`` (the site, from
+    :func:`dogma_bench.leaderboard.board.submit`) runs under it too, before ``README.md`` is
+    replaced, and if it fails the entry is withdrawn and the table left as it was.
+
+    ``dry_run`` makes every check and computes the entry on any data set, writing nothing: the
+    data set's recomputed fingerprint is reported in the entry's ``data_fingerprint`` and what the
+    store's content contradicts in ``data_problems``, rather than enforced.
     """
-    store = open_store(data)
-    if store.fingerprint not in _fingerprints(required_fingerprint) and not dry_run:
-        raise LeaderboardError(
-            f"the data set {str(data)!r} is not the benchmark (fingerprint {str(store.fingerprint)[:12]}…, "
-            f"expected {_named(_fingerprints(required_fingerprint))}): build it with `dogma-bench build benchmark-small --out "
-            "benchmark-small.zarr` and predict on it (`leaderboard add --dry-run` checks a submission on any data set)"
-        )
+    board = Path(board)
+    required = _fingerprints(required_fingerprint)
+    check_board_folder(board)
+    store, fingerprint, problems = _verified_store(data, required, dry_run)
     pred = read_predictions(predictions)
     if pred.meta["split"] != SPLIT:
         raise LeaderboardError(f"leaderboard entries are scored on the {SPLIT} split; these predictions are for {pred.meta['split']!r}")
+    team, model = pred.meta["team"], pred.meta["model"]
+    check_names(team, model)
     digest = predictions_digest(pred)
-    entries = load_entries(board)
-    for e in entries:
-        if e["model"] == pred.meta["model"] and e["team"] == pred.meta["team"]:
-            raise LeaderboardError(f"the leaderboard already has {e['model']!r} by {e['team']!r}; give a new model name")
-        if e.get("predictions_sha256") == digest:
-            raise LeaderboardError(f"these predictions are already on the leaderboard as {e['model']!r}")
+    _refuse_duplicate(_board_files(board), team, model, digest)  # early, before minutes of scoring
     against = resolve_against(store, SPLIT, "auto")
     result = score_prediction_set(pred, store, SPLIT, against)
     entry = {
         **{k: pred.meta[k] for k in ("model", "team", "code", "checkpoint_sha256", "hardware", "ms_per_frame")},
         **({"supervision": pred.meta["supervision"]} if "supervision" in pred.meta else {}),
         "date": date or _dt.date.today().isoformat(),
-        "data_fingerprint": store.fingerprint,
+        "data_fingerprint": fingerprint if fingerprint is not None else store.fingerprint,
         "split": SPLIT,
         "baseline": bool(baseline),
         "predictions_sha256": digest,
         **_scored(result),
     }
     if dry_run:
-        return entry
-    folder = Path(board) / "entries"
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{_slug(entry['team'])}--{_slug(entry['model'])}.json"
-    write_text_atomic(path, json.dumps(entry, indent=2, sort_keys=True) + "\n")
-    _write_board(board)
+        return {**entry, "data_problems": problems}
+    with board_lock(board):
+        remove_stale_temporaries(board)
+        _refuse_duplicate(_board_files(board), team, model, digest)  # again: another add may have won the lock first
+        path = None
+        try:
+            path = _create_entry_file(board, entry_key(team, model), entry)
+            _write_board(board, publish)
+        except BaseException as err:
+            if path is not None:
+                path.unlink(missing_ok=True)
+            if isinstance(err, OSError):
+                raise _write_failed(board, err, "nothing was added") from None
+            raise
     return entry
