@@ -29,20 +29,25 @@ _held = threading.local()
 
 
 class BoardFolderError(DogmaBenchError):
-    """A leaderboard folder that cannot be used: a file, unwritable, or its entries folder a file."""
+    """A leaderboard folder that cannot be used: a file, unwritable, or holding a file where a folder goes."""
 
 
 def check_board_folder(board: str | Path) -> None:
-    """Refuse a board path that is a file, or whose ``entries`` is not a folder (a missing board is fine:
-    ``add`` creates it)."""
+    """Refuse a board path that is a file, whose ``entries`` or ``site`` is not a folder or whose
+    ``README.md`` is not a plain file (a missing board is fine: ``add`` creates it)."""
     board = Path(board)
     if board.exists() and not board.is_dir():
         raise BoardFolderError(f"--board {str(board)!r} is a file, not a leaderboard folder; "
                                "pass the folder that holds entries/ (or a new folder's name)")
-    entries = board / "entries"
-    if entries.is_symlink() or (entries.exists() and not entries.is_dir()):
-        raise BoardFolderError(f"{str(entries)!r} is not a folder (a file or a link); the leaderboard keeps "
-                               "one JSON file per entry in it: move it away")
+    for name, holds in (("entries", "one JSON file per entry"), ("site", "its static site")):
+        folder = board / name
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            raise BoardFolderError(f"{str(folder)!r} is not a folder (a file or a link); the leaderboard keeps "
+                                   f"{holds} in it: move it away")
+    readme = board / "README.md"
+    if readme.is_symlink() or (readme.exists() and not readme.is_file()):
+        raise BoardFolderError(f"{str(readme)!r} is not a plain file (a folder or a link); the leaderboard writes "
+                               "its table there: move it away")
 
 
 @contextmanager
