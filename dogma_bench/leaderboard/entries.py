@@ -81,7 +81,7 @@ def _read_entry(path: Path) -> dict:
     try:
         data = json.loads(text)
     except (json.JSONDecodeError, RecursionError) as err:
-        raise LeaderboardError(f"leaderboard entry {str(path)!r} is not valid JSON ({str(err)[:80]}); fix or remove it") from None
+        raise EntryError(f"leaderboard entry {str(path)!r} is not valid JSON ({str(err)[:80]}); fix or remove it") from None
     return check_entry(data, path)
 
 
@@ -222,7 +222,6 @@ def _scored(result: dict) -> dict:
             "roc": _thin(seg["roc_curve"]["fpr"], seg["roc_curve"]["tpr"]),
         },
     }
-
 
 
 # ---------------------------------------------------------------- checks of a submission
