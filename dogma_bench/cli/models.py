@@ -117,7 +117,8 @@ def predict_cmd(
     data: DataStore,
     out: NewPredictions,
     split: PredictSplit = "test",
-    model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's (default: the checkpoint's)."),
+    model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's (default: the checkpoint's). "
+                                        "A package.module:Class checkpoint loads only with its name typed here (it imports that module)."),
     name: Optional[str] = typer.Option(None, "--name", help="Model name in the meta block (default: the model's)."),
     team: Team = DEFAULT_TEAM,
     code: Code = DEFAULT_CODE,
@@ -153,7 +154,6 @@ def average_cmd(
     from dogma_bench.outputs import check_target
 
     check_target(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
     path = average_checkpoints(checkpoints, out)
     typer.echo(f"wrote {path}: the average of {len(checkpoints)} checkpoints")
 
@@ -182,6 +182,8 @@ def tune_decode_cmd(
     data: DataStore,
     split: str = typer.Option("val", "--split", help="The split to tune on (never test)."),
     frames: int = typer.Option(30, "--frames", help="First frames of each sequence to score."),
+    model: Optional[str] = typer.Option(None, "--model", help="Model name; must match the checkpoint's. A package.module:Class "
+                                        "checkpoint loads only with its name typed here (it imports that module)."),
     write: bool = typer.Option(False, "--write", help="Store the best parameters, and their operating point as the tracker's score gate, in the checkpoint (prediction's default)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
 ) -> None:
@@ -189,13 +191,16 @@ def tune_decode_cmd(
     import torch
 
     from dogma_bench.models.checkpoint import load_checkpoint, set_checkpoint_decode
+    from dogma_bench.models.interface import ModelError
     from dogma_bench.models.predict import checkpoint_decode
     from dogma_bench.models.tune import candidate_params, tune_decode
     from dogma_bench.store import open_store
 
     if threads is not None:
         torch.set_num_threads(max(1, threads))
-    net, config = load_checkpoint(checkpoint)
+    net, config = load_checkpoint(checkpoint, trust_model=model)
+    if model is not None and model != config["model"]:
+        raise ModelError(f"--model {model!r} does not match checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     candidates = candidate_params(checkpoint_decode(config))
     table = tune_decode(net, config, open_store(data), candidates, split=split, frames=frames)
     shown = table.drop(columns=["max_candidates", "candidate"]).head(12)

@@ -12,6 +12,13 @@
     score of best F1), which prediction writes into the meta block for the tracker
 
 A ``config.json`` with the same fields less the weights is written beside it for people.
+
+A checkpoint is a stranger's file (docs/security.md): its fields are checked before anything is
+built from them (:mod:`dogma_bench.models.checkpoint_check`), the model it names is looked up only
+among the built-in, registered and installed models (a ``package.module:Class`` path in the file
+is never imported unless the user typed the same name), and the model's weights are estimated on
+torch's ``meta`` device and held to the memory budget (:func:`dogma_bench.limits.check_budget`)
+before the model is allocated.
 """
 
 from __future__ import annotations
@@ -27,8 +34,11 @@ import torch
 
 from dogma_bench.anchors import Anchors
 from dogma_bench.atomic import replacing
+from dogma_bench.limits import ResourceLimitError, check_budget
+from dogma_bench.models.checkpoint_check import check_checkpoint_fields, state_dict_bytes
 from dogma_bench.models.interface import GridModel, ModelError
-from dogma_bench.models.registry import create_model
+from dogma_bench.models.registry import build_model, is_installed_model, model_class
+from dogma_bench.untrusted_text import one_line
 
 __all__ = ["CHECKPOINT_FORMAT", "save_checkpoint", "set_checkpoint_decode", "load_checkpoint", "checkpoint_config", "file_sha256", "average_checkpoints"]
 
@@ -100,22 +110,81 @@ def checkpoint_config(path: str | Path) -> dict:
     missing = [k for k in ("model", "config", "channels", "anchors", "grid", "state_dict") if k not in data]
     if missing:
         raise ModelError(f"checkpoint {str(path)!r} is missing {', '.join(missing)}")
+    check_checkpoint_fields(data, f"checkpoint {str(path)!r}")
     return data
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[GridModel, dict]:
-    """The trained model (in eval mode) and its config (the checkpoint less the weights)."""
+def _checkpoint_model_class(name: str, path: Path, trust_model: str | None) -> type:
+    """The class of the model a checkpoint names: an installed one, or a ``package.module:Class``
+    the user typed (``trust_model``); a path only the file names is never imported."""
+    if not is_installed_model(name) and name != trust_model:
+        if ":" in name:
+            raise ModelError(f"checkpoint {str(path)!r} names model {name!r}, which is not built in or an installed "
+                             f"plugin; install its package's entry point or pass --model {name} if you trust it")
+        raise ModelError(f"checkpoint {str(path)!r} names model {name!r}, which is not built in or an installed plugin; "
+                         "install the package that provides it (dogma-bench models lists what is installed)")
+    return model_class(name)
+
+
+def _weights_bytes(cls: type, name: str, cfg: dict, state: dict) -> int:
+    """The bytes of the model's parameters and buffers, from a build on the ``meta`` device (no
+    memory); where a plugin cannot be built there, the bytes of the checkpoint's own weights."""
+    try:
+        with torch.random.fork_rng(devices=[]), torch.device("meta"):
+            shadow = build_model(cls, name, cfg["preset"], cfg["in_channels"], cfg["options"])
+        return sum(t.numel() * t.element_size() for t in [*shadow.parameters(), *shadow.buffers()])
+    except ModelError:
+        raise
+    except Exception:  # noqa: BLE001 - a plugin that needs real tensors to be built
+        return state_dict_bytes(state)
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu",
+                    trust_model: str | None = None) -> tuple[GridModel, dict]:
+    """The trained model (in eval mode) and its config (the checkpoint less the weights).
+
+    The model is resolved among the built-in, registered and installed models only; a checkpoint
+    naming ``package.module:Class`` loads only when ``trust_model`` is that same name (the user
+    typed it, e.g. ``predict --model``), since resolving it imports the module.
+    """
+    path = Path(path)
     data = checkpoint_config(path)
-    cfg = data["config"]
-    model = create_model(data["model"], preset=cfg.get("preset", "small"), in_channels=cfg.get("in_channels", 7),
-                         **cfg.get("options", {}))
+    cfg, name, where = data["config"], data["model"], f"checkpoint {str(path)!r}"
+    cls = _checkpoint_model_class(name, path, trust_model)
+    try:
+        nbytes = _weights_bytes(cls, name, cfg, data["state_dict"])
+        check_budget(nbytes, f"{where}: model {name!r} with preset {cfg['preset']!r}, in_channels {cfg['in_channels']} "
+                     f"and options {cfg['options']}", "the checkpoint's config does not describe a model of a sane size")
+        model = build_model(cls, name, cfg["preset"], cfg["in_channels"], cfg["options"])
+    except ResourceLimitError:
+        raise
+    except ModelError as err:
+        raise ModelError(f"{where}: {err}") from None
+    except (RuntimeError, OverflowError, MemoryError) as err:  # sizes beyond what the allocator takes
+        raise ModelError(f"{where}: model {name!r} cannot be built from its config {cfg} "
+                         f"({type(err).__name__}: {one_line(err, 160)})") from None
     try:
         model.load_state_dict(data["state_dict"])
     except RuntimeError as err:
         lines = [l.strip() for l in str(err).splitlines() if l.strip()]
-        raise ModelError(f"checkpoint {str(path)!r} does not fit model {data['model']!r}: {' '.join(lines[1:3])[:300]}") from None
+        raise ModelError(f"{where} does not fit model {name!r}: {' '.join(lines[1:3])[:300]}") from None
     model.to(map_location).eval()
     return model, {k: v for k, v in data.items() if k != "state_dict"}
+
+
+def _check_same_weights(state: dict, first: dict, path, first_path) -> None:
+    """Refuse weights whose names, shapes or dtypes differ from the first checkpoint's."""
+    def differs(what: str, name: str) -> ModelError:
+        return ModelError(f"checkpoint {str(path)!r} differs from {str(first_path)!r} in the {what} of weight {name!r}; "
+                          "average checkpoints of one run")
+
+    for name in sorted(set(state) ^ set(first)):
+        raise differs("presence", name)
+    for name, value in first.items():
+        if state[name].shape != value.shape:
+            raise differs("shape", name)
+        if state[name].dtype != value.dtype:
+            raise differs("dtype", name)
 
 
 def average_checkpoints(paths: list[str | Path], out: str | Path) -> Path:
@@ -134,6 +203,8 @@ def average_checkpoints(paths: list[str | Path], out: str | Path) -> Path:
         for key in ("model", "config", "channels", "anchors", "grid", "data_fingerprint"):
             if d.get(key) != first.get(key):
                 raise ModelError(f"checkpoint {str(p)!r} differs from {str(paths[0])!r} in {key}; average checkpoints of one run")
+    for p, d in zip(paths[1:], datas[1:]):
+        _check_same_weights(d["state_dict"], first["state_dict"], p, paths[0])
     state = {}
     for name, value in first["state_dict"].items():
         if value.is_floating_point():
@@ -146,6 +217,7 @@ def average_checkpoints(paths: list[str | Path], out: str | Path) -> Path:
     out = Path(out)
     meta = {k: v for k, v in first.items() if k != "state_dict"}
     meta["train"] = train
+    out.parent.mkdir(parents=True, exist_ok=True)  # only now: a refused input leaves nothing behind
     _atomic_save({**meta, "state_dict": state}, out)
     (out.parent / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
     return out

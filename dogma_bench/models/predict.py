@@ -141,15 +141,16 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
 
     ``params`` None: the checkpoint's tuned decoding (:func:`checkpoint_decode`) with ``decode_changes``.
     ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
-    given, must be the checkpoint's model (a check, not a choice).
+    given, must be the checkpoint's model (a check, not a choice); it is also the one way to load a
+    checkpoint naming a ``package.module:Class`` (the user typed it: :func:`load_checkpoint`).
     """
     if out is not None and not overwrite:
         check_new_path(out)  # before the minutes of prediction
     if split not in store.splits:
         raise ModelError(f"the data set has no split {split!r}: predict with --split one of {', '.join(store.splits)}")
-    net, config = load_checkpoint(checkpoint)
+    net, config = load_checkpoint(checkpoint, trust_model=model)
     if model is not None and model != config["model"]:
-        raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
+        raise ModelError(f"--model {model!r} does not match checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     if params is None:
         params = checkpoint_decode(config, **(decode_changes or {}))
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)

@@ -1,5 +1,9 @@
 """Model names: the built-in models, registered plugins, entry points and ``package.module:Class``.
 
+A ``package.module:Class`` path imports (runs) that module, so it is resolved only for a name the
+user typed (``train --model``, ``predict --model``); a name read from a file must be
+:func:`is_installed_model` (see :func:`dogma_bench.models.checkpoint.load_checkpoint`).
+
 The registry sits above the models it names (it imports the built-ins; they do not import it), so
 that importing a model never runs the registry and the registry never waits on a half-imported
 model.
@@ -17,7 +21,8 @@ from dogma_bench.models.cnn import CnnModel
 from dogma_bench.models.convlstm import ConvLstmModel
 from dogma_bench.models.interface import GridModel, ModelError, contract_error
 
-__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "create_model", "check_model_config", "accepts"]
+__all__ = ["ENTRY_POINT_GROUP", "register_model", "model_class", "available_models", "is_installed_model", "create_model",
+           "build_model", "check_model_config", "accepts"]
 
 ENTRY_POINT_GROUP = "dogma_bench.models"
 #: name -> class: the built-ins, then whatever :func:`register_model` adds
@@ -48,6 +53,13 @@ def available_models() -> list[str]:
     return sorted(set(_REGISTRY) | set(_entry_points()))
 
 
+def is_installed_model(name: object) -> bool:
+    """Whether ``name`` is a built-in, registered or installed (entry point) model: one that can be
+    named without importing a module the name itself points to. A name read from a file (a
+    checkpoint) is resolved only when this holds, or when the user typed the same name."""
+    return isinstance(name, str) and (name in _REGISTRY or name in _entry_points())
+
+
 def _import_class(spec: str) -> type:
     module_name, _, attr = spec.partition(":")
     try:
@@ -65,18 +77,19 @@ def _import_class(spec: str) -> type:
 
 
 def model_class(name: str) -> type:
-    """The class behind a model name, an entry point, or ``package.module:Class``."""
+    """The class behind a model name: a registered one, an entry point, or ``package.module:Class``
+    (imported: only for names the user typed, see :func:`is_installed_model`)."""
     if not isinstance(name, str) or not name.strip():
         raise ModelError("a model name must be a non-empty string such as 'convlstm' or 'package.module:Class'")
-    if ":" in name:
-        cls = _import_class(name)
-    elif name in _REGISTRY:
+    if name in _REGISTRY:
         cls = _REGISTRY[name]
     elif name in _entry_points():
         try:
             cls = _entry_points()[name].load()
         except Exception as err:  # a broken plugin must not take the CLI down with a traceback
             raise ModelError(f"model {name!r}: its entry point failed to load ({type(err).__name__}: {err})") from None
+    elif ":" in name:
+        cls = _import_class(name)
     else:
         raise ModelError(f"unknown model {name!r}; available: {', '.join(available_models())}, "
                          "or give package.module:Class")
@@ -87,7 +100,12 @@ def model_class(name: str) -> type:
 
 def create_model(name: str, preset: str = "small", in_channels: int = 7, **options: Any) -> GridModel:
     """Build an (untrained) model by name for a grid preset."""
-    cls = model_class(name)
+    return build_model(model_class(name), name, preset, in_channels, options)
+
+
+def build_model(cls: type, name: str, preset: str, in_channels: int, options: dict) -> GridModel:
+    """``cls(preset=, in_channels=, **options)``, checked against the constructor rule of the
+    plugin contract; ``name`` is the model's name for messages and for ``model.name``."""
     arguments = {"preset": preset, "in_channels": in_channels, **options}
     try:
         signature = inspect.signature(cls.__init__)

@@ -48,7 +48,7 @@ from dogma_bench.atomic import replacing
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.checkpoint import save_checkpoint
 from dogma_bench.models.interface import run_model
-from dogma_bench.models.registry import accepts, check_model_config, create_model
+from dogma_bench.models.registry import accepts, check_model_config, create_model, is_installed_model
 from dogma_bench.outputs import check_target
 from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
 from dogma_bench.store import open_store
@@ -57,6 +57,7 @@ from dogma_bench.train import distributed
 from dogma_bench.train.curve import read_history
 from dogma_bench.train.validate import validation_ap
 from dogma_bench.train.data import SUPERVISIONS, TARGETS, TargetWindows, collate_targets, store_anchors
+from dogma_bench.untrusted_text import one_line
 
 __all__ = ["LOSSES", "LR_SCHEDULES", "TrainConfig", "TrainError", "train", "preset_for_grid"]
 
@@ -269,17 +270,30 @@ def train(config: TrainConfig, data: str, out: str | Path, resume: bool = False,
 
 
 def _resumed_config(config: TrainConfig, store, data, out: Path, resume: bool) -> TrainConfig:
-    """On ``resume``, the saved run's config with the new step and time limits (``config`` otherwise)."""
+    """On ``resume``, the saved run's config with the new step and time limits (``config`` otherwise).
+
+    The saved config is a file: a ``package.module:Class`` model it names is imported only when
+    the user typed the same ``--model``."""
     if not resume:
         return config
     if not (out / "last.pt").is_file() or not (out / "train_config.json").is_file():
         raise TrainError(f"nothing to resume in {str(out)!r} (no last.pt); start a run without --resume")
-    saved = json.loads((out / "train_config.json").read_text())
-    if saved["data_fingerprint"] != store.fingerprint:
-        raise TrainError(f"the run in {str(out)!r} was trained on data {saved['data_fingerprint'][:12]}…, "
-                         f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…): resume with --data {saved['data']}, "
+    where = out / "train_config.json"
+    try:
+        saved = json.loads(where.read_text())
+        saved_config, fingerprint = dict(saved["config"]), saved["data_fingerprint"]
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as err:
+        raise TrainError(f"{str(where)!r} is not a run's config ({type(err).__name__}: {one_line(err, 120)}); "
+                         "start a new run with a new --out") from None
+    if fingerprint != store.fingerprint:
+        raise TrainError(f"the run in {str(out)!r} was trained on data {str(fingerprint)[:12]}…, "
+                         f"not {str(data)!r} ({(store.fingerprint or '?')[:12]}…): resume with --data {saved.get('data')}, "
                          "or start a new run with a new --out")
-    return TrainConfig.from_dict({**saved["config"], **{k: v for k, v in (("max_steps", config.max_steps),
+    model = saved_config.get("model")
+    if not is_installed_model(model) and model != config.model:
+        raise TrainError(f"{str(where)!r} names model {model!r:.200}, which is not built in or an installed plugin; "
+                         f"install its package's entry point or pass --model {model} with --resume if you trust it")
+    return TrainConfig.from_dict({**saved_config, **{k: v for k, v in (("max_steps", config.max_steps),
                                   ("epochs", config.epochs), ("max_minutes", config.max_minutes)) if v is not None}})
 
 
@@ -306,7 +320,10 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
     if not store.is_labelled(windows.items[0][0]):
         raise TrainError(f"{str(data)!r} has no labels; run `dogma-bench label {data}` first")
     anchors = store_anchors(store)
-    train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed, supervision=config.supervision)
+    try:
+        train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed, supervision=config.supervision)
+    except ValueError as err:  # a crop larger than the grid
+        raise TrainError(f"--crop for {str(data)!r}: {err}") from None
     val_set = None
     if store.split("val") and config.val_windows:
         val_set = TargetWindows(windows_of("val", config.window), grid, anchors, supervision=config.supervision)
@@ -359,11 +376,15 @@ def _initialise(model, path: str) -> dict:
 
 def _restore(last: Path, model, optimizer) -> tuple[int, int, float]:
     """Weights, optimiser and RNG of a run's ``last.pt``; returns (step, frames seen, wall seconds)."""
-    state = torch.load(last, map_location="cpu", weights_only=True)
-    model.load_state_dict(state["model"])
-    optimizer.load_state_dict(state["optimizer"])
-    torch.set_rng_state(state["torch_rng"])
-    return int(state["step"]), int(state["frames"]), float(state["wall_s"])
+    try:
+        state = torch.load(last, map_location="cpu", weights_only=True)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        return int(state["step"]), int(state["frames"]), float(state["wall_s"])
+    except Exception as err:  # noqa: BLE001 - a damaged or foreign last.pt fails in many ways
+        raise TrainError(f"{str(last)!r} cannot be resumed ({type(err).__name__}: {one_line(err, 160)}); "
+                         "start a new run with a new --out (or --overwrite)") from None
 
 
 def _epoch_indices(config: TrainConfig, windows: int, epoch: int, in_epoch: int, steps_per_epoch: int, rank: int,
