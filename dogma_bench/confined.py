@@ -26,11 +26,13 @@ def _inside(path: str, root: str) -> bool:
     return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
 
 
-def check_confined(folder: str | Path, what: str) -> None:
+def check_confined(folder: str | Path, what: str, max_depth: int | None = None) -> None:
     """Refuse ``folder`` (``what`` names it in the message: "prediction set 'x.zarr'") when it holds
     a symbolic link resolving outside it, a dangling link, or a file that is not a regular file
     or folder. A folder that is itself a link is resolved first. Non-local paths (``s3://``…)
-    pass: an object store has no links."""
+    pass: an object store has no links. ``max_depth``: check only the entries at most that many
+    levels down (1: the folder's own entries), for a reader that checks the deeper parts as it
+    reaches them."""
     text = str(folder)
     if "://" in text:
         return
@@ -38,7 +40,11 @@ def check_confined(folder: str | Path, what: str) -> None:
     if not os.path.isdir(root):
         return  # the reader reports a missing folder in its own words
     for top, dirs, files in os.walk(root, followlinks=False):
-        for name in dirs + files:
+        entries = dirs + files
+        depth = 0 if top == root else os.path.relpath(top, root).count(os.sep) + 1
+        if max_depth is not None and depth + 1 >= max_depth:
+            dirs[:] = []  # this level's entries are checked below; nothing deeper is walked
+        for name in entries:
             full = os.path.join(top, name)
             relative = os.path.relpath(full, root)
             try:

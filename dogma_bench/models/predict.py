@@ -14,6 +14,7 @@ import torch
 from dogma_bench.anchors import Anchors
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 from dogma_bench.evaluate.predictions import check_new_path, prediction_meta, write_prediction_set
+from dogma_bench.limits import check_budget
 from dogma_bench.models.decode import DecodeParams, decode_frame
 from dogma_bench.models.checkpoint import file_sha256, load_checkpoint
 from dogma_bench.models.interface import GridModel, ModelError, run_model
@@ -90,6 +91,8 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     model.eval()
     for seq in seqs:
         n = store.frames(seq) if frames is None else min(frames, store.frames(seq))
+        check_budget(4 * n * grid.rows * grid.cols, f"store {store.path!r}: the dynamic probabilities of {seq} "
+                     f"({n} frames of {grid.rows} × {grid.cols} cells)")
         probs = np.empty((n, grid.rows, grid.cols), np.float32)
         for t, frame, seconds in online_frames(model, config, store, seq, chunk, frames):
             tick = time.perf_counter()

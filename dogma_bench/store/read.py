@@ -1,7 +1,16 @@
-"""Reading a store: ``open_store(path)`` and the ``Store`` it returns."""
+"""Reading a store: ``open_store(path)`` and the ``Store`` it returns.
+
+A store may come from a stranger (docs/security.md). Its root attributes are checked when it is
+opened (:mod:`dogma_bench.store.attrs`); it is read without following links out of itself: the
+root and its ``sequences`` folder are checked when it is opened, each sequence's folder the first
+time it is read (:func:`dogma_bench.confined.check_confined`; the whole walk of a 2 GB store takes
+seconds, a sequence's milliseconds); and every read is held to the memory budget from the array's
+stated shape before it is made (:func:`dogma_bench.limits.check_budget`).
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +18,10 @@ import pandas as pd
 import zarr
 
 from dogma_bench import damage
-
+from dogma_bench.confined import check_confined
 from dogma_bench.grid import GridSpec
+from dogma_bench.limits import check_budget
+from dogma_bench.store.attrs import MAX_FRAMES, check_root_attrs
 from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, LABELS_GENERATED, SEQUENCES, StoreError, check_sequence_id
 from dogma_bench.store.tables import read_table
 
@@ -43,9 +54,30 @@ def open_store(path: str | Path) -> "Store":
     attrs = root_attrs(path)
     if attrs is None:
         raise StoreError(f"{path!r} is not a dogma-bench store (no '{FORMAT_NAME}' root attributes)")
-    if attrs.get("format_version", 0) > FORMAT_VERSION:
-        raise StoreError(f"store {path!r} has format version {attrs['format_version']}; this toolkit reads up to {FORMAT_VERSION}: upgrade dogma-bench")
+    if _looks_local(path):  # the root and the sequences folder; each sequence's folder when it is read
+        check_confined(path, f"store {path!r}", max_depth=2)
+    version = attrs.get("format_version", 0)
+    if isinstance(version, int) and version > FORMAT_VERSION:
+        raise StoreError(f"store {path!r} has format version {version}; this toolkit reads up to {FORMAT_VERSION}: upgrade dogma-bench")
+    check_root_attrs(f"store {path!r}", attrs)
     return Store(path, attrs)
+
+
+def selected_bytes(shape: tuple[int, ...], itemsize: int, selection=Ellipsis) -> int:
+    """Bytes that ``array[selection]`` of an array of ``shape`` returns: exact for integers and
+    slices, the whole array for anything else (an upper bound)."""
+    parts = selection if isinstance(selection, tuple) else (selection,)
+    if selection is Ellipsis:
+        parts = ()
+    if len(parts) > len(shape) or any(p is Ellipsis for p in parts):
+        return itemsize * math.prod(shape)
+    total = itemsize
+    for n, part in zip(shape, (*parts, *[slice(None)] * (len(shape) - len(parts)))):
+        if isinstance(part, slice):
+            total *= len(range(*part.indices(n)))
+        elif not isinstance(part, (int, np.integer)):
+            total *= n
+    return total
 
 
 class Store:
@@ -55,6 +87,7 @@ class Store:
         self.path = path
         self.attrs = attrs
         self.root = zarr.open_group(path, mode="r")
+        self._confined: set[str] = set()  # sequences whose folder was checked for links out of the store
 
     @property
     def grid(self) -> GridSpec:
@@ -91,6 +124,9 @@ class Store:
         parent = self.root[SEQUENCES] if SEQUENCES in self.root else None
         if parent is None or seq not in parent:
             raise StoreError(f"sequence {seq!r} is not in store {self.path!r}")
+        if seq not in self._confined and _looks_local(self.path):
+            check_confined(Path(self.path) / SEQUENCES / seq, f"store {self.path!r}, sequence {seq!r}")
+            self._confined.add(seq)
         return parent[seq]
 
     def is_complete(self, seq: str) -> bool:
@@ -100,21 +136,36 @@ class Store:
             return False
 
     def frames(self, seq: str) -> int:
-        return int(self.array(seq, "dogma").shape[0])
+        """The frames of a sequence, from its ``dogma`` array, whose stated shape must be
+        ``[T, channels, rows, cols]`` of this store with at most :data:`MAX_FRAMES` frames."""
+        shape = tuple(self.array(seq, "dogma").shape)
+        expected = (len(self.channels), self.grid.rows, self.grid.cols)
+        if len(shape) != 4 or shape[1:] != expected or not 0 <= shape[0] <= MAX_FRAMES:
+            raise StoreError(f"store {self.path!r}: sequence {seq!r} has a dogma array of shape {shape}, not "
+                             f"[T <= {MAX_FRAMES}, {', '.join(map(str, expected))}] as the store's grid and channels state; "
+                             "rebuild the store")
+        return int(shape[0])
 
     def array(self, seq: str, name: str) -> zarr.Array:
         """Array (or group) ``name`` of a sequence; a broken ``zarr.json`` is a ``DamagedFileError`` naming it."""
         return damage.node(self.group(seq), name, *self._blame())
 
     def read(self, seq: str, name: str, selection=Ellipsis) -> np.ndarray:
-        """Values of array ``name`` of a sequence; a damaged chunk is a ``DamagedFileError`` naming its file."""
-        return damage.read(self.array(seq, name), selection, *self._blame())
+        """Values of array ``name`` of a sequence; a damaged chunk is a ``DamagedFileError`` naming its
+        file, a selection whose stated size exceeds the memory budget a ``ResourceLimitError``."""
+        array = self.array(seq, name)
+        check_budget(selected_bytes(tuple(array.shape), array.dtype.itemsize, selection),
+                     f"store {self.path!r}: {seq}/{name} of shape {tuple(array.shape)}", "rebuild the store")
+        return damage.read(array, selection, *self._blame())
 
     def _blame(self) -> tuple[str, str]:
         return f"store {self.path!r}", "rebuild the store (dogma-bench check names every damaged sequence)"
 
     def dogma(self, seq: str, frames=slice(None), dtype=np.float32) -> np.ndarray:
         """DOGMa frames ``[t, 7, rows, cols]`` (float32 by default; float16 on disk)."""
+        shape = (self.frames(seq), len(self.channels), self.grid.rows, self.grid.cols)
+        check_budget(selected_bytes(shape, np.dtype(dtype).itemsize, frames),
+                     f"store {self.path!r}: {seq}/dogma frames {frames} as {np.dtype(dtype).name}", "read fewer frames")
         return np.asarray(self.read(seq, "dogma", frames), dtype=dtype)
 
     def ego_pose(self, seq: str) -> np.ndarray:
@@ -128,7 +179,7 @@ class Store:
         group = self.group(seq)
         if "truth" not in group or "care" not in group["truth"]:
             return None
-        return group["truth/care"][frames].astype(bool)
+        return self.read(seq, "truth/care", frames).astype(bool)
 
     def label_cells(self, seq: str, frames=slice(None)) -> np.ndarray:
         return self.read(seq, "labels/cells", frames)

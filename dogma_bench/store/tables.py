@@ -45,10 +45,19 @@ def read_table(group: zarr.Group, blame: tuple[str, str] = ("", "")) -> pd.DataF
     a damaged column is a ``DamagedFileError`` naming its file (``blame``: whose and what to do)."""
     from dogma_bench import damage
 
-    columns = group.attrs["columns"]
+    from dogma_bench.limits import check_budget
+
+    columns = group.attrs.get("columns")
+    if not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+        raise damage.DamagedFileError(f"{damage.file_of(group)}{' of ' + blame[0] if blame[0] else ''}: its 'columns' "
+                                      f"attribute is not a list of column names; {blame[1] or 'rebuild it'}")
+    arrays = {col: damage.node(group, col, *blame) for col in columns}
+    stated = sum(a.dtype.itemsize * int(np.prod(a.shape, dtype=np.float64)) for a in arrays.values())
+    check_budget(stated, f"{blame[0] or 'a table'}: table {group.path!r} of {max((a.shape[0] for a in arrays.values() if a.shape), default=0)} rows",
+                 blame[1])
     data = {}
     for col in columns:
-        values = damage.read(damage.node(group, col, *blame), Ellipsis, *blame)
+        values = damage.read(arrays[col], Ellipsis, *blame)
         if col == "cls":
             values = pd.Categorical.from_codes(values.astype(np.int64), categories=group[col].attrs["categories"])
         data[col] = values

@@ -15,6 +15,8 @@ import torch
 from torch.utils.data import Dataset
 
 from dogma_bench.conventions import MIN_VISIBILITY
+from dogma_bench.limits import check_budget
+from dogma_bench.store.attrs import frame_bytes
 from dogma_bench.store.format import StoreError
 from dogma_bench.store.read import Store, open_store
 
@@ -54,6 +56,9 @@ class DogmaWindows(Dataset):
         unknown = [c for c in names if c not in store.channels]
         if unknown or not names:
             raise ValueError(f"unknown channels {unknown}; the store has {', '.join(store.channels)}")
+        grid = store.grid
+        check_budget(window * frame_bytes(grid.rows, grid.cols, len(names)),
+                     f"store {str(path)!r}: a window of {window} frames of {grid.rows} × {grid.cols} cells", "use a shorter --window")
         self.path = str(path)
         self.window = window
         self.channel_names = tuple(names)
