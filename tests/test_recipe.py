@@ -73,3 +73,42 @@ def test_file_errors(tmp_path):
 def test_recipe_is_immutable():
     with pytest.raises(dataclasses.FrozenInstanceError):
         Recipe().frames = 3
+
+
+def _sensors(n: int, layers: int = 16, step: float = 0.2) -> list[dict]:
+    return [{"name": f"s{i}", "layers": layers, "azimuth_step_deg": step} for i in range(n)]
+
+
+BOMBS = {
+    "60 sensors x 70588 beams x 128 layers": ({"rig": {"sensors": _sensors(60, 128, 360 / 70588)}},
+                                              "rig.sensors", "at most 16"),
+    "one sensor of 9 million beams": ({"rig": {"sensors": _sensors(1, 128, 360 / 70588)}}, "rig.sensors",
+                                      "at most 2000000"),
+    "10**5 sequences of 10**5 frames": ({"frames": 100_000, "sequences": 100_000}, "'frames' × 'sequences'",
+                                        "at most 1000000"),
+    "paper grid, 10**4 frames per sequence": ({"grid": "paper", "frames": 10_000, "sequences": 1}, "'frames'",
+                                              "memory budget"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BOMBS))
+def test_absurd_recipe_is_refused_at_load(tmp_path, capsys, case):
+    from dogma_bench.cli import main
+
+    table, *needles = BOMBS[case]
+    lines = []
+    for key, value in table.items():
+        if key != "rig":
+            lines.append(f"{key} = {value!r}".replace("'", '"'))
+    for sensor in table.get("rig", {}).get("sensors", []):
+        lines.append("[[rig.sensors]]")
+        lines += [f"{k} = {v!r}".replace("'", '"') for k, v in sensor.items()]
+    recipe = tmp_path / "bomb.toml"
+    recipe.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out.zarr"
+    code = main(["build", str(recipe), "--out", str(out)])
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(errors) == 1 and errors[0].startswith("error: "), err
+    assert "Traceback" not in err and all(n in errors[0] for n in needles), errors[0]
+    assert not out.exists()

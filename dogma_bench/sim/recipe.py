@@ -45,6 +45,13 @@ __all__ = [
 RECIPES_DIR = Path(__file__).resolve().parents[1] / "recipes"
 
 
+#: bounds that keep a simulation's memory and run time sane (docs/simulator.md, "Recipe bounds");
+#: the paper's rig has 5 sensors and 116 804 beams per frame
+MAX_SENSORS = 16
+MAX_BEAMS_PER_FRAME = 2_000_000
+MAX_TOTAL_FRAMES = 1_000_000
+
+
 def _bounds(doc: str = "", **limits) -> dict:
     """Field metadata: a docstring and bounds (gt, ge, lt, le, choices)."""
     return {"doc": doc, **limits}
@@ -229,6 +236,30 @@ class Recipe:
     agents: AgentsRecipe = field(default_factory=AgentsRecipe)
     rig: RigRecipe = field(default_factory=RigRecipe)
     ego: EgoRecipe = field(default_factory=EgoRecipe)
+
+    def check(self, key: str) -> None:
+        """Refuse a recipe whose simulation would be absurd in memory or time (the bounds of
+        docs/simulator.md, "Recipe bounds"): too many sensors, beams per frame, frames in all, or a
+        sequence whose scans and DOGMa states exceed the memory budget."""
+        from dogma_bench.grid import preset
+        from dogma_bench.limits import check_budget
+        from dogma_bench.sim.sensors import build_rig
+
+        rig = build_rig(self.rig, self.ego.length, self.ego.width)
+        if len(rig.sensors) > MAX_SENSORS:
+            raise RecipeError(f"recipe key 'rig.sensors' lists {len(rig.sensors)} sensors; at most {MAX_SENSORS}")
+        beams = sum(s.layers * s.beams for s in rig.sensors)
+        if beams > MAX_BEAMS_PER_FRAME:
+            raise RecipeError(f"recipe key 'rig.sensors' casts {beams} beams per frame (layers × beams over the sensors); "
+                              f"at most {MAX_BEAMS_PER_FRAME}: fewer sensors or layers, or a larger azimuth_step_deg")
+        if self.frames * self.sequences > MAX_TOTAL_FRAMES:
+            raise RecipeError(f"recipe keys 'frames' × 'sequences' = {self.frames * self.sequences} frames; at most "
+                              f"{MAX_TOTAL_FRAMES} in one data set")
+        grid = preset(self.grid)
+        # what one sequence holds at once: its scans (float32 ranges) and its DOGMa states (float32)
+        sequence_bytes = self.frames * (4 * beams + 4 * 7 * grid.rows * grid.cols)
+        check_budget(sequence_bytes, f"recipe key 'frames' ({self.frames} frames of {beams} beams and "
+                     f"{grid.rows} × {grid.cols} cells)", "fewer frames per sequence, or fewer beams")
 
     @classmethod
     def from_dict(cls, table: dict, name: str | None = None) -> "Recipe":
