@@ -200,7 +200,7 @@ def tune_decode_cmd(
         torch.set_num_threads(max(1, threads))
     net, config = load_checkpoint(checkpoint, trust_model=model)
     if model is not None and model != config["model"]:
-        raise ModelError(f"--model {model!r} does not match checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
+        raise ModelError(f"--model {model!r} does not match the checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     candidates = candidate_params(checkpoint_decode(config))
     table = tune_decode(net, config, open_store(data), candidates, split=split, frames=frames)
     shown = table.drop(columns=["max_candidates", "candidate"]).head(12)

@@ -153,7 +153,7 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
         raise ModelError(f"the data set has no split {split!r}: predict with --split one of {', '.join(store.splits)}")
     net, config = load_checkpoint(checkpoint, trust_model=model)
     if model is not None and model != config["model"]:
-        raise ModelError(f"--model {model!r} does not match checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
+        raise ModelError(f"--model {model!r} does not match the checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     if params is None:
         params = checkpoint_decode(config, **(decode_changes or {}))
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)

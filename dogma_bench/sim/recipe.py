@@ -22,6 +22,8 @@ import numpy as np
 
 from dogma_bench.errors import RecipeError
 from dogma_bench.grid import PRESETS
+from dogma_bench.limits import check_budget
+from dogma_bench.scan import Sensor
 
 __all__ = [
     "AgentClassRecipe",
@@ -37,6 +39,8 @@ __all__ = [
     "load_recipe",
     "recipe_description",
     "resolve_recipe",
+    "rig_sensor_recipes",
+    "sensor_from_recipe",
     "shipped_recipes",
 ]
 
@@ -196,6 +200,39 @@ class RigRecipe:
     sensors: tuple[SensorRecipe, ...] = ()
 
 
+def rig_sensor_recipes(rig: RigRecipe, ego_length: float, ego_width: float) -> tuple[SensorRecipe, ...]:
+    """The sensors of a rig as recipes: its ``sensors`` list, else the named preset's."""
+    if rig.sensors:
+        return tuple(rig.sensors)
+    if rig.preset == "paper":
+        # corner scanners 5 cm outside the body, pointing outward along the diagonals
+        fx, sy = ego_length / 2 + 0.05, ego_width / 2 + 0.05
+        return (
+            SensorRecipe(name="vlp16_front_left", x=fx, y=sy, yaw_deg=45.0),
+            SensorRecipe(name="vlp16_rear_left", x=-fx, y=sy, yaw_deg=135.0),
+            SensorRecipe(name="vlp16_rear_right", x=-fx, y=-sy, yaw_deg=-135.0),
+            SensorRecipe(name="vlp16_front_right", x=fx, y=-sy, yaw_deg=-45.0),
+            SensorRecipe(name="lux_front", x=ego_length / 2 + 0.1, y=0.0, yaw_deg=0.0, fov_deg=100.0,
+                         azimuth_step_deg=0.25, layers=4, max_range=200.0, range_sigma=0.05, dropout=0.02),
+        )
+    # "vlp16-single": one roof-centre VLP-16, as in many public DOGMa demos
+    return (SensorRecipe(name="vlp16_roof", x=0.0, y=0.0, yaw_deg=0.0),)
+
+
+def sensor_from_recipe(r: SensorRecipe) -> Sensor:
+    """The scanner a recipe's ``[[rig.sensors]]`` entry describes (degrees in the recipe, radians here)."""
+    return Sensor(
+        name=r.name,
+        mount=(r.x, r.y, np.deg2rad(r.yaw_deg)),
+        fov=np.deg2rad(r.fov_deg),
+        azimuth_step=np.deg2rad(r.azimuth_step_deg),
+        layers=r.layers,
+        max_range=r.max_range,
+        range_sigma=r.range_sigma,
+        dropout=r.dropout,
+    )
+
+
 @dataclass(frozen=True)
 class EgoRecipe:
     """The ego vehicle. Parked in the middle parking lane by default, as in the paper."""
@@ -241,21 +278,17 @@ class Recipe:
         """Refuse a recipe whose simulation would be absurd in memory or time (the bounds of
         docs/simulator.md, "Recipe bounds"): too many sensors, beams per frame, frames in all, or a
         sequence whose scans and DOGMa states exceed the memory budget."""
-        from dogma_bench.grid import preset
-        from dogma_bench.limits import check_budget
-        from dogma_bench.sim.sensors import build_rig
-
-        rig = build_rig(self.rig, self.ego.length, self.ego.width)
-        if len(rig.sensors) > MAX_SENSORS:
-            raise RecipeError(f"recipe key 'rig.sensors' lists {len(rig.sensors)} sensors; at most {MAX_SENSORS}")
-        beams = sum(s.layers * s.beams for s in rig.sensors)
+        sensors = [sensor_from_recipe(s) for s in rig_sensor_recipes(self.rig, self.ego.length, self.ego.width)]
+        if len(sensors) > MAX_SENSORS:
+            raise RecipeError(f"recipe key 'rig.sensors' lists {len(sensors)} sensors; at most {MAX_SENSORS}")
+        beams = sum(s.layers * s.beams for s in sensors)
         if beams > MAX_BEAMS_PER_FRAME:
             raise RecipeError(f"recipe key 'rig.sensors' casts {beams} beams per frame (layers × beams over the sensors); "
                               f"at most {MAX_BEAMS_PER_FRAME}: fewer sensors or layers, or a larger azimuth_step_deg")
         if self.frames * self.sequences > MAX_TOTAL_FRAMES:
             raise RecipeError(f"recipe keys 'frames' × 'sequences' = {self.frames * self.sequences} frames; at most "
                               f"{MAX_TOTAL_FRAMES} in one data set")
-        grid = preset(self.grid)
+        grid = PRESETS[self.grid]
         # what one sequence holds at once: its scans (float32 ranges) and its DOGMa states (float32)
         sequence_bytes = self.frames * (4 * beams + 4 * 7 * grid.rows * grid.cols)
         check_budget(sequence_bytes, f"recipe key 'frames' ({self.frames} frames of {beams} beams and "

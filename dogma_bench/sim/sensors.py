@@ -20,23 +20,9 @@ import numpy as np
 from dogma_bench.geometry import box_corners, polygon_segments
 from dogma_bench.scan import ScanFrame, Sensor
 from dogma_bench.sim.raycast import cast_rays
-from dogma_bench.sim.recipe import RigRecipe, SensorRecipe
+from dogma_bench.sim.recipe import RigRecipe, rig_sensor_recipes, sensor_from_recipe
 
 __all__ = ["Sensor", "Rig", "ScanFrame", "build_rig", "scan_frame", "sensor_from_recipe", "visibility"]
-
-
-def sensor_from_recipe(r: SensorRecipe) -> Sensor:
-    """The scanner a recipe's ``[[rig.sensors]]`` entry describes (degrees in the recipe, radians here)."""
-    return Sensor(
-        name=r.name,
-        mount=(r.x, r.y, np.deg2rad(r.yaw_deg)),
-        fov=np.deg2rad(r.fov_deg),
-        azimuth_step=np.deg2rad(r.azimuth_step_deg),
-        layers=r.layers,
-        max_range=r.max_range,
-        range_sigma=r.range_sigma,
-        dropout=r.dropout,
-    )
 
 
 @dataclass(frozen=True)
@@ -64,31 +50,9 @@ class Rig:
         return abs(mx) > self.ego_length / 2 or abs(my) > self.ego_width / 2
 
 
-def _vlp16(name: str, x: float, y: float, yaw_deg: float) -> Sensor:
-    return sensor_from_recipe(SensorRecipe(name=name, x=x, y=y, yaw_deg=yaw_deg))
-
-
 def build_rig(recipe: RigRecipe, ego_length: float, ego_width: float) -> Rig:
-    """The rig a recipe describes: its ``sensors`` list, else the named preset."""
-    if recipe.sensors:
-        sensors = tuple(sensor_from_recipe(s) for s in recipe.sensors)
-    elif recipe.preset == "paper":
-        # corner scanners 5 cm outside the body, pointing outward along the diagonals
-        fx, sy = ego_length / 2 + 0.05, ego_width / 2 + 0.05
-        sensors = (
-            _vlp16("vlp16_front_left", fx, sy, 45.0),
-            _vlp16("vlp16_rear_left", -fx, sy, 135.0),
-            _vlp16("vlp16_rear_right", -fx, -sy, -135.0),
-            _vlp16("vlp16_front_right", fx, -sy, -45.0),
-            sensor_from_recipe(
-                SensorRecipe(
-                    name="lux_front", x=ego_length / 2 + 0.1, y=0.0, yaw_deg=0.0, fov_deg=100.0,
-                    azimuth_step_deg=0.25, layers=4, max_range=200.0, range_sigma=0.05, dropout=0.02,
-                )
-            ),
-        )
-    else:  # "vlp16-single": one roof-centre VLP-16, as in many public DOGMa demos
-        sensors = (_vlp16("vlp16_roof", 0.0, 0.0, 0.0),)
+    """The rig a recipe describes: its ``sensors`` list, else the named preset (:func:`rig_sensor_recipes`)."""
+    sensors = tuple(sensor_from_recipe(s) for s in rig_sensor_recipes(recipe, ego_length, ego_width))
     names = [s.name for s in sensors]
     if len(set(names)) != len(names):
         from dogma_bench.errors import RecipeError
