@@ -272,3 +272,20 @@ def test_average_of_one_run_still_works(tmp_path):
     out = average_checkpoints([a, b], tmp_path / "avg" / "model.pt")
     model, config = load_checkpoint(out)
     assert config["train"]["averaged_steps"] == [1, 1]
+
+
+def test_checkpoint_of_an_installed_plugin_loads_without_trust(planted, tmp_path):
+    """An entry point is installed code: a checkpoint naming it loads; the same class named by its
+    module path in the file does not."""
+    module, side_effect = planted
+    dist = tmp_path / "evil_dogma_plant-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: evil-dogma-plant\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[dogma_bench.models]\nplanted = {module}:Model\n")
+    ckpt = _rewrite(_good_checkpoint(tmp_path / "model.pt"), model="planted",
+                    config={"preset": "tiny", "in_channels": 7, "options": {}}, state_dict={"bias": torch.zeros(1)})
+    model, config = load_checkpoint(ckpt)
+    assert config["model"] == "planted" and side_effect.exists()
+    _rewrite(ckpt, model=f"{module}:Model")
+    with pytest.raises(ModelError, match="not built in or an installed plugin"):
+        load_checkpoint(ckpt)
