@@ -18,6 +18,7 @@ from dogma_bench.conventions import occupancy_probability
 from dogma_bench.labels.generate import labels_from_occupancy
 from dogma_bench.store.fingerprint import finalize_store, restamp_digest
 from dogma_bench.store.format import LABEL_BOX_COLUMNS, LABELS_GENERATED, LABELS_UNAVAILABLE, SEQUENCES, StoreError
+from dogma_bench.limits import check_budget
 from dogma_bench.store.read import open_store
 from dogma_bench.store.tables import write_table
 
@@ -74,7 +75,11 @@ def label_store(path: str, params: LabelParams | None = None, progress=None) -> 
         if attrs.get("status") == LABELLED and attrs.get("params") == wanted:
             kept.append(seq)
         else:
-            label_sequence(group, store.grid, store.dt, params)
+            grid = store.grid
+            # the whole sequence at once: float16 masses, float32 P_O and its working copies, the cells
+            check_budget(16 * store.frames(seq) * grid.rows * grid.cols,
+                         f"store {str(path)!r}: labelling {seq} ({store.frames(seq)} frames of {grid.rows} × {grid.cols} cells)")
+            label_sequence(group, grid, store.dt, params)
             done.append(seq)
         if progress:
             progress(seq)
