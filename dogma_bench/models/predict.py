@@ -14,6 +14,7 @@ import torch
 from dogma_bench.anchors import Anchors
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 from dogma_bench.evaluate.predictions import check_new_path, prediction_meta, write_prediction_set
+from dogma_bench.limits import check_budget
 from dogma_bench.models.decode import DecodeParams, decode_frame
 from dogma_bench.models.checkpoint import file_sha256, load_checkpoint
 from dogma_bench.models.interface import GridModel, ModelError, run_model
@@ -90,6 +91,8 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
     model.eval()
     for seq in seqs:
         n = store.frames(seq) if frames is None else min(frames, store.frames(seq))
+        check_budget(4 * n * grid.rows * grid.cols, f"store {store.path!r}: the dynamic probabilities of {seq} "
+                     f"({n} frames of {grid.rows} × {grid.cols} cells)")
         probs = np.empty((n, grid.rows, grid.cols), np.float32)
         for t, frame, seconds in online_frames(model, config, store, seq, chunk, frames):
             tick = time.perf_counter()
@@ -141,15 +144,16 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
 
     ``params`` None: the checkpoint's tuned decoding (:func:`checkpoint_decode`) with ``decode_changes``.
     ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
-    given, must be the checkpoint's model (a check, not a choice).
+    given, must be the checkpoint's model (a check, not a choice); it is also the one way to load a
+    checkpoint naming a ``package.module:Class`` (the user typed it: :func:`load_checkpoint`).
     """
     if out is not None and not overwrite:
         check_new_path(out)  # before the minutes of prediction
     if split not in store.splits:
         raise ModelError(f"the data set has no split {split!r}: predict with --split one of {', '.join(store.splits)}")
-    net, config = load_checkpoint(checkpoint)
+    net, config = load_checkpoint(checkpoint, trust_model=model)
     if model is not None and model != config["model"]:
-        raise ModelError(f"--model {model!r} does not match the checkpoint, which holds {config['model']!r}")
+        raise ModelError(f"--model {model!r} does not match the checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     if params is None:
         params = checkpoint_decode(config, **(decode_changes or {}))
     boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
