@@ -110,7 +110,8 @@ def test_the_example_readme_has_five_commands_that_ci_runs():
 
 def test_the_example_plugin_end_to_end(tiny, tmp_path, capsys, monkeypatch):
     """The README's five commands in-process, with the class named as module:Class (the package
-    is not installed in this venv; run_ci.sh installs it and uses the entry point)."""
+    is not installed in this venv; run_ci.sh installs it and uses the entry point): a path read
+    from the checkpoint runs only when typed again, so predict names it."""
     _, store, _ = tiny
     monkeypatch.syspath_prepend(str(EXAMPLE))
     monkeypatch.chdir(tmp_path)
@@ -120,7 +121,7 @@ def test_the_example_plugin_end_to_end(tiny, tmp_path, capsys, monkeypatch):
     assert code == 0, err
     assert "stopped by --max-steps 3" in out
     code, _, err = run(capsys, "predict", "--checkpoint", "runs/tinynet/model.pt", "--data", store, "--split", "test",
-                       "--out", "tinynet.zarr", "--team", "my team", "--code", "https://example.org/tinynet")
+                       "--out", "tinynet.zarr", "--team", "my team", "--code", "https://example.org/tinynet", "--model", spec)
     assert code == 0, err
     code, _, err = run(capsys, "evaluate", "tinynet.zarr", "--data", store, "--split", "test", "--out", "report")
     assert code == 0 and Path("report/metrics.json").is_file(), err
