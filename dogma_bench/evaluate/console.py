@@ -12,7 +12,7 @@ from rich.markup import escape
 from rich.measure import Measurement
 from rich.table import Table
 
-from dogma_bench.evaluate.report import COMPACT_COLUMNS, TABLE_COLUMNS, _used_columns, format_value, table_rows
+from dogma_bench.evaluate.report import COMPACT_COLUMNS, TABLE_COLUMNS, _used_columns, table_rows
 
 __all__ = ["print_scores"]
 
@@ -26,7 +26,7 @@ def _wide(results: dict, against: str, columns) -> Table:
     for c in columns:
         table.add_column(escape(c.title), no_wrap=True, justify="left" if c.key == "model" else "right")  # "[m]" is no markup
     for row in table_rows(results, columns):
-        table.add_row(*[escape(format_value(*row[c.key], c.digits)) for c in columns])
+        table.add_row(*[escape(c.format(*row[c.key])) for c in columns])
     return table
 
 
@@ -39,7 +39,7 @@ def _vertical(results: dict, against: str, columns) -> Table:
             table.add_section()
         table.add_row(f"[bold]{escape(str(row['model'][0]))}[/]", "")
         for c in columns[1:]:
-            table.add_row(escape(c.title), escape(format_value(*row[c.key], c.digits)))
+            table.add_row(escape(c.title), escape(c.format(*row[c.key])))
     return table
 
 

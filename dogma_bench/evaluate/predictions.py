@@ -29,6 +29,7 @@ from dogma_bench import damage
 from dogma_bench.atomic import replacing
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.protocol import DEFAULT_TRACK_MIN_SCORE  # the tracker's gate for sets that name none
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
@@ -49,8 +50,6 @@ META_FIELDS = {
 #: least score of the boxes the harness's tracker follows (the model's operating point, a
 #: number in [0, 1]; default :data:`DEFAULT_TRACK_MIN_SCORE`)
 OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none"), "track_min_score": float}
-#: the tracker's score gate for prediction sets that name none
-DEFAULT_TRACK_MIN_SCORE = 0.5
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")

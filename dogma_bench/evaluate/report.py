@@ -9,7 +9,6 @@ reads ``0.262 [0.21, 0.31]`` (``docs/scoring-protocol.md``).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -19,102 +18,26 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from dogma_bench.conventions import MIN_VISIBILITY  # noqa: E402
+from dogma_bench.evaluate.columns import CONSOLE, REPORT, Column, columns_for, format_value  # noqa: E402
 from dogma_bench.paper import paper_curves  # noqa: E402  (re-exported: the report draws them)
+from dogma_bench.protocol import PROTOCOL  # noqa: E402
 
 __all__ = ["Column", "TABLE_COLUMNS", "COMPACT_COLUMNS", "table_rows", "score_table", "caption", "format_value",
            "write_report", "paper_curves"]
 
 
-@dataclass(frozen=True)
-class Column:
-    """One column of the score table: where its value (and interval) sit in a model's results."""
-
-    key: str
-    title: str
-    path: tuple = ()
-    interval: tuple | None = None
-    digits: int = 3
-
-
-def _rmse(key: str, title: str, digits: int = 3) -> Column:
-    return Column(key, title, ("detection", "rmse", key), ("detection", "rmse", f"{key}_interval"), digits)
-
-
-# the ranking columns first (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion,
-# tracking, then the paper protocol (against the labels) where the headline is the truth
-TABLE_COLUMNS = [
-    Column("model", "Model"),
-    Column("ap", "AP", ("detection", "ap"), ("detection", "ap_interval")),
-    Column("ap_iou_0.3", "AP@IoU0.3", ("detection", "ap_iou_0.3"), ("detection", "ap_iou_0.3_interval")),
-    Column("auc", "AUC", ("segmentation", "auc"), ("segmentation", "auc_interval")),
-    _rmse("width", "Width [m]"), _rmse("length", "Length [m]"), _rmse("position", "Position [m]"),
-    _rmse("orientation_deg", "Orientation [deg]", 1),
-    *[Column(f"nd_ap_{d}", f"AP@{d}m (centre dist.)", ("detection", "distance", "ap", d)) for d in ("0.5", "1", "2", "4")],
-    Column("nd_map", "mAP (centre dist.)", ("detection", "distance", "map")),
-    Column("ate", "ATE [m]", ("detection", "distance", "ate")),
-    Column("ase", "ASE", ("detection", "distance", "ase")),
-    Column("aoe_deg", "AOE [deg]", ("detection", "distance", "aoe_deg"), digits=1),
-    Column("occluded_recall", "Occluded recall", ("detection", "occluded_recall")),
-    Column("mota", "MOTA", ("tracking", "clear_mot", "mota")),
-    Column("idf1", "IDF1", ("tracking", "clear_mot", "idf1")),
-    Column("hota", "HOTA", ("tracking", "hota", "hota")),
-    Column("id_switches", "ID switches", ("tracking", "clear_mot", "id_switches"), digits=0),
-    Column("occlusion_survival", "Occlusion survival", ("tracking", "occlusion", "survival")),
-    Column("paper_ap", "AP (labels, paper protocol)", ("paper_protocol", "ap"), ("paper_protocol", "ap_interval")),
-    Column("paper_auc", "AUC (labels, paper protocol)", ("paper_protocol", "auc"), ("paper_protocol", "auc_interval")),
-]
-_BY_KEY = {c.key: c for c in TABLE_COLUMNS}
-# what a narrow console shows (every column: table.md); AP at IoU 0.3 without its interval
-COMPACT_COLUMNS = [_BY_KEY["model"], _BY_KEY["ap"], _BY_KEY["auc"],
-                   Column("ap_iou_0.3", "AP@0.3", ("detection", "ap_iou_0.3")), _BY_KEY["hota"]]
-
-
-def _get(result: dict, path: tuple):
-    value = result
-    for key in path:
-        if not isinstance(value, dict):
-            return None
-        value = value.get(key)
-    return value
-
-
-def format_value(value, interval=None, digits: int = 3) -> str:
-    """``0.262 [0.21, 0.31]``: the value to ``digits`` decimals, the interval to one fewer (at
-    least one: ``27.0 [24.1, 30.2]``), or as many as the value where fewer would print bounds
-    that exclude the printed value or lie one step apart (``0.009 [0.005, 0.016]``, not
-    ``[0.01, 0.02]``; ``0.937 [0.927, 0.945]``, not ``[0.93, 0.94]``); ``-`` for none."""
-    if value is None or (isinstance(value, float) and not np.isfinite(value)):
-        return "-"
-    if isinstance(value, str):
-        return value
-    if isinstance(value, (int, np.integer)) and not isinstance(value, bool) and digits == 0:
-        return str(int(value))
-    text = f"{value:.{digits}f}"
-    if interval and all(v is not None for v in interval):
-        d = max(digits - 1, 1)
-        shown = float(text)
-        # more digits where fewer would print bounds that exclude the value or hardly differ
-        while d < digits and not (round(interval[0], d) <= shown <= round(interval[1], d)
-                                  and round(interval[1], d) - round(interval[0], d) > 1.5 * 10.0 ** -d):
-            d += 1
-        text += f" [{interval[0]:.{d}f}, {interval[1]:.{d}f}]"
-    return text
+# the report's columns (every one) and the console's narrow view: the registry's (evaluate/columns.py)
+TABLE_COLUMNS = columns_for(REPORT)
+COMPACT_COLUMNS = columns_for(CONSOLE)
 
 
 def table_rows(results: dict[str, dict], columns=None) -> list[dict]:
     """Per model: ``{column key: (value, interval or None)}`` (``model``: the name)."""
     columns = TABLE_COLUMNS if columns is None else columns
-    rows = []
-    for name, r in results.items():
-        row = {}
-        for c in columns:
-            row[c.key] = (name, None) if c.key == "model" else (_get(r, c.path), _get(r, c.interval) if c.interval else None)
-        rows.append(row)
-    return rows
+    return [{c.key: c.of_result(r, name) for c in columns} for name, r in results.items()]
 
 
-def _used_columns(results: dict[str, dict], columns) -> list[Column]:
+def _used_columns(results: dict[str, dict], columns: list[Column]) -> list[Column]:
     """The columns some model has a value for (the paper protocol only where it was scored)."""
     rows = table_rows(results, columns)
     return [c for c in columns if c.key == "model" or any(row[c.key][0] is not None for row in rows)]
@@ -133,11 +56,11 @@ def score_table(results: dict[str, dict], columns=None, numeric: bool = False) -
             for c in columns:
                 value, interval = row[c.key]
                 out[c.key] = value
-                if c.interval:
+                if c.result_interval:
                     out[f"{c.key}_low"], out[f"{c.key}_high"] = interval if interval else (None, None)
             data.append(out)
         return pd.DataFrame(data)
-    return pd.DataFrame([[format_value(*row[c.key], c.digits) for c in columns] for row in rows],
+    return pd.DataFrame([[c.format(*row[c.key]) for c in columns] for row in rows],
                         columns=[c.title for c in columns])
 
 
@@ -248,7 +171,7 @@ def _occlusion_timeline(results: dict[str, dict], against: str, path: Path, most
                 ax.plot(start + hidden, y, marker="o", ms=3, color=colour)
     ax.set_yticks(range(n), [f"{first['sequence'][i]} #{first['track_id'][i]}" for i in rows], fontsize=6)
     ax.invert_yaxis()
-    ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < {MIN_VISIBILITY}), frames lost (hatched: not found again), "
+    ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < {PROTOCOL.min_visibility}), frames lost (hatched: not found again), "
                                  f"dot: same id after; against the {against}")
     if ax.get_legend_handles_labels()[0]:  # no model lost a found object: nothing to label
         ax.legend(fontsize=7, loc="lower right")

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from dogma_bench.conventions import CLASSES, MIN_VISIBILITY
+from dogma_bench.conventions import CLASSES
 from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, ap_replicates, auc_replicates, rmse_intervals
 from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, operating_point
 from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
@@ -32,15 +32,17 @@ from dogma_bench.metrics.distance_ap import (
     tp_errors_of_matches,
 )
 from dogma_bench.numbers import finite_or_none
+from dogma_bench.protocol import PROTOCOL
 
 __all__ = ["IGNORE_VISIBILITY", "IOU_THRESHOLDS", "RANGE_RINGS", "VISIBILITY_BINS", "SegmentationScores", "score_detections",
            "score_segmentation", "segmentation_labels"]
 
-IGNORE_VISIBILITY = MIN_VISIBILITY
-RANGE_RINGS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, np.inf))
-VISIBILITY_BINS = ((0.0, MIN_VISIBILITY), (MIN_VISIBILITY, 0.7), (0.7, 1.01))
-AUC_BINS = 10_000
-IOU_THRESHOLDS = (0.3, 0.5)  # AP reported at both: 0.3 measures detection, 0.5 also sub-cell regression
+# the protocol's rules (dogma_bench.protocol), under the names this module has always exported
+IGNORE_VISIBILITY = PROTOCOL.min_visibility
+RANGE_RINGS = PROTOCOL.range_rings
+VISIBILITY_BINS = PROTOCOL.visibility_bins
+AUC_BINS = PROTOCOL.auc_bins
+IOU_THRESHOLDS = PROTOCOL.iou_thresholds
 
 
 def _cared(pred: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, iou_threshold: float, pred_care=None,
@@ -64,7 +66,7 @@ def _ap(pred, truth, iou_threshold) -> float | None:
 
 
 def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float | None = None,
-                     iou_threshold: float = 0.5, sequences=None) -> dict:
+                     iou_threshold: float = PROTOCOL.headline_iou, sequences=None) -> dict:
     """AP (at IoU 0.5 and 0.3), the PR curve, box errors at the operating point, the nuScenes
     distance view, bootstrap intervals, and breakdowns.
 
@@ -72,7 +74,8 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         pred: ``sequence, frame, x, y, width, length, yaw, score``.
         truth: ``sequence, frame, x, y, width, length, yaw`` and, where known, ``cls``,
             ``visibility`` and ``track_id`` (label boxes have no class or visibility).
-        grid_half_extent: truth outside ``|x|, |y| <= this`` is dropped (metres).
+        grid_half_extent: half the grid's width (m); truth outside the grid (the protocol's
+            ``grid_edge`` rule: centre outside ``|x|, |y| <= this``) is dropped.
         iou_threshold: the IoU of the headline AP and the box errors.
         sequences: the split's sequence ids, the units of the bootstrap (default: those of the
             truth and the predictions); with fewer than two, no intervals are given.
@@ -80,8 +83,7 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     truth = truth.reset_index(drop=True)
     pred = pred.reset_index(drop=True)
     if grid_half_extent is not None:
-        inside = (truth["x"].abs() <= grid_half_extent) & (truth["y"].abs() <= grid_half_extent)
-        truth = truth[inside].reset_index(drop=True)
+        truth = truth[PROTOCOL.inside_grid(truth["x"], truth["y"], grid_half_extent)].reset_index(drop=True)
     has_vis = "visibility" in truth.columns
     visible = (truth["visibility"] >= IGNORE_VISIBILITY).to_numpy() if has_vis else np.ones(len(truth), bool)
     p, t = _cared(pred, truth, visible, iou_threshold)
@@ -219,7 +221,7 @@ def segmentation_labels(kind: str, label_cells: np.ndarray, truth_cells: np.ndar
     """Static (1) / dynamic (2) / ignored (0) labels of a frame block for the AUC."""
     if kind == "labels":
         return label_cells
-    occupied = m_occ > 0.5
+    occupied = m_occ > PROTOCOL.occupied_mass
     out = np.zeros(truth_cells.shape, np.uint8)
     out[occupied & ~truth_cells] = 1
     out[occupied & truth_cells] = 2

@@ -35,6 +35,8 @@ import numbers
 import numba
 import numpy as np
 
+from dogma_bench.protocol import PROTOCOL
+
 __all__ = [
     "RESAMPLES",
     "SEED",
@@ -47,9 +49,10 @@ __all__ = [
     "paired_difference",
 ]
 
-RESAMPLES = 1000
-SEED = 0
-LEVEL = 0.95
+# the protocol's defaults (dogma_bench.protocol): one definition of each
+RESAMPLES = PROTOCOL.bootstrap_resamples
+SEED = PROTOCOL.bootstrap_seed
+LEVEL = PROTOCOL.bootstrap_level
 
 
 def resample_weights(n_sequences: int, resamples: int = RESAMPLES, seed: int = SEED) -> np.ndarray:

@@ -33,6 +33,8 @@ import numba
 import numpy as np
 import pandas as pd
 
+from dogma_bench.protocol import PROTOCOL
+
 from .box_errors import orientation_error
 from .matching import MATCH_PREDICTION_COLUMNS, MATCH_TRUTH_COLUMNS, _frame_keys, _truth_labels, check_scores, check_table
 
@@ -47,8 +49,10 @@ __all__ = [
     "distance_scores",
 ]
 
-DISTANCES = (0.5, 1.0, 2.0, 4.0)  # metres: the nuScenes thresholds, AP reported at each and their mean
-TP_DISTANCE = 2.0  # metres: the threshold the true-positive errors are taken at
+# metres (dogma_bench.protocol): the nuScenes thresholds, AP reported at each and their mean, and
+# the one the true-positive errors are taken at
+DISTANCES = PROTOCOL.distance_thresholds
+TP_DISTANCE = PROTOCOL.tp_distance
 RECALL_POINTS = 101
 MIN_RECALL = 0.1
 MIN_PRECISION = 0.1
