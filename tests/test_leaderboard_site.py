@@ -14,6 +14,7 @@ import pytest
 
 from dogma_bench.cli import main
 from dogma_bench.leaderboard.site import build_site
+from dogma_bench.protocol import PROTOCOL_VERSION
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -27,7 +28,7 @@ def _entry(model: str, team: str, ap: float, auc: float, position: float, ms: fl
     return {
         "model": model, "team": team, "date": "2026-12-01", "code": code, "checkpoint_sha256": "c" * 64,
         "hardware": "x86_64 CPU", "ms_per_frame": ms, "data_fingerprint": "f" * 64, "split": "test",
-        "against": "truth", "baseline": baseline, "predictions_sha256": "p" * 64,
+        "against": "truth", "baseline": baseline, "predictions_sha256": "p" * 64, "protocol_version": PROTOCOL_VERSION,
         "metrics": {
             "ap": ap, "auc": auc, "occluded_recall": occluded_recall,
             "rmse": {"width": 0.3, "length": 0.4, "position": position, "orientation_deg": 2.0},

@@ -19,6 +19,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from dogma_bench.evaluate.columns import CONSOLE, REPORT, Column, columns_for, format_value  # noqa: E402
+from dogma_bench.evaluate.results import MetricsFile, SetScores  # noqa: E402
 from dogma_bench.paper import paper_curves  # noqa: E402  (re-exported: the report draws them)
 from dogma_bench.protocol import PROTOCOL  # noqa: E402
 
@@ -69,7 +70,7 @@ def caption(results: dict[str, dict], against: str) -> str:
     boot = next((((r.get("detection") or {}).get("bootstrap")) for r in results.values()
                  if (r.get("detection") or {}).get("bootstrap")), None)
     what = {"truth": "the simulator's ground truth", "labels": "the data set's automatic labels"}.get(against, against)
-    text = f"Scored against the {against} ({what})"
+    text = f"Scored against the {against} ({what}) under scoring protocol {PROTOCOL.version}"
     if against == "truth" and any(r.get("paper_protocol") for r in results.values()):
         text += "; the paper protocol columns score the same predictions against the automatic labels"
     text += "."
@@ -84,10 +85,10 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
-    paths["json"] = out / "metrics.json"
-    paths["json"].write_text(json.dumps({"against": against, "caption": caption(results, against), "models": results},
-                                        indent=2, sort_keys=True) + "\n")
     text = caption(results, against)
+    paths["json"] = out / "metrics.json"
+    metrics = MetricsFile(against, text, {name: SetScores.from_dict(r, name) for name, r in results.items()})
+    paths["json"].write_text(json.dumps(metrics.to_dict(), indent=2, sort_keys=True) + "\n")
     table = score_table(results)
     paths["markdown"] = out / "table.md"
     paths["markdown"].write_text(f"{text}\n\n" + table.to_markdown(index=False, disable_numparse=True) + "\n")

@@ -12,10 +12,12 @@ import pandas as pd
 
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
-from dogma_bench.evaluate.predictions import DEFAULT_TRACK_MIN_SCORE, PredictionSet, read_predictions, validate_predictions
+from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
+from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.outputs import check_target
+from dogma_bench.protocol import DEFAULT_TRACK_MIN_SCORE, PROTOCOL
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import TrackerParams, tracking_scores
 
@@ -23,6 +25,7 @@ __all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_agai
            "check_report_folder", "tracked_files"]
 
 AGAINST = ("auto", "labels", "truth")
+_OTHER_IOU_KEY = f"ap_iou_{PROTOCOL.other_iou_thresholds[0]:g}"
 _BLOCK = 25  # frames per streamed block
 
 
@@ -78,15 +81,15 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     # the tracker follows boxes from the model's stated operating point (meta.track_min_score)
     params = TrackerParams(min_score=pred.meta.get("track_min_score", DEFAULT_TRACK_MIN_SCORE))
     tracking = tracking_scores(boxes, reference, params=params, dt=store.dt, grid_half_extent=half)
-    out = {"meta": pred.meta, "against": against, "split": split, "detection": detection,
-           "segmentation": segmentation[against], "tracking": tracking}
+    paper_scores = None
     if paper:
         det, seg = score_detections(pred.boxes, labels, grid_half_extent=half, sequences=sequences), segmentation["labels"]
-        out["paper_protocol"] = {"against": "labels", "ap": det["ap"], "ap_interval": det.get("ap_interval"),
-                                 "ap_iou_0.3": det.get("ap_iou_0.3"), "auc": seg["auc"],
-                                 "auc_interval": seg.get("auc_interval"), "rmse": det["rmse"],
-                                 "truth_boxes": det["truth_boxes"], "matched_pairs": det["matched_pairs"]}
-    return out
+        paper_scores = PaperProtocolScores(
+            ap=det["ap"], ap_interval=det.get("ap_interval"), ap_other_iou=det.get(_OTHER_IOU_KEY), auc=seg["auc"],
+            auc_interval=seg.get("auc_interval"), rmse=det["rmse"], truth_boxes=det["truth_boxes"],
+            matched_pairs=det["matched_pairs"])
+    return SetScores(meta=pred.meta, against=against, split=split, detection=detection,
+                     segmentation=segmentation[against], tracking=tracking, paper_protocol=paper_scores).to_dict()
 
 
 def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str], care: bool = False) -> dict[str, dict]:

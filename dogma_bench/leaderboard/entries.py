@@ -17,12 +17,15 @@ import numpy as np
 
 from dogma_bench.atomic import write_text_atomic
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.evaluate.columns import MARKDOWN, columns_for
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
 from dogma_bench.store.read import open_store
+from dogma_bench.protocol import PROTOCOL, PROTOCOL_VERSION, is_current_protocol
 from dogma_bench.store.versions import current_version, find_version, version_label
+from dogma_bench.untrusted_text import markdown_cell
 
-__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "add_entry", "rescore_entries", "load_entries",
+__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "is_current_protocol_entry", "add_entry", "rescore_entries", "load_entries",
            "render_markdown", "predictions_digest"]
 
 # benchmark-small (datasets/benchmark-small.toml, seed 0): its current version, as published in the
@@ -95,57 +98,71 @@ def _fingerprints_of(entries: list[dict]) -> list[str]:
     return used or [BENCHMARK_SMALL_FINGERPRINT]
 
 
+def is_current_protocol_entry(entry: dict) -> bool:
+    """Whether an entry was scored under the current scoring protocol (:mod:`dogma_bench.protocol`)."""
+    return is_current_protocol(entry.get("protocol_version"))
+
+
+def _comparable(entry: dict) -> bool:
+    """Ranked together: the current data set version, scored under the current protocol."""
+    return is_current(entry) and is_current_protocol_entry(entry)
+
+
+def _older_mark(entry: dict) -> str:
+    """What makes an entry not comparable: ``*(benchmark-small v1)*``, ``*(protocol 0)*``."""
+    marks = [] if is_current(entry) else [version_label(entry.get("data_fingerprint"))]
+    if not is_current_protocol_entry(entry):
+        version = entry.get("protocol_version")
+        marks.append(f"protocol {markdown_cell(version)}" if version is not None else "protocol unknown")
+    return f" *({', '.join(marks)})*"
+
+
+def _markdown_cell(column, entry: dict) -> str:
+    """One cell of the board: free text escaped for Markdown, numbers with their interval."""
+    value, interval = column.of_entry(entry)
+    if column.key == "model":
+        return markdown_cell(value) + (" *(baseline)*" if entry.get("baseline") else "")
+    if column.is_text:
+        return markdown_cell(value) if value not in (None, "") else "–"
+    return column.format(value, interval)
+
+
 def render_markdown(entries: list[dict]) -> str:
     """The leaderboard table (best AP first), deterministic for the same entries. Entries scored on
-    an older version of the data set are never ranked with the others: they follow in their own
-    table, each with its version."""
-    from dogma_bench.evaluate.report import format_value
-
-    against = sorted({str(e.get("against")) for e in entries if is_current(e)}) or ["truth"]
-    head = ("| # | Model | Team | Date | Trained on | AP | AUC | AP@IoU0.3 | Width [m] | Length [m] | Position [m] | Orientation [deg] | "
-            "mAP (centre dist.) | Occluded recall | HOTA | IDF1 | MOTA | AP (labels, paper protocol) | "
-            "AUC (labels, paper protocol) | ms/frame | Hardware | Scored against |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    an older version of the data set, or under an older scoring protocol, are never ranked with
+    the others: they follow in their own table, each marked with what is older."""
+    columns = columns_for(MARKDOWN)
+    against = sorted({str(e.get("against")) for e in entries if _comparable(e)}) or ["truth"]
+    head = ("| # | " + " | ".join(c.title for c in columns) + " |", "|---" * (len(columns) + 1) + "|")
     lines = [
         "# dogma-bench leaderboard",
         "",
-        f"Data set: {BENCHMARK_SMALL.label} (`{'` or `'.join(_fingerprints_of(entries))}`), test split. Every number is recomputed from the",
+        f"Data set: {BENCHMARK_SMALL.label} (`{'` or `'.join(_fingerprints_of(entries))}`), test split; scoring protocol "
+        f"{PROTOCOL_VERSION} (`docs/scoring-protocol.md`). Every number is recomputed from the",
         "submitted predictions by `dogma-bench leaderboard add`. Baselines shipped with the toolkit are marked *(baseline)*.",
         "",
         f"Ranked by AP against the {' / '.join(against)} "
         "(the simulator's ground truth: the headline); the *paper protocol* columns score the same predictions",
-        "against the automatic labels, as the paper did. In brackets: 95 % bootstrap intervals over the test sequences",
-        "(1000 seeded resamples; `docs/scoring-protocol.md`).",
+        f"against the automatic labels, as the paper did. In brackets: {100 * PROTOCOL.bootstrap_level:.0f} % bootstrap "
+        "intervals over the test sequences",
+        f"({PROTOCOL.bootstrap_resamples} seeded resamples; `docs/scoring-protocol.md`).",
         "",
         *head,
     ]
 
-    def num(value, digits, interval=None):
-        return format_value(value, interval, digits)
-
     def row(i, e, mark=""):
-        m, r = e["metrics"], e["metrics"]["rmse"]
-        paper = m.get("paper_protocol") or {}
-        name = e["model"].replace("|", "/") + (" *(baseline)*" if e.get("baseline") else "") + mark
-        return (f"| {i} | {name} | {e['team'].replace('|', '/')} | {e['date']} | {e.get('supervision') or '–'} | "
-                f"{num(m['ap'], 3, m.get('ap_interval'))} | "
-                f"{num(m['auc'], 3, m.get('auc_interval'))} | {num(m.get('ap_iou_0.3'), 3)} | "
-                f"{num(r['width'], 3, r.get('width_interval'))} | {num(r['length'], 3, r.get('length_interval'))} | "
-                f"{num(r['position'], 3, r.get('position_interval'))} | "
-                f"{num(r['orientation_deg'], 1, r.get('orientation_deg_interval'))} | "
-                f"{num((m.get('distance') or {}).get('map'), 3)} | {num(m.get('occluded_recall'), 3)} | "
-                f"{num(_track(e, 'hota'), 3)} | {num(_track(e, 'idf1'), 3)} | {num(_track(e, 'mota'), 3)} | "
-                f"{num(paper.get('ap'), 3, paper.get('ap_interval'))} | {num(paper.get('auc'), 3, paper.get('auc_interval'))} | "
-                f"{num(e['ms_per_frame'], 1)} | {e['hardware'].replace('|', '/')} | {e['against']} |")
+        cells = [_markdown_cell(c, e) + (mark if c.key == "model" else "") for c in columns]
+        return f"| {i} | " + " | ".join(cells) + " |"
 
-    current = [e for e in entries if is_current(e)]
-    older = [e for e in entries if not is_current(e)]
+    current = [e for e in entries if _comparable(e)]
+    older = [e for e in entries if not _comparable(e)]
     lines += [row(i, e) for i, e in enumerate(sorted(current, key=_sort_key), start=1)]
     if older:
-        lines += ["", "Scored on an older version of the data set, or on another data set (not comparable with the table",
-                  f"above; rescore the predictions on {BENCHMARK_SMALL.label} to rank them):", "", *head]
+        lines += ["", "Scored on an older version of the data set, on another data set, or under an older scoring protocol",
+                  f"(not comparable with the table above; `dogma-bench leaderboard rescore` on {BENCHMARK_SMALL.label} "
+                  "ranks them):", "", *head]
         older.sort(key=lambda e: (-(getattr(find_version(e.get("data_fingerprint")), "version", 0)), *_sort_key(e)))
-        lines += [row("-", e, f" *({version_label(e.get('data_fingerprint'))})*") for e in older]
+        lines += [row("-", e, _older_mark(e)) for e in older]
     return "\n".join(lines) + "\n"
 
 
@@ -162,10 +179,6 @@ def _tracking_summary(tracking: dict | None) -> dict | None:
     return keep
 
 
-def _track(e: dict, key: str):
-    return (e["metrics"].get("tracking") or {}).get(key)
-
-
 def _scored(result: dict) -> dict:
     """The parts of an entry that come from scoring: what it was scored against, metrics, curves."""
     det, seg = result["detection"], result["segmentation"]
@@ -174,6 +187,7 @@ def _scored(result: dict) -> dict:
     boot_det, boot_seg = det.get("bootstrap") or {}, seg.get("bootstrap") or {}
     return {
         "against": result["against"],
+        "protocol_version": result["protocol_version"],
         "metrics": {
             **{k: det.get(k) for k in keep}, "auc": seg["auc"], "auc_interval": seg.get("auc_interval"),
             "tracking": _tracking_summary(result.get("tracking")),

@@ -20,53 +20,22 @@ import shutil
 from html import escape
 from pathlib import Path
 
+from dogma_bench.evaluate.columns import SITE, columns_for
 from dogma_bench.leaderboard.entries import BENCHMARK_SMALL, _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
 from dogma_bench.numbers import format_number, is_number
 from dogma_bench.paper import paper_curves
+from dogma_bench.protocol import PROTOCOL_VERSION, is_current_protocol
 from dogma_bench.store.versions import find_version, version_label
 
 BENCHMARK_SMALL_FINGERPRINTS = BENCHMARK_SMALL.fingerprints
 
 __all__ = ["build_site", "entry_slugs", "TABLE_COLUMNS"]
 
-# key, header, how to read it from an entry, digits, which value is best ("high", "low" or None: text)
-TABLE_COLUMNS = [
-    ("model", "Model", lambda e: e.get("model"), None, None),
-    ("team", "Team", lambda e: e.get("team"), None, None),
-    ("date", "Date", lambda e: e.get("date"), None, None),
-    ("supervision", "Trained on", lambda e: e.get("supervision"), None, None),
-    ("ap", "AP", lambda e: _metric(e, "ap"), 3, "high"),
-    ("auc", "AUC", lambda e: _metric(e, "auc"), 3, "high"),
-    ("ap_iou_0.3", "AP@IoU 0.3", lambda e: _metric(e, "ap_iou_0.3"), 3, "high"),
-    ("width", "Width RMSE [m]", lambda e: _rmse(e, "width"), 3, "low"),
-    ("length", "Length RMSE [m]", lambda e: _rmse(e, "length"), 3, "low"),
-    ("position", "Position RMSE [m]", lambda e: _rmse(e, "position"), 3, "low"),
-    ("orientation_deg", "Orientation RMSE [deg]", lambda e: _rmse(e, "orientation_deg"), 1, "low"),
-    ("occluded_recall", "Occluded recall", lambda e: _metric(e, "occluded_recall"), 3, "high"),
-    ("hota", "HOTA", lambda e: (e["metrics"].get("tracking") or {}).get("hota"), 3, "high"),
-    ("idf1", "IDF1", lambda e: (e["metrics"].get("tracking") or {}).get("idf1"), 3, "high"),
-    ("mota", "MOTA", lambda e: (e["metrics"].get("tracking") or {}).get("mota"), 3, "high"),
-    ("nd_map", "mAP (centre distance)", lambda e: (_metric(e, "distance") or {}).get("map"), 3, "high"),
-    ("paper_ap", "AP (labels, paper protocol)", lambda e: (_metric(e, "paper_protocol") or {}).get("ap"), 3, "high"),
-    ("paper_auc", "AUC (labels, paper protocol)", lambda e: (_metric(e, "paper_protocol") or {}).get("auc"), 3, "high"),
-    ("ms_per_frame", "ms/frame", lambda e: e.get("ms_per_frame"), 1, "low"),
-    ("hardware", "Hardware", lambda e: e.get("hardware"), None, None),
-    ("data_fingerprint", "Data set", lambda e: e.get("data_fingerprint"), None, None),
-]
-METRIC_COLUMNS = [c for c in TABLE_COLUMNS if c[4] is not None]
-# the bootstrap interval shown beside a column's value, where the entry has one
-INTERVALS = {
-    "ap": lambda e: _metric(e, "ap_interval"),
-    "auc": lambda e: _metric(e, "auc_interval"),
-    "width": lambda e: _rmse(e, "width_interval"),
-    "length": lambda e: _rmse(e, "length_interval"),
-    "position": lambda e: _rmse(e, "position_interval"),
-    "orientation_deg": lambda e: _rmse(e, "orientation_deg_interval"),
-    "paper_ap": lambda e: (_metric(e, "paper_protocol") or {}).get("ap_interval"),
-    "paper_auc": lambda e: (_metric(e, "paper_protocol") or {}).get("auc_interval"),
-}
+# the site's columns: the registry's (dogma_bench/evaluate/columns.py); a metric column has a "better"
+TABLE_COLUMNS = columns_for(SITE)
+METRIC_COLUMNS = [c for c in TABLE_COLUMNS if c.better is not None]
 
 PAPER_LABELS = {"precision_recall_convlstm": "paper: ConvLSTM (real Ulm data)",
                 "precision_recall_cnn": "paper: CNN (real Ulm data)",
@@ -88,10 +57,6 @@ def _metric(entry: dict, key: str):
     return (entry.get("metrics") or {}).get(key)
 
 
-def _rmse(entry: dict, key: str):
-    return ((entry.get("metrics") or {}).get("rmse") or {}).get(key)
-
-
 def _text(value) -> str:
     """Any value as escaped text (quotes too, so it is safe inside attributes)."""
     return escape("" if value is None else str(value), quote=True)
@@ -109,16 +74,18 @@ def _num(value, digits: int) -> str:
     return format_number(value, digits, missing="\u2013")
 
 
-def _shown(entry: dict, key: str, value, digits: int) -> str:
-    """The value, with its bootstrap interval where there is one: ``0.262 [0.21, 0.31]``."""
-    from dogma_bench.evaluate.report import format_value
-
-    interval = INTERVALS[key](entry) if key in INTERVALS else None
+def _shown(entry: dict, column) -> str:
+    """The column's value, with its bootstrap interval where there is one: ``0.262 [0.21, 0.31]``."""
+    value, interval = column.of_entry(entry)
     if not is_number(value):
         return "\u2013"
-    if not (isinstance(interval, list) and len(interval) == 2 and all(is_number(v) for v in interval)):
+    if not (interval and all(is_number(v) for v in interval)):
         interval = None
-    return format_value(value, interval, digits)
+    return column.format(value, interval)
+
+
+def _value(entry: dict, column):
+    return column.of_entry(entry)[0]
 
 
 def _rank_key(entry: dict):
@@ -141,10 +108,10 @@ def entry_slugs(entries: list[dict]) -> list[str]:
 
 def _best_values(entries: list[dict]) -> dict[str, float]:
     best = {}
-    for key, _, read, _, better in METRIC_COLUMNS:
-        values = [read(e) for e in entries if is_number(read(e))]
+    for c in METRIC_COLUMNS:
+        values = [_value(e, c) for e in entries if is_number(_value(e, c))]
         if values:
-            best[key] = max(values) if better == "high" else min(values)
+            best[c.key] = max(values) if c.better == "high" else min(values)
     return best
 
 
@@ -170,8 +137,8 @@ def _table(headers: list[str], rows: list[list[str]], numeric: set[int] = frozen
 # ---------------------------------------------------------------- index.html
 
 def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
-    key, _, read, digits, better = column
-    value = read(entry)
+    key, better = column.key, column.better
+    value = _value(entry, column)
     if key == "model":
         tag = ' <span class="tag">baseline</span>' if entry.get("baseline") else ""
         return f'<td data-value="{_text(value)}"><a href="entries/{slug}.html">{_text(value)}</a>{tag}</td>'
@@ -181,11 +148,17 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
             return f'<td data-value="{_text(value)}"{older}><span title="{_text(value)}">{_text(version_label(value))}</span></td>'
         short = _text(str(value or "")[:12]) + ("\u2026" if value and len(str(value)) > 12 else "")
         return f'<td data-value="{_text(value)}"{older}><code title="{_text(value)}">{short}</code></td>'
+    if key == "protocol_version":  # scored under an older protocol (or none recorded): marked, like older data
+        if is_current_protocol(value):
+            return f'<td data-value="{_text(value)}">{_text(value)}</td>'
+        shown = "older: " + (_text(value) if value is not None else "unknown")
+        return (f'<td data-value="{_text(value)}" class="older" title="scored under another protocol than '
+                f'{PROTOCOL_VERSION}: rescore it">{shown}</td>')
     if better is None:
         return f'<td data-value="{_text(value)}">{_text(value)}</td>'
     if not is_number(value):
         return '<td class="num" data-value="">\u2013</td>'
-    shown = _text(_shown(entry, key, value, digits))
+    shown = _text(_shown(entry, column))
     if key in best and value == best[key]:
         return f'<td class="num best" data-value="{value!r}"><strong>{shown}</strong></td>'
     return f'<td class="num" data-value="{value!r}">{shown}</td>'
@@ -194,10 +167,11 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
 def _index_page(entries: list[dict], slugs: list[str]) -> str:
     best = _best_values(entries)
     heads = []
-    for key, title, _, _, better in TABLE_COLUMNS:
-        kind = "text" if better is None else "num"
-        first = {"high": "desc", "low": "asc"}.get(better, "asc")
-        heads.append(f'<th data-key="{key}" data-type="{kind}" data-first="{first}" title="click to sort">{title}</th>')
+    for c in TABLE_COLUMNS:
+        kind = "text" if c.better is None else "num"
+        first = {"high": "desc", "low": "asc"}.get(c.better, "asc")
+        heads.append(f'<th data-key="{c.key}" data-type="{kind}" data-first="{first}" title="click to sort">'
+                     f'{_text(c.title)}</th>')
     rows = ["<tr>" + "".join(_index_cell(e, s, c, best) for c in TABLE_COLUMNS) + "</tr>"
             for e, s in zip(entries, slugs)]
     table = (f'<table class="sortable" id="leaderboard">\n<thead><tr>{"".join(heads)}</tr></thead>\n'
@@ -212,7 +186,9 @@ simulator's <strong>truth</strong> (the headline); the <em>paper protocol</em> c
 against the automatic labels, as the paper did. In brackets: 95&nbsp;% bootstrap intervals over the test sequences
 (1000 seeded resamples); the Compare page says how likely one entry beats another. Click a column header to sort
 (click again to reverse); the best value of each column is <strong>bold</strong> (highest AP, AUC and recall; lowest
-errors and time). <span class="tag">baseline</span> marks the baselines shipped with the toolkit.</p>
+errors and time). <span class="tag">baseline</span> marks the baselines shipped with the toolkit. Scoring protocol
+{PROTOCOL_VERSION} (<code>docs/scoring-protocol.md</code>); an entry scored on an older data set or under an older
+protocol is marked <em>older</em> and is not comparable until <code>dogma-bench leaderboard rescore</code> renews it.</p>
 {table}"""
     return _page("dogma-bench leaderboard", body, script=SORT_JS if entries else "")
 
@@ -300,6 +276,9 @@ def _model_card(entry: dict) -> str:
              ("Baseline", "yes (shipped with the toolkit)" if entry.get("baseline") else "no"),
              ("Data set fingerprint", f"<code>{_text(entry.get('data_fingerprint'))}</code>"),
              ("Split", _text(entry.get("split"))), ("Scored against", _text(entry.get("against"))),
+             ("Scoring protocol", _text(entry.get("protocol_version", "unknown"))
+              + ("" if is_current_protocol(entry.get("protocol_version")) else
+                 f" (older than {PROTOCOL_VERSION}: not comparable until rescored)")),
              ("Checkpoint sha256", f"<code>{_text(entry.get('checkpoint_sha256'))}</code>"),
              ("Predictions sha256", f"<code>{_text(entry.get('predictions_sha256'))}</code>")]
     return '<dl class="card">\n' + "\n".join(f"<dt>{k}</dt><dd>{v}</dd>" for k, v in items) + "\n</dl>"
@@ -307,8 +286,8 @@ def _model_card(entry: dict) -> str:
 
 def _entry_page(entry: dict, paper: dict) -> str:
     m = entry.get("metrics") or {}
-    summary = _table([_text(t) for _, t, _, _, _ in METRIC_COLUMNS],
-                     [[_text(_shown(entry, key, read(entry), digits)) for key, _, read, digits, _ in METRIC_COLUMNS]],
+    summary = _table([_text(c.title) for c in METRIC_COLUMNS],
+                     [[_text(_shown(entry, c)) for c in METRIC_COLUMNS]],
                      numeric=set(range(len(METRIC_COLUMNS))))
     counts = _table(["Truth boxes", "Predicted boxes"],
                     [[_cell("n", m.get("truth_boxes")), _cell("n", m.get("predicted_boxes"))]], numeric={0, 1})
@@ -361,12 +340,11 @@ def _compare_page(entries: list[dict], paper: dict) -> str:
         return _page("Compare - dogma-bench leaderboard", "<h1>Compare</h1>\n<p>No entries yet.</p>")
     data = {
         "entries": [{"model": str(e.get("model", "")), "team": str(e.get("team", "")),
-                     "metrics": {key: read(e) if is_number(read(e)) else None
-                                 for key, _, read, _, _ in METRIC_COLUMNS},
+                     "metrics": {c.key: _value(e, c) if is_number(_value(e, c)) else None for c in METRIC_COLUMNS},
                      "curves": {k: _finite_curve((e.get("curves") or {}).get(k)) for k in ("pr", "roc")}}
                     for e in entries],
-        "metrics": [{"key": key, "title": title, "digits": digits, "higher": better == "high"}
-                    for key, title, _, digits, better in METRIC_COLUMNS],
+        "metrics": [{"key": c.key, "title": c.title, "digits": c.digits, "higher": c.better == "high"}
+                    for c in METRIC_COLUMNS],
         "paired": _paired(entries),
     }
     body = f"""<h1>Compare two entries</h1>
