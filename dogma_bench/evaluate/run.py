@@ -58,10 +58,11 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
 
 
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,
-                         paper_reference: pd.DataFrame | None = None) -> dict:
+                         paper_reference: pd.DataFrame | None = None, cells: ReferenceCells | None = None) -> dict:
     """Every score of one prediction set against ``against``; against the truth on a labelled
     split with label boxes, also the paper protocol (detection and segmentation against the
-    labels) as ``paper_protocol``."""
+    labels) as ``paper_protocol``. ``reference``, ``paper_reference`` and ``cells`` are what
+    depends on the store alone (read here when not given; :func:`evaluate` shares them)."""
     validate_predictions(pred, store, split)
     sequences = store.split(split)
     half = store.grid.width / 2
@@ -75,7 +76,7 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
         labels = reference_tables(store, split, "labels") if paper_reference is None else paper_reference
     # the paper protocol needs label boxes to score against (a labelled recorded drive may have none)
     paper = labels is not None and len(labels) > 0
-    segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against], care)
+    segmentation = _segmentation(pred, store, split, [against, "labels"] if paper else [against], care, cells)
     detection = score_detections(boxes, reference, grid_half_extent=half, sequences=sequences)
     # tracks from the predicted boxes (the model's own track ids where it gives them) against the same reference
     # the tracker follows boxes from the model's stated operating point (meta.track_min_score)
@@ -92,24 +93,69 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
                      segmentation=segmentation[against], tracking=tracking, paper_protocol=paper_scores).to_dict()
 
 
-def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str], care: bool = False) -> dict[str, dict]:
+class ReferenceCells:
+    """The cells each block of a split is scored on, per kind ("truth", "labels"): the flat
+    positions of the static and dynamic cells and their labels (1 static, 2 dynamic).
+
+    They depend on the store alone, so :func:`evaluate` reads them once for every prediction set
+    (the store's reads were most of a set's segmentation time); kept in memory up to
+    :attr:`KEEP_BYTES`, read again per set beyond that.
+    """
+
+    KEEP_BYTES = 512 * 2**20
+
+    def __init__(self, store: Store, split: str, kinds: list[str], care: bool = False) -> None:
+        self.store, self.split, self.kinds, self.care = store, split, list(kinds), care
+        self._kept: list | None = None
+
+    def _read(self):
+        store = self.store
+        for seq in store.split(self.split):
+            for t in range(0, store.frames(seq), _BLOCK):
+                sl = slice(t, t + _BLOCK)
+                m_occ = store.dogma(seq, (sl, 0)) if "truth" in self.kinds else None
+                truth = store.truth_cells(seq, sl) if "truth" in self.kinds else None
+                labels = store.label_cells(seq, sl) if "labels" in self.kinds else None
+                annotated = store.truth_care(seq, sl) if self.care else None
+                per_kind = {}
+                for kind in self.kinds:
+                    cells = segmentation_labels(kind, labels, truth, m_occ)
+                    if annotated is not None and kind == "truth":
+                        cells[~annotated] = 0
+                    flat = cells.ravel()
+                    where = np.flatnonzero(flat).astype(np.int32 if flat.size < 2**31 else np.int64)
+                    per_kind[kind] = (where, flat[where])
+                yield seq, sl, per_kind
+
+    def blocks(self):
+        """``(sequence, frame slice, {kind: (flat positions, labels)})`` per block, in split order."""
+        if self._kept is not None:
+            yield from self._kept
+            return
+        kept, size = [], 0
+        for block in self._read():
+            size += sum(w.nbytes + v.nbytes for w, v in block[2].values())
+            kept = kept if kept is not None and size <= self.KEEP_BYTES else None
+            if kept is not None:
+                kept.append(block)
+            yield block
+        self._kept = kept
+
+
+def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str], care: bool = False,
+                  cells: ReferenceCells | None = None) -> dict[str, dict]:
     """The segmentation scores against each of ``kinds`` ("truth", "labels") in one pass over the
     predicted scores (each block read once); with ``care``, truth cells outside the annotated
-    region are left out of the truth's scores."""
+    region are left out of the truth's scores. ``cells``: the split's :class:`ReferenceCells`
+    for these kinds, shared between prediction sets."""
+    if cells is None or cells.kinds != kinds or cells.care != care:
+        cells = ReferenceCells(store, split, kinds, care)
     scores = {kind: SegmentationScores() for kind in kinds}
-    for seq in store.split(split):
-        for t in range(0, store.frames(seq), _BLOCK):
-            sl = slice(t, t + _BLOCK)
-            dynamic = pred.dynamic(seq, sl)
-            m_occ = store.dogma(seq, (sl, 0)) if "truth" in kinds else None
-            truth = store.truth_cells(seq, sl) if "truth" in kinds else None
-            labels = store.label_cells(seq, sl) if "labels" in kinds else None
-            annotated = store.truth_care(seq, sl) if care else None
-            for kind, acc in scores.items():
-                cells = segmentation_labels(kind, labels, truth, m_occ)
-                if annotated is not None and kind == "truth":
-                    cells[~annotated] = 0
-                acc.update(seq, dynamic, cells)
+    for seq, sl, per_kind in cells.blocks():
+        dynamic = pred.dynamic(seq, sl).ravel()
+        for kind, acc in scores.items():
+            where, labels = per_kind[kind]
+            acc.update(seq, dynamic[where], labels)
     return {kind: acc.result(store.split(split)) for kind, acc in scores.items()}
 
 
@@ -171,13 +217,17 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
     paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
+    seqs = store.split(split)
+    care = against == "truth" and has_care(store, seqs)
+    kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
+    cells = ReferenceCells(store, split, kinds, care)
     results: dict[str, dict] = {}
     for path in predictions:
         pred = read_predictions(path)
         name = pred.meta["model"]
         if name in results:
             name = f"{name} ({Path(str(path)).name})"
-        results[name] = score_prediction_set(pred, store, split, against, reference, paper)
+        results[name] = score_prediction_set(pred, store, split, against, reference, paper, cells)
     if out is not None:
         _write_report_atomically(results, Path(out), against)
     return results, against

@@ -12,6 +12,8 @@ in that frame: neither a miss nor a false positive. See :func:`prepare_tracks`.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pandas as pd
 
@@ -63,22 +65,42 @@ def prepare_tracks(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, ignore
     return pred, truth[~hidden].reset_index(drop=True)
 
 
+class _Frame(NamedTuple):
+    """One frame's boxes as arrays: track ids ``[n]`` and boxes ``[n, 5]`` (BOX_COLUMNS), in table order."""
+
+    frame: int
+    truth_ids: np.ndarray
+    truth_boxes: np.ndarray
+    pred_ids: np.ndarray
+    pred_boxes: np.ndarray
+
+
+def _by_frame(table: pd.DataFrame, rows: np.ndarray, last: int):
+    """The ``rows`` of ``table`` split by frame ``0..last``: ``(ids, boxes)`` per frame, table order kept."""
+    frames = table["frame"].to_numpy(np.int64)[rows]
+    order = rows[np.argsort(frames, kind="stable")]
+    ids = table["track_id"].to_numpy(np.int64)[order]
+    boxes = table[list(BOX_COLUMNS)].to_numpy(np.float64)[order]
+    bounds = np.searchsorted(np.sort(frames, kind="stable"), np.arange(last + 2), side="left")
+    return [(ids[a:b], boxes[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
 def _frames(pred: pd.DataFrame, truth: pd.DataFrame):
-    """Per sequence: ``(name, [(frame, truth rows, pred rows), ...])`` over every frame in range."""
-    seqs = sorted(set(truth["sequence"].astype(str)) | set(pred["sequence"].astype(str)))
-    t_groups = {k: v for k, v in truth.groupby(truth["sequence"].astype(str), sort=False)}
-    p_groups = {k: v for k, v in pred.groupby(pred["sequence"].astype(str), sort=False)}
-    empty_t, empty_p = truth.iloc[:0], pred.iloc[:0]
-    for seq in seqs:
-        t, p = t_groups.get(seq, empty_t), p_groups.get(seq, empty_p)
-        tf = {k: v for k, v in t.groupby("frame")}
-        pf = {k: v for k, v in p.groupby("frame")}
-        last = int(max(t["frame"].max() if len(t) else 0, p["frame"].max() if len(p) else 0))
-        yield seq, [(f, tf.get(f, empty_t), pf.get(f, empty_p)) for f in range(0, last + 1)]
+    """Per sequence: ``(name, [_Frame, ...])`` over every frame in range.
+
+    Arrays, not per-frame DataFrames: slicing a DataFrame per frame cost ~20x the metrics themselves.
+    """
+    t_seq, p_seq = truth["sequence"].astype(str).to_numpy(), pred["sequence"].astype(str).to_numpy()
+    t_frame, p_frame = truth["frame"].to_numpy(np.int64), pred["frame"].to_numpy(np.int64)
+    for seq in sorted(set(t_seq) | set(p_seq)):
+        t_rows, p_rows = np.flatnonzero(t_seq == seq), np.flatnonzero(p_seq == seq)
+        last = int(max(t_frame[t_rows].max() if len(t_rows) else 0, p_frame[p_rows].max() if len(p_rows) else 0))
+        t_split, p_split = _by_frame(truth, t_rows, last), _by_frame(pred, p_rows, last)
+        yield seq, [_Frame(f, *t_split[f], *p_split[f]) for f in range(last + 1)]
 
 
-def _iou(t: pd.DataFrame, p: pd.DataFrame) -> np.ndarray:
-    return rotated_iou(t[list(BOX_COLUMNS)].to_numpy(np.float64), p[list(BOX_COLUMNS)].to_numpy(np.float64))
+def _iou(frame: _Frame) -> np.ndarray:
+    return rotated_iou(frame.truth_boxes, frame.pred_boxes)
 
 
 def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_threshold: float = 0.5, **prepare) -> dict:
@@ -101,10 +123,10 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
     accs, names = [], []
     for seq, frames in _frames(pred, truth):
         acc = mm.MOTAccumulator(auto_id=False)
-        for f, t, p in frames:
-            dist = 1.0 - _iou(t, p)
+        for frame in frames:
+            dist = 1.0 - _iou(frame)
             dist[dist > 1.0 - iou_threshold] = np.nan
-            acc.update(t["track_id"].to_numpy(np.int64), p["track_id"].to_numpy(np.int64), dist, frameid=int(f))
+            acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
         accs.append(acc)
         names.append(seq)
     if not accs:
@@ -130,16 +152,16 @@ def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
     """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence)."""
     out = {}
     for seq, frames in _frames(pred, truth):
-        t_all = np.concatenate([t["track_id"].to_numpy(np.int64) for _, t, _ in frames]) if frames else np.zeros(0, np.int64)
-        p_all = np.concatenate([p["track_id"].to_numpy(np.int64) for _, _, p in frames]) if frames else np.zeros(0, np.int64)
+        t_all = np.concatenate([f.truth_ids for f in frames]) if frames else np.zeros(0, np.int64)
+        p_all = np.concatenate([f.pred_ids for f in frames]) if frames else np.zeros(0, np.int64)
         t_ids, p_ids = np.unique(t_all), np.unique(p_all)
         data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(frames),
                 "num_gt_dets": int(len(t_all)), "num_tracker_dets": int(len(p_all)),
                 "num_gt_ids": int(len(t_ids)), "num_tracker_ids": int(len(p_ids)), "seq": seq}
-        for _, t, p in frames:
-            data["gt_ids"].append(np.searchsorted(t_ids, t["track_id"].to_numpy(np.int64)))
-            data["tracker_ids"].append(np.searchsorted(p_ids, p["track_id"].to_numpy(np.int64)))
-            data["similarity_scores"].append(_iou(t, p))
+        for frame in frames:
+            data["gt_ids"].append(np.searchsorted(t_ids, frame.truth_ids))
+            data["tracker_ids"].append(np.searchsorted(p_ids, frame.pred_ids))
+            data["similarity_scores"].append(_iou(frame))
         out[seq] = data
     return out
 

@@ -1,0 +1,136 @@
+"""Before / after: ``evaluate`` of an earlier commit beside this tree's, per prediction set and per stage.
+
+    python -m benchmarks.evaluate_versus --rev b6e4a05                      # builds a 1 000-frame test split
+    python -m benchmarks.evaluate_versus --rev b6e4a05 --data x.zarr --predictions naive.zarr cnn.zarr
+
+Not in the default list (it needs a git checkout). The data: ``--data`` and ``--predictions``, or a
+1 000-frame test split built here (10 sequences of ``datasets/benchmark-small.toml``, all held out
+for testing, ~2 minutes on 2 cores) with the naive reference predictor's predictions. The earlier
+commit's package is exported with ``git archive`` into a temporary folder; each round runs one
+fresh process per side, old and new alternately, so both see the same machine load (the figure is
+the median over rounds). A process scores every set with ``evaluate`` (no report folder) and
+times the stages through the names both sides have in ``dogma_bench.evaluate.run``: validation,
+segmentation, detection (headline and paper protocol), tracking. Both sides' scores are hashed
+(``protocol_version`` aside) and compared: a speed-up that changed a number shows up here.
+Target (issue 29): <= 3 s per prediction set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES = ("validate_predictions", "_segmentation", "score_detections", "tracking_scores")
+
+# run inside each side's tree: only names both the old and the new code have
+MEASURE = r"""
+import hashlib, json, sys, time
+from dogma_bench.evaluate import run
+
+spent = {}
+def timed(name, fn):
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+    return wrapper
+for name in STAGES:
+    setattr(run, name, timed(name, getattr(run, name)))
+data, predictions = sys.argv[1], sys.argv[2:]
+t = time.perf_counter()
+results, _ = run.evaluate(predictions, data)
+total = time.perf_counter() - t
+for r in results.values():
+    r.pop("protocol_version", None)
+digest = hashlib.sha256(json.dumps(results, sort_keys=True, default=str).encode()).hexdigest()
+print(json.dumps({"total_s": total, "sets": len(predictions), "stages_s": spent, "digest": digest}))
+""".replace("STAGES", repr(STAGES))
+
+
+def _run_side(tree: Path, data: str, predictions: list[str]) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    done = subprocess.run([sys.executable, "-c", MEASURE, data, *predictions], env=env, capture_output=True, text=True,
+                          check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"the measurement in {tree} failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _median(rounds: list[dict], key: str, stage: str | None = None) -> float:
+    values = [r["stages_s"].get(stage, 0.0) if stage else r[key] for r in rounds]
+    return float(np.median(values))
+
+
+def summarise(old: list[dict], new: list[dict]) -> dict:
+    """Median seconds per side: in all, per set, per stage (per set), and whether the scores agree."""
+    sets = new[0]["sets"]
+    out = {"sets": sets, "rounds": len(new), "identical_scores": len({r["digest"] for r in old + new}) == 1}
+    for side, rounds in (("old", old), ("new", new)):
+        out[side] = {"total_s": _median(rounds, "total_s"), "per_set_s": _median(rounds, "total_s") / sets,
+                     "stages_per_set_s": {s: _median(rounds, "", s) / sets for s in STAGES}}
+    out["speedup"] = out["old"]["total_s"] / out["new"]["total_s"]
+    return out
+
+
+def _build_test_split(work: Path) -> tuple[str, list[str]]:
+    from dogma_bench.evaluate import write_predictions
+    from dogma_bench.naive import naive_predict
+    from dogma_bench.pipeline import build_store
+    from dogma_bench.sim import load_recipe
+    from dogma_bench.store import open_store
+
+    recipe = load_recipe(ROOT / "datasets" / "benchmark-small.toml")
+    recipe = dataclasses.replace(recipe, splits=dataclasses.replace(recipe.splits, val=0.0, test=1.0))
+    store_path = work / "test.zarr"
+    build_store(recipe, store_path, sequences=10, workers=2, progress=False)
+    store = open_store(store_path)
+    boxes, dynamic = naive_predict(store, "test")
+    meta = {"model": "naive", "team": "bench", "code": "https://example.org/", "checkpoint_sha256": "0" * 64,
+            "data_fingerprint": store.fingerprint, "split": "test", "hardware": "cpu", "ms_per_frame": 0.0}
+    write_predictions(work / "pred.zarr", meta, boxes, dynamic)
+    return str(store_path), [str(work / "pred.zarr")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.evaluate_versus", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--rev", required=True, help="the earlier commit")
+    parser.add_argument("--data", help="a store (default: a 1 000-frame test split built here)")
+    parser.add_argument("--predictions", nargs="*", default=[], help="prediction sets on --data's test split")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "evaluate_versus.json")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="dogma-bench-evaluate-versus-") as tmp:
+        work = Path(tmp)
+        old_tree = work / "old"
+        old_tree.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.rev, "dogma_bench"], capture_output=True, check=False)
+        if archive.returncode != 0:
+            raise SystemExit(f"cannot check out {args.rev!r}: {archive.stderr.decode(errors='replace').strip()}")
+        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive.stdout, check=True)
+        data, predictions = (args.data, args.predictions) if args.data else _build_test_split(work)
+        if not predictions:
+            raise SystemExit("--data needs --predictions (prediction sets on its test split)")
+        old, new = [], []
+        for _ in range(args.rounds):
+            old.append(_run_side(old_tree, data, predictions))
+            new.append(_run_side(ROOT, data, predictions))
+    result = {**summarise(old, new), "rev": args.rev, "loadavg_1min_at_end": os.getloadavg()[0]}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
