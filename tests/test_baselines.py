@@ -58,6 +58,11 @@ def _run(store, name):
     return len(boxes), float(boxes["score"].sum()), float(dynamic[seq].mean()), float(ap)
 
 
+def test_every_baseline_is_pinned():
+    assert set(PINNED) == set(BASELINES)  # a new baseline needs its pin above
+    assert all(len(pin) == 4 and all(isinstance(v, (int, float)) for v in pin) for pin in PINNED.values())
+
+
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_checkpoint_is_complete(name):
     from dogma_bench.store.versions import current_version
@@ -78,7 +83,6 @@ def test_shipped_checkpoint_is_complete(name):
 def test_shipped_baseline_scores_are_reproduced(first_sequence, name):
     count, score_sum, dyn_mean, ap = _run(first_sequence, name)
     want = PINNED[name]
-    assert want is not None, f"pin {name}: {(count, score_sum, dyn_mean, ap)!r}"
     # CPU float kernels may differ in the last bits across processors: tolerances, not equality
     assert count == pytest.approx(want[0], rel=0.03)
     assert score_sum == pytest.approx(want[1], rel=0.03)

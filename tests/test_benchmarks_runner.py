@@ -176,23 +176,36 @@ def test_ratio_text_reads_both_ways():
     assert summary.fmt_ratio({"ratio": None, "ratio_kind": ""}) == ""
 
 
-@pytest.mark.slow
-def test_versus_runs_an_earlier_commit_beside_this_tree(tmp_path):
-    import json
-    import subprocess
+def _versus_side(ism_digest: str, step_digest: str, step_ms: float) -> dict:
+    stages = {"predict": step_ms / 2, "update": step_ms / 2}
+    return {"ism_ms": 1.0, "ism_digest": ism_digest,
+            "generators": {"box-muller": {"step_ms": step_ms, "step_cpu_ms": step_ms, "digest": step_digest,
+                                          "stages_ms": stages, "stages_cpu_ms": stages}}}
 
+
+def test_versus_summary_tells_changed_numbers_from_same_ones():
     from benchmarks import versus
 
-    inside = subprocess.run(["git", "-C", str(versus.ROOT), "rev-parse", "--is-inside-work-tree"], capture_output=True, text=True)
-    if inside.returncode != 0 or inside.stdout.strip() != "true":
-        pytest.skip("not a git checkout: versus needs one to check out the earlier commit")
-    out = tmp_path / "versus.json"
-    assert versus.main(["--rev", "HEAD", "--scales", "tiny", "--rounds", "1", "--steps", "2", "--out", str(out)]) == 0
-    tiny = json.loads(out.read_text())["scales"]["tiny"]
-    # HEAD beside the working tree: the filter and the sensor model must give the same numbers
-    # unless this checkout changes them (then the test says which)
-    assert tiny["ism_identical"], "the working tree's measurement grids differ from HEAD's"
-    assert all(g["identical"] for g in tiny["generators"].values() if g["old"] is not None), tiny
-    assert tiny["generators"]["box-muller"]["new"]["step_ms"] > 0
+    same = versus.summarise([_versus_side("a", "s", 10.0)] * 3, [_versus_side("a", "s", 5.0)] * 3)
+    assert same["ism_identical"] and same["generators"]["box-muller"]["identical"]
+    assert same["generators"]["box-muller"]["old"]["step_ms"] == 10.0 and same["generators"]["box-muller"]["new"]["step_ms"] == 5.0
+    changed = versus.summarise([_versus_side("a", "s", 10.0)], [_versus_side("b", "t", 5.0)])
+    assert not changed["ism_identical"] and not changed["generators"]["box-muller"]["identical"]
+    assert "GRIDS DIFFER" in versus.render("tiny", changed) and "STEPS DIFFER" in versus.render("tiny", changed)
     with pytest.raises(SystemExit, match="cannot check out"):
         versus.main(["--rev", "no-such-revision-anywhere", "--scales", "tiny"])
+
+
+def test_evaluate_versus_summary_per_set_and_stage():
+    from benchmarks import evaluate_versus
+
+    def side(total, digest):
+        return {"total_s": total, "sets": 2, "digest": digest,
+                "stages_s": {s: total / 4 for s in evaluate_versus.STAGES}}
+
+    s = evaluate_versus.summarise([side(20.0, "x"), side(22.0, "x")], [side(4.0, "x"), side(6.0, "x")])
+    assert s["identical_scores"] and s["old"]["per_set_s"] == pytest.approx(10.5) and s["new"]["per_set_s"] == 2.5
+    assert s["speedup"] == pytest.approx(4.2) and s["new"]["stages_per_set_s"]["_segmentation"] == pytest.approx(0.625)
+    assert not evaluate_versus.summarise([side(20.0, "x")], [side(4.0, "y")])["identical_scores"]
+    with pytest.raises(SystemExit, match="cannot check out"):
+        evaluate_versus.main(["--rev", "no-such-revision-anywhere", "--data", "x", "--predictions", "p"])

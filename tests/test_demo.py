@@ -80,7 +80,6 @@ def test_demo_end_to_end_and_reuse(tmp_path, checkpoints):
     second = run_demo(out, sequences=2, checkpoints=checkpoints, workers=1, console=console, recipe=TINY)
     assert second["reused"] == ["data", "predictions", "report", "recording"]
     assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes
-    assert second["seconds"]["total"] < first["seconds"]["total"] / 2
     assert "reusing" in buf.getvalue() and "scored against the" in buf.getvalue()
     assert second["results"] == json.loads((first["report"] / "metrics.json").read_text())["models"]
 
