@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import copy
 import functools
+import hashlib
 import http.server
 import json
+import os
 import re
 import threading
 from pathlib import Path
@@ -282,3 +284,49 @@ def test_committed_site_rebuilds_byte_for_byte(tmp_path):
     assert sorted(rebuilt) == sorted(_files(committed))
     for name, data in rebuilt.items():
         assert data == (committed / name).read_bytes(), f"{name} differs from the committed leaderboard/site/{name}"
+
+
+# ---------------------------------------------------------------- the README's picture of the site
+
+PICTURE = Path(__file__).resolve().parents[1] / "docs" / "leaderboard.png"
+PICTURE_SOURCE = PICTURE.with_name("leaderboard.png.sha256")  # sha256 of the index.html the picture shows
+WRITE_PICTURE = "DOGMA_BENCH_WRITE_PICTURES"
+
+
+def _shipped_index(tmp_path) -> Path:
+    repo = Path(__file__).resolve().parents[1]
+    return build_site(repo / "leaderboard", tmp_path / "shipped-site") / "index.html"
+
+
+def test_readme_picture_is_of_the_current_site(tmp_path):
+    """``docs/leaderboard.png`` shows the site of the shipped entries as it is now.
+
+    Pixels differ between Chromium builds and fonts, so the picture is not compared; the page it
+    was taken of is: the sha256 of that ``index.html`` (byte-identical for the same entries and
+    code) is stored beside the picture. A change of the site's entries, columns or styles makes
+    this fail until the picture is retaken: ``DOGMA_BENCH_WRITE_PICTURES=1 python -m pytest
+    tests/test_leaderboard_site.py -k picture`` (needs headless Chromium).
+    """
+    digest = hashlib.sha256(_shipped_index(tmp_path).read_bytes()).hexdigest()
+    assert PICTURE.is_file() and PICTURE.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    stored = PICTURE_SOURCE.read_text().split()[0] if PICTURE_SOURCE.is_file() else None
+    if os.environ.get(WRITE_PICTURE) != "1":
+        assert stored == digest, (f"docs/leaderboard.png shows another site than the current one; retake it with "
+                                  f"{WRITE_PICTURE}=1 python -m pytest tests/test_leaderboard_site.py -k picture")
+
+
+def test_readme_picture_retaken_in_chromium(browser, tmp_path):
+    """With ``DOGMA_BENCH_WRITE_PICTURES=1``: the shipped site's table, screenshot in headless Chromium."""
+    if os.environ.get(WRITE_PICTURE) != "1":
+        pytest.skip(f"{WRITE_PICTURE}=1 retakes docs/leaderboard.png")
+    index = _shipped_index(tmp_path)
+    browser.set_window_size(1600, 1000)
+    browser.get(index.as_uri())
+    table = browser.find_element("css selector", "#leaderboard")
+    assert len(table.find_elements("css selector", "tbody tr")) == len(list((index.parents[1] / "shipped-site").glob(
+        "entries/*.html")))
+    png = browser.find_element("tag name", "main").screenshot_as_png
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    PICTURE.write_bytes(png)
+    PICTURE_SOURCE.write_text(f"{hashlib.sha256(index.read_bytes()).hexdigest()}  index.html of the site "
+                              "docs/leaderboard.png shows (tests/test_leaderboard_site.py)\n")
