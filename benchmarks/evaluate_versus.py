@@ -54,14 +54,15 @@ total = time.perf_counter() - t
 for r in results.values():
     r.pop("protocol_version", None)
 digest = hashlib.sha256(json.dumps(results, sort_keys=True, default=str).encode()).hexdigest()
-print(json.dumps({"total_s": total, "sets": len(predictions), "stages_s": spent, "digest": digest}))
+print(json.dumps({"total_s": total, "sets": len(predictions), "stages_s": spent, "digest": digest, "code": run.__file__}))
 """.replace("STAGES", repr(STAGES))
 
 
 def _run_side(tree: Path, data: str, predictions: list[str]) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    done = subprocess.run([sys.executable, "-c", MEASURE, data, *predictions], env=env, capture_output=True, text=True,
-                          check=False)
+    # run in the tree: ``python -c`` puts the working folder first on sys.path, ahead of PYTHONPATH
+    done = subprocess.run([sys.executable, "-c", MEASURE, str(Path(data).resolve()), *(str(Path(p).resolve()) for p in predictions)],
+                          env=env, cwd=tree, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"the measurement in {tree} failed:\n{done.stderr[-2000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -77,7 +78,7 @@ def summarise(old: list[dict], new: list[dict]) -> dict:
     sets = new[0]["sets"]
     out = {"sets": sets, "rounds": len(new), "identical_scores": len({r["digest"] for r in old + new}) == 1}
     for side, rounds in (("old", old), ("new", new)):
-        out[side] = {"total_s": _median(rounds, "total_s"), "per_set_s": _median(rounds, "total_s") / sets,
+        out[side] = {"code": rounds[0].get("code"), "total_s": _median(rounds, "total_s"), "per_set_s": _median(rounds, "total_s") / sets,
                      "stages_per_set_s": {s: _median(rounds, "", s) / sets for s in STAGES}}
     out["speedup"] = out["old"]["total_s"] / out["new"]["total_s"]
     return out

@@ -131,7 +131,7 @@ def _metric(key: str, header: str, result: tuple, entry: tuple, interval: bool =
 
 def _rmse(key: str, header: str, unit: str, digits: int = 3) -> Column:
     return _metric(key, header, ("detection", "rmse", key), ("metrics", "rmse", key), interval=True, unit=unit,
-                   digits=digits, better="low")
+                   digits=digits, better="low", where={REPORT, MARKDOWN, SITE})
 
 
 def _tracking(key: str, header: str, result: tuple, digits: int = 3, where=frozenset({REPORT, MARKDOWN, SITE}),

@@ -213,7 +213,10 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     if out is not None:
         check_report_folder(out, overwrite)
     store = open_store(data)
-    store.split(split)
+    if not store.split(split):
+        raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
+                              f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
+                              ", or build the store with more sequences")
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
     paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
