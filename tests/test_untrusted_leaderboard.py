@@ -18,6 +18,7 @@ import pytest
 
 from dogma_bench.cli import main
 from dogma_bench.evaluate import write_predictions
+
 from dogma_bench.leaderboard import LeaderboardError, add_entry, load_entries, render_markdown, rescore_entries
 from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT
 from dogma_bench.leaderboard.validate import EntryError
@@ -235,7 +236,7 @@ def test_submitted_text_is_one_literal_markdown_cell(tiny, tmp_path):
     rows = _table_rows(readme)
     # header and rule of both tables (the ranked one is empty: the tiny store is not the benchmark), a row per entry
     assert len(rows) == 2 + 2 + 3 and sum(r.startswith("| - |") for r in rows) == 3
-    assert {len(_cells(r)) for r in rows} == {22}
+    assert {len(_cells(r)) for r in rows} == {len(columns_for(MARKDOWN)) + 1}  # the rank, then the board's columns
     assert "<img" not in readme and "![" not in readme and "<b>" not in readme and "<i>" not in readme
     assert "| 9 |" not in readme and "| 1 | evil" not in readme
     hostile = next(r for r in rows if "evil" in r and "crafted" not in r)
