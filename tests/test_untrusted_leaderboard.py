@@ -18,7 +18,7 @@ import pytest
 
 from dogma_bench.cli import main
 from dogma_bench.evaluate import write_predictions
-
+from dogma_bench.evaluate.columns import MARKDOWN, columns_for
 from dogma_bench.leaderboard import LeaderboardError, add_entry, load_entries, render_markdown, rescore_entries
 from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT
 from dogma_bench.leaderboard.validate import EntryError
