@@ -4,17 +4,23 @@ A reader sees the old content or the new, never half of either, and a failed wri
 old content untouched: what every writer of outputs (checkpoints, prediction sets, recordings,
 leaderboard entries, markers) needs. ``os.replace`` is atomic for files on one file system; a
 folder target is removed just before the rename, the one moment it is absent.
+
+The temporary beside ``path`` is named ``.<name>.<pid>.tmp``. A process killed while writing
+(SIGKILL, power loss) cannot remove its own; the next write of the same ``path`` removes every
+such temporary whose process is no longer alive on this machine (:func:`remove_stale_temporaries`),
+and never one of a live process.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["replacing", "write_text_atomic"]
+__all__ = ["replacing", "write_text_atomic", "temporary_beside", "remove_stale_temporaries"]
 
 
 def _remove(path: Path) -> None:
@@ -22,6 +28,57 @@ def _remove(path: Path) -> None:
         shutil.rmtree(path)
     elif path.exists() or path.is_symlink():
         path.unlink()
+
+
+def _alive(pid: int) -> bool:
+    """A process ``pid`` exists on this machine (signal 0 checks without signalling)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # it exists, owned by another user
+        return True
+    except OSError:
+        return True  # unknown: keep its temporary
+    return True
+
+
+def remove_stale_temporaries(path: str | Path) -> list[Path]:
+    """Remove the temporaries ``.<name>.<pid>.tmp`` beside ``path`` left by processes that are
+    no longer alive; returns what was removed. The current process's own temporary and those of
+    live processes stay. (A folder shared between machines would need the host in the name: pids
+    are only checked on this one.)"""
+    path = Path(path)
+    parent = path.parent
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp$")
+    removed = []
+    try:
+        names = os.listdir(parent) if parent.is_dir() else []
+    except OSError:
+        return removed
+    for name in names:
+        match = pattern.match(name)
+        if not match or int(match.group(1)) == os.getpid() or _alive(int(match.group(1))):
+            continue
+        stale = parent / name
+        try:
+            _remove(stale)
+        except FileNotFoundError:  # removed meanwhile by another process cleaning the same output
+            continue
+        removed.append(stale)
+    return removed
+
+
+def temporary_beside(path: str | Path) -> Path:
+    """The path ``.<name>.<pid>.tmp`` beside ``path``, empty: stale temporaries of dead processes
+    and this process's own earlier one are removed first."""
+    path = Path(path)
+    remove_stale_temporaries(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    _remove(tmp)
+    return tmp
 
 
 @contextmanager
@@ -32,8 +89,7 @@ def replacing(path: str | Path) -> Iterator[Path]:
     folder); when it raises, the temporary is removed and ``path`` is left as it was.
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    _remove(tmp)
+    tmp = temporary_beside(path)
     try:
         yield tmp
     except BaseException:

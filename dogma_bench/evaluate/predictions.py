@@ -11,14 +11,22 @@ A prediction set is a Zarr v3 group (spec: ``docs/predictions.md``)::
 ``meta``: model, team, code (an http(s) link), checkpoint_sha256, data_fingerprint, split,
 hardware, ms_per_frame. Every problem is reported in one line with counts, as a
 :class:`PredictionError` (exit code 2 on the command line).
+
+A prediction set comes from a stranger (``docs/security.md``): it is read only inside its own
+folder (no link out of it, no device or FIFO: :func:`dogma_bench.confined.check_confined`), and
+every size it states (rows of the box columns, chunk shapes, boxes in one frame) is checked
+against the memory budget (:mod:`dogma_bench.limits`) before anything of that size is read.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 import pandas as pd
@@ -27,8 +35,10 @@ from zarr.codecs import ZstdCodec
 
 from dogma_bench import damage
 from dogma_bench.atomic import replacing
+from dogma_bench.confined import check_confined
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.limits import check_budget
 from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
@@ -51,6 +61,15 @@ META_FIELDS = {
 OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none"), "track_min_score": float}
 #: the tracker's score gate for prediction sets that name none
 DEFAULT_TRACK_MIN_SCORE = 0.5
+#: the largest ``ms_per_frame`` believed: an hour per frame (a larger one is a typo or a bomb)
+MAX_MS_PER_FRAME = 3.6e6
+#: dtypes of the ``dynamic`` arrays (docs/predictions.md; the writer stores float16)
+DYNAMIC_DTYPES = ("float16", "float32")
+#: bytes held per box row while a set is read and validated: the columns (9 × 8), the frame's
+#: object column of sequence names, the validation's copies and masks and the duplicate check's hashes
+BOX_ROW_BYTES = 512
+#: the largest ``zarr.json`` read (its attributes are parsed whole): 64 MiB
+MAX_METADATA_BYTES = 64 << 20
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
 _SHA = re.compile(r"^[0-9a-f]{64}$")
@@ -118,6 +137,9 @@ def check_meta(meta) -> dict:
         if kind is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise PredictionError(f"meta.{key} must be a non-negative number, got {value!r}")
+            if key == "ms_per_frame" and value > MAX_MS_PER_FRAME:
+                raise PredictionError(f"meta.ms_per_frame is {value!r}, more than {MAX_MS_PER_FRAME:.0f} ms (an hour) "
+                                      "per frame; state the measured inference time in milliseconds")
             out[key] = float(value)
         elif not isinstance(value, str) or not value.strip():
             raise PredictionError(f"meta.{key} must be a non-empty string, got {value!r}")
@@ -201,11 +223,60 @@ def write_prediction_set(path: str | Path, meta: dict, boxes: pd.DataFrame, dyna
     return path
 
 
+def _check_metadata_sizes(folder: str, what: str) -> None:
+    """Refuse a ``zarr.json`` anywhere in ``folder`` larger than :data:`MAX_METADATA_BYTES` (each is
+    parsed whole when its node is opened)."""
+    if "://" in folder:
+        return
+    for top, _dirs, files in os.walk(folder, followlinks=False):
+        if "zarr.json" in files:
+            meta = Path(top) / "zarr.json"
+            size = meta.stat().st_size
+            if size > MAX_METADATA_BYTES:
+                raise PredictionError(f"{what}: {meta} is {size} bytes, more than the {MAX_METADATA_BYTES >> 20} MiB "
+                                      "a prediction set's metadata may hold; write the prediction set again (dogma-bench predict)")
+
+
+def _check_array_size(arr: zarr.Array, what: str) -> None:
+    """Refuse an array whose stated shape, or one stored chunk (shard) of it, exceeds the memory budget."""
+    item = arr.dtype.itemsize
+    chunk = arr.shards or arr.chunks
+    check_budget(math.prod(arr.shape) * item, f"{what}: an array of shape {tuple(arr.shape)}",
+                 "write the prediction set again (dogma-bench predict)")
+    check_budget(math.prod(chunk) * item, f"{what}: chunks of shape {tuple(chunk)}",
+                 "write the prediction set again (dogma-bench predict), which stores one frame per chunk")
+
+
+@contextmanager
+def _naming(path: str) -> Iterator[None]:
+    """Prefix a :class:`PredictionError` that does not name the prediction set with its path."""
+    try:
+        yield
+    except PredictionError as err:
+        if path in str(err):
+            raise
+        raise PredictionError(f"prediction set {path!r}: {err}") from None
+
+
 def read_predictions(path: str | Path) -> PredictionSet:
-    """Open a prediction set; a missing or foreign path, bad meta or bad columns are refused."""
-    path = str(path)
+    """Open a prediction set; a missing or foreign path, bad meta or bad columns are refused,
+    each message naming the set.
+
+    The folder is checked first: a link out of it or a special file is refused
+    (:func:`~dogma_bench.confined.check_confined`), and so is a column or chunk whose stated
+    size exceeds the memory budget, before it is read."""
+    with _naming(str(path)):
+        return _read(str(path))
+
+
+def _read(path: str) -> PredictionSet:
     if "://" not in path and not Path(path).exists():
         raise PredictionError(f"prediction set {path!r} does not exist")
+    if "://" not in path and not Path(path).is_dir():
+        raise PredictionError(f"prediction set {path!r} is a file, not a folder; a prediction set is a Zarr folder "
+                              "(dogma-bench predict writes one)")
+    check_confined(path, f"prediction set {path!r}")
+    _check_metadata_sizes(path, f"prediction set {path!r}")
     try:
         root = zarr.open_group(path, mode="r")
         attrs = dict(root.attrs)
@@ -220,6 +291,10 @@ def read_predictions(path: str | Path) -> PredictionSet:
         raise PredictionError(f"{path!r} lacks the 'boxes' or 'dynamic' group")
     blame = (f"prediction set {path!r}", "write the prediction set again (dogma-bench predict)")
     group = damage.node(root, "boxes", *blame)
+    dynamic = damage.node(root, "dynamic", *blame)
+    if not isinstance(group, zarr.Group) or not isinstance(dynamic, zarr.Group):
+        raise PredictionError(f"{path!r}: 'boxes' and 'dynamic' must be groups (folders of arrays); write the prediction "
+                              "set again (dogma-bench predict)")
     gattrs = dict(group.attrs)
     seqs = gattrs.get("sequences")
     if not isinstance(seqs, list) or not all(isinstance(s, str) for s in seqs):
@@ -230,18 +305,29 @@ def read_predictions(path: str | Path) -> PredictionSet:
             arr = damage.node(group, col, *blame)
         except KeyError:
             raise PredictionError(f"boxes: column '{col}' is missing") from None
+        if not isinstance(arr, zarr.Array):
+            raise PredictionError(f"boxes: column '{col}' is a group, not an array")
         if arr.ndim != 1:
             raise PredictionError(f"boxes: column '{col}' must be 1-D, has shape {arr.shape}")
         if arr.dtype.kind != np.dtype(dtype).kind:
             raise PredictionError(f"boxes: column '{col}' has dtype {arr.dtype}, expected {dtype}")
+        if col == "sequence":  # every column has this many rows (checked below): the table's size, before any is read
+            check_budget(arr.shape[0] * BOX_ROW_BYTES, f"prediction set {path!r}: {arr.shape[0]} boxes",
+                         "keep fewer boxes (a higher score threshold)")
+        _check_array_size(arr, f"prediction set {path!r}, boxes/{col}")
         data[col] = damage.read(arr, Ellipsis, *blame)
     try:
         track = damage.node(group, "track_id", *blame)
     except KeyError:
         track = None
     if track is not None:
+        if not isinstance(track, zarr.Array):
+            raise PredictionError("boxes: column 'track_id' is a group, not an array")
+        if track.ndim != 1:
+            raise PredictionError(f"boxes: column 'track_id' must be 1-D, has shape {track.shape}")
         if track.dtype.kind not in "iu":
             raise PredictionError(f"boxes: column 'track_id' has dtype {track.dtype}, expected int64")
+        _check_array_size(track, f"prediction set {path!r}, boxes/track_id")
         data["track_id"] = damage.read(track, Ellipsis, *blame)
     lengths = {c: len(v) for c, v in data.items()}
     if len(set(lengths.values())) > 1:
@@ -251,7 +337,7 @@ def read_predictions(path: str | Path) -> PredictionSet:
         raise PredictionError(f"boxes: {int(((codes < 0) | (codes >= len(seqs))).sum())} rows name no listed sequence")
     boxes = pd.DataFrame(data)
     boxes.insert(0, "sequence", np.asarray(seqs, dtype=object)[codes] if len(codes) else np.array([], dtype=object))
-    for seq in list(root["dynamic"].keys()):
+    for seq in list(dynamic.keys()):
         check_sequence_id(seq)
     return PredictionSet(path, meta, boxes, root)
 
@@ -261,7 +347,13 @@ def _count(mask) -> int:
 
 
 def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
-    """Check a prediction set against the data set and split it is for. One message per problem."""
+    """Check a prediction set against the data set and split it is for. One message per problem,
+    naming the set."""
+    with _naming(pred.path):
+        _validate(pred, store, split)
+
+
+def _validate(pred: PredictionSet, store: Store, split: str) -> None:
     meta = pred.meta
     if store.fingerprint is None:
         raise PredictionError(f"the data set {store.path!r} has no fingerprint (its build did not finish)")
@@ -287,14 +379,20 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
     for seq in expected:
         arr = pred.array(f"dynamic/{seq}")
         frames = store.frames(seq)
-        if arr.dtype.kind != "f":
-            raise PredictionError(f"dynamic/{seq} has dtype {arr.dtype}; expected float16 or float32 probabilities")
+        if not isinstance(arr, zarr.Array):
+            raise PredictionError(f"dynamic/{seq} is a group, not an array; write the prediction set again (dogma-bench predict)")
+        if arr.dtype.name not in DYNAMIC_DTYPES:
+            raise PredictionError(f"dynamic/{seq} has dtype {arr.dtype}; the format stores float16 (or float32) "
+                                  "probabilities: write it with write_prediction_set (dogma-bench predict)")
+        if arr.ndim != 3:
+            raise PredictionError(f"dynamic/{seq} has shape {tuple(arr.shape)}; expected [frame, row, col]")
         if tuple(arr.shape[1:]) != grid.shape:
             raise PredictionError(f"dynamic/{seq} has cells {tuple(arr.shape[1:])}, the data set's grid is {grid.shape}: "
                                   f"predict again on this data set (--data {store.path})")
         if arr.shape[0] != frames:
             word = "missing" if arr.shape[0] < frames else "too many"
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
+        _check_array_size(arr, f"prediction set {pred.path!r}, dynamic/{seq}")
         for t in range(0, frames, 25):
             block = pred.read(f"dynamic/{seq}", slice(t, t + 25)).astype(np.float32)
             if not np.isfinite(block).all():
@@ -320,3 +418,13 @@ def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
     dup = b.duplicated(["sequence", "frame", "x", "y", "width", "length", "yaw"])
     if dup.any():
         raise PredictionError(f"{_count(dup)} boxes are duplicates of another box in the same frame")
+    if "track_id" in b.columns:
+        twice = b.duplicated(["sequence", "frame", "track_id"])
+        if twice.any():
+            first = b[twice].iloc[0]
+            raise PredictionError(f"{_count(twice)} boxes repeat a track_id already given in their frame (e.g. track "
+                                  f"{int(first['track_id'])} in sequence {first['sequence']} frame {int(first['frame'])}); "
+                                  "a track has one box per frame")
+    from dogma_bench.tracking.tracker import check_boxes_per_frame
+
+    check_boxes_per_frame(b, f"prediction set {pred.path!r}")

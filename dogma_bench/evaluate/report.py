@@ -21,6 +21,7 @@ import pandas as pd  # noqa: E402
 
 from dogma_bench.conventions import MIN_VISIBILITY  # noqa: E402
 from dogma_bench.paper import paper_curves  # noqa: E402  (re-exported: the report draws them)
+from dogma_bench.untrusted_text import plot_label  # noqa: E402  (model names are a submission's text)
 
 __all__ = ["Column", "TABLE_COLUMNS", "COMPACT_COLUMNS", "table_rows", "score_table", "caption", "format_value",
            "write_report", "paper_curves"]
@@ -181,7 +182,7 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
             ax.plot(paper[key][:, 0], paper[key][:, 1], color="gray", alpha=0.35, lw=1, ls="--" if "cnn" == key[-3:] else "-", label=label)
     for name, r in results.items():
         pr = r["detection"]["pr_curve"]
-        ax.plot(pr["recall"], pr["precision"], lw=1.5, label=f"{name} (AP {r['detection']['ap']:.3f})")
+        ax.plot(pr["recall"], pr["precision"], lw=1.5, label=f"{plot_label(name)} (AP {r['detection']['ap']:.3f})")
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title=f"Detection, IoU 0.5, against the {against}")
     ax.legend(fontsize=7)
     paths["pr"] = out / "pr.png"
@@ -192,7 +193,7 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
         ax.plot(paper["roc_convlstm"][:, 0], paper["roc_convlstm"][:, 1], color="gray", alpha=0.35, lw=1, label="paper CNN+ConvLSTM (Ulm data)")
     for name, r in results.items():
         roc = r["segmentation"]["roc_curve"]
-        ax.plot(roc["fpr"], roc["tpr"], lw=1.5, label=f"{name} (AUC {r['segmentation']['auc']:.4f})")
+        ax.plot(roc["fpr"], roc["tpr"], lw=1.5, label=f"{plot_label(name)} (AUC {r['segmentation']['auc']:.4f})")
     ax.plot([0, 1], [0, 1], color="black", lw=0.5, ls=":")
     ax.set(xlabel="false positive rate", ylabel="true positive rate", xlim=(0, 1), ylim=(0, 1.02), title=f"Static vs dynamic cells, against the {against}")
     ax.legend(fontsize=7)
@@ -203,7 +204,7 @@ def write_report(results: dict[str, dict], out: str | Path, against: str) -> dic
     for name, r in results.items():
         h = (r.get("tracking") or {}).get("hota")
         if h:
-            ax.plot(h["alpha"], h["HOTA_alpha"], lw=1.5, marker=".", label=f"{name} (HOTA {h['hota']:.3f})")
+            ax.plot(h["alpha"], h["HOTA_alpha"], lw=1.5, marker=".", label=f"{plot_label(name)} (HOTA {h['hota']:.3f})")
     ax.set(xlabel="localisation threshold alpha (rotated IoU)", ylabel="HOTA", xlim=(0, 1), ylim=(0, 1.02),
            title=f"Tracking (TrackEval HOTA), against the {against}")
     ax.legend(fontsize=7)
@@ -243,10 +244,10 @@ def _occlusion_timeline(results: dict[str, dict], against: str, path: Path, most
                 end = after if after is not None else start + hidden  # never found again: lost to the end of the run
                 if end - before > 1:
                     ax.barh(y, end - before - 1, left=before + 1, height=height * 0.5, color=colour,
-                            hatch=None if after is not None else "//", label=f"{name}: frames lost" if k == 0 else None)
+                            hatch=None if after is not None else "//", label=f"{plot_label(name)}: frames lost" if k == 0 else None)
             if ev["survived"][i]:
                 ax.plot(start + hidden, y, marker="o", ms=3, color=colour)
-    ax.set_yticks(range(n), [f"{first['sequence'][i]} #{first['track_id'][i]}" for i in rows], fontsize=6)
+    ax.set_yticks(range(n), [plot_label(f"{first['sequence'][i]} #{first['track_id'][i]}") for i in rows], fontsize=6)
     ax.invert_yaxis()
     ax.set(xlabel="frame", title=f"Occlusions (grey: visibility < {MIN_VISIBILITY}), frames lost (hatched: not found again), "
                                  f"dot: same id after; against the {against}")

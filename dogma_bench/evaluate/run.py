@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.predictions import DEFAULT_TRACK_MIN_SCORE, PredictionSet, read_predictions, validate_predictions
@@ -20,7 +21,7 @@ from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import TrackerParams, tracking_scores
 
 __all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "all_labelled", "AGAINST",
-           "check_report_folder", "tracked_files"]
+           "check_report_folder", "tracked_files", "check_out_outside_inputs", "result_labels"]
 
 AGAINST = ("auto", "labels", "truth")
 _BLOCK = 25  # frames per streamed block
@@ -138,8 +139,7 @@ def check_report_folder(out: str | Path, overwrite: bool = False) -> None:
 def _write_report_atomically(results: dict, out: Path, against: str) -> None:
     """The report written in a folder beside ``out``, then moved in file by file (each move atomic):
     a failed write leaves ``out`` as it was, and files in ``out`` that are not the report's stay."""
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
+    tmp = temporary_beside(out)  # stale temporaries of killed runs go too
     try:
         write_report(results, tmp, against)
         out.mkdir(parents=True, exist_ok=True)
@@ -152,6 +152,56 @@ def _write_report_atomically(results: dict, out: Path, against: str) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _local(path: str | Path) -> Path | None:
+    return None if "://" in str(path) else Path(os.path.realpath(path))
+
+
+def check_out_outside_inputs(out: str | Path, inputs: list[str | Path]) -> None:
+    """Refuse a report folder ``out`` that is one of ``inputs`` (the store, the prediction sets)
+    or lies inside one: the report would be written into the data it scores."""
+    target = _local(out)
+    if target is None:
+        return
+    for item in inputs:
+        source = _local(item)
+        if source is not None and (target == source or source in target.parents):
+            raise DogmaBenchError(f"--out {str(out)!r} is inside the input {str(item)!r}; a report is never written into "
+                                  "the data it scores: choose a folder outside it (e.g. --out report)")
+
+
+def result_labels(paths: list[str], models: list[str]) -> list[str]:
+    """One distinct label per prediction set: its model name, and where several sets share one,
+    the name with the shortest tail of each set's path that tells them apart
+    (``m (a/pred.zarr)``, ``m (b/pred.zarr)``). The same set given twice is refused."""
+    real = [os.path.realpath(p) if "://" not in p else p for p in paths]
+    seen: dict[str, str] = {}
+    for path, key in zip(paths, real):
+        if key in seen:
+            raise DogmaBenchError(f"the prediction set {path!r} is given twice (also as {seen[key]!r}); name each set once")
+        seen[key] = path
+    labels = list(models)
+    for model in set(models):
+        group = [i for i, m in enumerate(models) if m == model]
+        if len(group) < 2:
+            continue
+        parts = [Path(real[i]).parts for i in group]
+        for depth in range(1, max(map(len, parts)) + 1):
+            tails = ["/".join(p[-depth:]) for p in parts]
+            if len(set(tails)) == len(tails):
+                break
+        for i, tail in zip(group, tails):
+            labels[i] = f"{model} ({tail})"
+    used: set[str] = set()
+    for i, label in enumerate(labels):  # a model named like another set's label, e.g. "m (a/pred.zarr)"
+        unique, n = label, 1
+        while unique in used:
+            n += 1
+            unique = f"{label} #{n}"
+        labels[i] = unique
+        used.add(unique)
+    return labels
+
+
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
              against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
@@ -162,19 +212,17 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     """
     overwrite = overwrite or overwrite_tracked
     if out is not None:
+        check_out_outside_inputs(out, [data, *predictions])
         check_report_folder(out, overwrite)
     store = open_store(data)
     store.split(split)
     against = resolve_against(store, split, against)
     reference = reference_tables(store, split, against)
     paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
+    sets = [read_predictions(path) for path in predictions]
     results: dict[str, dict] = {}
-    for path in predictions:
-        pred = read_predictions(path)
-        name = pred.meta["model"]
-        if name in results:
-            name = f"{name} ({Path(str(path)).name})"
-        results[name] = score_prediction_set(pred, store, split, against, reference, paper)
+    for label, pred in zip(result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets]), sets):
+        results[label] = score_prediction_set(pred, store, split, against, reference, paper)
     if out is not None:
         _write_report_atomically(results, Path(out), against)
     return results, against

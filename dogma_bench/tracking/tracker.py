@@ -18,6 +18,12 @@ tracking metrics (:mod:`dogma_bench.tracking.metrics`). Per sequence, frame by f
    prediction through missed frames and dies after more than ``max_age`` consecutive misses
    (so an object hidden for up to ``max_age`` frames is re-acquired with the same id).
 
+Memory: associating one frame compares every live track with every detection. A frame's live
+tracks are at most ``max_age + 1`` frames' worth of detections, so a frame of ``n`` boxes costs
+up to ``(max_age + 1) · n² ·`` :data:`ASSOCIATION_BYTES_PER_PAIR` bytes; :func:`check_boxes_per_frame`
+refuses a table with a frame beyond the memory budget (:mod:`dogma_bench.limits`) before any
+tracking (:func:`max_boxes_per_frame`: 4 230 boxes per frame with the default 8 GiB).
+
 Output: the detection rows assigned to confirmed tracks, unchanged (original score, size, yaw),
 with an int64 ``track_id`` (numbered from 0 in each sequence in order of birth). With
 ``backfill`` (default) a track's tentative detections before its confirmation carry its id
@@ -34,11 +40,16 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
+from dogma_bench.limits import check_budget, memory_budget
 from dogma_bench.metrics.iou import BOX_COLUMNS, rotated_iou
 
-__all__ = ["TrackerParams", "track_boxes"]
+__all__ = ["TrackerParams", "track_boxes", "ASSOCIATION_BYTES_PER_PAIR", "max_boxes_per_frame", "check_boxes_per_frame"]
 
 _INFEASIBLE = 1e6
+#: peak bytes per (track, detection) pair of one frame's association: the float64 IoU, distance
+#: and cost matrices, their masks and temporaries (53 measured with tracemalloc) and the
+#: assignment's own copy of the cost matrix, rounded up
+ASSOCIATION_BYTES_PER_PAIR = 80
 
 
 @dataclass(frozen=True)
@@ -97,6 +108,31 @@ class TrackerParams:
 
     def replace(self, **changes) -> "TrackerParams":
         return dataclasses.replace(self, **changes)
+
+
+def max_boxes_per_frame(max_age: int = TrackerParams.max_age) -> int:
+    """The most boxes one frame may hold for its association to fit the memory budget
+    (``(max_age + 1) · n²`` pairs of :data:`ASSOCIATION_BYTES_PER_PAIR` bytes)."""
+    return math.isqrt(memory_budget() // (ASSOCIATION_BYTES_PER_PAIR * (max_age + 1)))
+
+
+def check_boxes_per_frame(boxes: pd.DataFrame, what: str, max_age: int = TrackerParams.max_age) -> None:
+    """Refuse ``boxes`` (``frame`` and, if several sequences, ``sequence``) when one frame holds more
+    boxes than :func:`max_boxes_per_frame`, naming the fullest frame; ``what`` names the table
+    (``"prediction set 'p.zarr'"``). Only counts are computed: no pairwise matrix."""
+    if not len(boxes):
+        return
+    keys = ["sequence", "frame"] if "sequence" in boxes.columns else ["frame"]
+    counts = boxes.groupby(keys, sort=False).size()
+    most = int(counts.max())
+    if most <= max_boxes_per_frame(max_age):
+        return
+    where = counts.idxmax()
+    frame = f"sequence {where[0]} frame {where[1]}" if isinstance(where, tuple) else f"frame {where}"
+    check_budget((max_age + 1) * most * most * ASSOCIATION_BYTES_PER_PAIR,
+                 f"{what}: {most} boxes in {frame} (tracking compares every pair of boxes and tracks in a frame)",
+                 f"keep at most {max_boxes_per_frame(max_age)} boxes per frame (a higher score threshold, "
+                 f"non-maximum suppression)")
 
 
 class _Tracks:
@@ -250,6 +286,7 @@ def track_boxes(boxes: pd.DataFrame, params: TrackerParams = TrackerParams(), dt
         raise ValueError(f"boxes lack column(s) {', '.join(missing)}")
     df = boxes.drop(columns=["track_id"], errors="ignore")
     df = df[df["score"].to_numpy() >= params.min_score]
+    check_boxes_per_frame(df, "the boxes to track", params.max_age)
     ids = np.full(len(df), -1, np.int64)
     if "sequence" in df.columns:
         codes, _ = pd.factorize(df["sequence"], sort=False)
