@@ -1,14 +1,17 @@
 """Atomic replacement of files and folders: write beside the target, then rename onto it.
 
-A reader sees the old content or the new, never half of either, and a failed write leaves the
-old content untouched: what every writer of outputs (checkpoints, prediction sets, recordings,
-leaderboard entries, markers) needs. ``os.replace`` is atomic for files on one file system; a
-folder target is removed just before the rename, the one moment it is absent.
+A reader sees the old content or the new, never half of either, and a failed write (a full
+disk, a read-only folder) leaves the old content untouched: what every writer of outputs
+(checkpoints, prediction sets, recordings, leaderboard entries, markers) needs. ``os.replace`` is
+atomic for files on one file system; a folder target is first renamed aside
+(``.<name>.<pid>.tmp.old``), the new one renamed into place, and the old one removed (or renamed
+back if the second rename fails): between the two renames, the one moment the target is absent.
 
 The temporary beside ``path`` is named ``.<name>.<pid>.tmp``. A process killed while writing
 (SIGKILL, power loss) cannot remove its own; the next write of the same ``path`` removes every
 such temporary whose process is no longer alive on this machine (:func:`remove_stale_temporaries`),
-and never one of a live process.
+and never one of a live process (an old folder set aside by a dead process is renamed back
+when the target is missing).
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
     are only checked on this one.)"""
     path = Path(path)
     parent = path.parent
-    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp$")
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.tmp(\.old)?$")
     removed = []
     try:
         names = os.listdir(parent) if parent.is_dir() else []
@@ -64,6 +67,9 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
             continue
         stale = parent / name
         try:
+            if match.group(2) and not (path.exists() or path.is_symlink()):
+                os.replace(stale, path)  # killed between its two renames: the old content comes back
+                continue
             _remove(stale)
         except FileNotFoundError:  # removed meanwhile by another process cleaning the same output
             continue
@@ -92,12 +98,21 @@ def replacing(path: str | Path) -> Iterator[Path]:
     tmp = temporary_beside(path)
     try:
         yield tmp
+        if path.is_dir() and not path.is_symlink():
+            old = tmp.with_name(f"{tmp.name}.old")
+            _remove(old)
+            os.replace(path, old)
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                os.replace(old, path)
+                raise
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
     except BaseException:
         _remove(tmp)
         raise
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

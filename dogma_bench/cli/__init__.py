@@ -59,7 +59,7 @@ _DECODING_LIBRARIES = frozenset({"zarr", "numcodecs", "json", "pickle", "_pickle
                                  "pandas", "pyarrow", "PIL", "msgpack", "crc32c", "safetensors", "google", "yaml"})
 _DECODING_ERRORS = (json.JSONDecodeError, UnicodeDecodeError, EOFError, struct.error)
 _LONGEST_MESSAGE = 2000
-_TEMPORARY = re.compile(r"(?<![^/])\.([^/]+)\.\d+\.tmp(?=/|$)")
+_TEMPORARY = re.compile(r"(?<![^/])\.([^/]+)\.\d+\.tmp(?:\.old)?(?=/|$)")
 # errno -> (what happened, what to do)
 _OS_ADVICE = {
     errno.ENOSPC: ("no space left on the device", "free space there or write the output to another disk"),

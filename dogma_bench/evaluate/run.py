@@ -172,7 +172,7 @@ def check_out_outside_inputs(out: str | Path, inputs: list[str | Path]) -> None:
 def result_labels(paths: list[str], models: list[str]) -> list[str]:
     """One distinct label per prediction set: its model name, and where several sets share one,
     the name with the shortest tail of each set's path that tells them apart
-    (``m (a/pred.zarr)``, ``m (b/pred.zarr)``). The same set given twice is refused."""
+    (``m (a/pred.zarr)``, ``m (b/pred.zarr)``, ``m (c.zarr)``). The same set given twice is refused."""
     real = [os.path.realpath(p) if "://" not in p else p for p in paths]
     seen: dict[str, str] = {}
     for path, key in zip(paths, real):
@@ -184,13 +184,13 @@ def result_labels(paths: list[str], models: list[str]) -> list[str]:
         group = [i for i, m in enumerate(models) if m == model]
         if len(group) < 2:
             continue
-        parts = [Path(real[i]).parts for i in group]
-        for depth in range(1, max(map(len, parts)) + 1):
-            tails = ["/".join(p[-depth:]) for p in parts]
-            if len(set(tails)) == len(tails):
-                break
-        for i, tail in zip(group, tails):
-            labels[i] = f"{model} ({tail})"
+        parts = {i: Path(real[i]).parts for i in group}
+        for i in group:
+            for depth in range(1, len(parts[i]) + 1):
+                tail = parts[i][-depth:]
+                if all(parts[j][-depth:] != tail for j in group if j != i):
+                    break
+            labels[i] = f"{model} ({'/'.join(tail)})"
     used: set[str] = set()
     for i, label in enumerate(labels):  # a model named like another set's label, e.g. "m (a/pred.zarr)"
         unique, n = label, 1
