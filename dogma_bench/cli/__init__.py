@@ -9,10 +9,11 @@ starting with ``error:`` and no traceback, whatever the command and whatever the
 * a user error (:class:`~dogma_bench.errors.DogmaBenchError`): its message, exit code 2;
 * an ``OSError`` (disk full, permission denied, read-only file system, a file where a folder is
   needed, …): the file it names and what to do, exit code 2;
-* a ``MemoryError``: what ran out and how to bound it (``DOGMA_BENCH_MEMORY_BUDGET``), exit code 2;
-* an error of a library decoding an input (zarr, numcodecs, JSON, pickle, zip, TOML, pandas…)
-  that a reader did not turn into a message itself: the inputs named on the command line that
-  may be damaged, exit code 2;
+* a ``MemoryError`` (or an allocator's "can't allocate memory" / "out of memory", as torch
+  reports it): what ran out and how to bound it (``DOGMA_BENCH_MEMORY_BUDGET``), exit code 2;
+* an error of a library decoding an input (zarr, numcodecs, JSON, pickle, zip, TOML, pandas…,
+  by its type or by where it was raised; torch's checkpoint loader) that a reader did not turn
+  into a message itself: the inputs named on the command line that may be damaged, exit code 2;
 * anything else is a bug (or an input nobody checks yet): ``error: internal error (<type>:
   <message>) …; please report it``, exit code **1**, so that scripts and tests can tell a bug
   from a refused input.
@@ -58,6 +59,7 @@ EXIT_INTERNAL = 1
 _DECODING_LIBRARIES = frozenset({"zarr", "numcodecs", "json", "pickle", "_pickle", "zipfile", "tomllib", "tomli",
                                  "pandas", "pyarrow", "PIL", "msgpack", "crc32c", "safetensors", "google", "yaml"})
 _DECODING_ERRORS = (json.JSONDecodeError, UnicodeDecodeError, EOFError, struct.error)
+_TORCH_LOADING = frozenset({"torch.serialization", "torch._weights_only_unpickler"})
 _LONGEST_MESSAGE = 2000
 _TEMPORARY = re.compile(r"(?<![^/])\.([^/]+)\.\d+\.tmp(?:\.old)?(?=/|$)")
 # errno -> (what happened, what to do)
@@ -132,9 +134,30 @@ def _describe_os_error(err: OSError, argv: list[str]) -> str:
     return f"{happened}{where} while running 'dogma-bench {_command(argv)}' ({_reason(err)}); {fix}"
 
 
+def _out_of_memory(err: BaseException) -> bool:
+    if isinstance(err, MemoryError):
+        return True
+    text = str(err).lower()
+    return isinstance(err, RuntimeError) and ("can't allocate memory" in text or "out of memory" in text)
+
+
+def _frame_modules(err: BaseException) -> list[str]:
+    """The modules of the traceback's frames, outermost first."""
+    modules, tb = [], err.__traceback__
+    while tb is not None:
+        modules.append(str(tb.tb_frame.f_globals.get("__name__", "")))
+        tb = tb.tb_next
+    return modules
+
+
 def _decoding(err: BaseException) -> bool:
-    module = type(err).__module__.split(".")[0]
-    return module in _DECODING_LIBRARIES or isinstance(err, _DECODING_ERRORS)
+    """``err`` comes from decoding an input: a decoding library's own type, or raised inside one
+    (numcodecs raises a plain ``RuntimeError`` for a damaged zstd chunk), or inside torch's loader."""
+    if type(err).__module__.split(".")[0] in _DECODING_LIBRARIES or isinstance(err, _DECODING_ERRORS):
+        return True
+    modules = _frame_modules(err)
+    return bool(modules) and (modules[-1].split(".")[0] in _DECODING_LIBRARIES
+                              or any(m in _TORCH_LOADING for m in modules))
 
 
 def describe_failure(err: BaseException, argv: list[str]) -> tuple[str, int]:
@@ -144,7 +167,7 @@ def describe_failure(err: BaseException, argv: list[str]) -> tuple[str, int]:
         err = err.__cause__
     if isinstance(err, DogmaBenchError):
         return one_line(err, _LONGEST_MESSAGE), EXIT_REFUSED
-    if isinstance(err, MemoryError):
+    if _out_of_memory(err):
         detail = f" ({one_line(err, 300)})" if str(err) else ""
         return (f"out of memory while running 'dogma-bench {_command(argv)}'{detail}: an input is larger than this machine "
                 f"can hold; set {MEMORY_BUDGET_VAR} below the free memory (e.g. {MEMORY_BUDGET_VAR}=4G) so that such inputs "
