@@ -299,7 +299,7 @@ def _read(path: str) -> PredictionSet:
     seqs = gattrs.get("sequences")
     if not isinstance(seqs, list) or not all(isinstance(s, str) for s in seqs):
         raise PredictionError("boxes: the 'sequences' attribute must list the sequence ids")
-    data = {}
+    arrays = {}
     for col, dtype in {"sequence": "int32", **BOX_DTYPES}.items():
         try:
             arr = damage.node(group, col, *blame)
@@ -311,11 +311,7 @@ def _read(path: str) -> PredictionSet:
             raise PredictionError(f"boxes: column '{col}' must be 1-D, has shape {arr.shape}")
         if arr.dtype.kind != np.dtype(dtype).kind:
             raise PredictionError(f"boxes: column '{col}' has dtype {arr.dtype}, expected {dtype}")
-        if col == "sequence":  # every column has this many rows (checked below): the table's size, before any is read
-            check_budget(arr.shape[0] * BOX_ROW_BYTES, f"prediction set {path!r}: {arr.shape[0]} boxes",
-                         "keep fewer boxes (a higher score threshold)")
-        _check_array_size(arr, f"prediction set {path!r}, boxes/{col}")
-        data[col] = damage.read(arr, Ellipsis, *blame)
+        arrays[col] = arr
     try:
         track = damage.node(group, "track_id", *blame)
     except KeyError:
@@ -327,11 +323,16 @@ def _read(path: str) -> PredictionSet:
             raise PredictionError(f"boxes: column 'track_id' must be 1-D, has shape {track.shape}")
         if track.dtype.kind not in "iu":
             raise PredictionError(f"boxes: column 'track_id' has dtype {track.dtype}, expected int64")
-        _check_array_size(track, f"prediction set {path!r}, boxes/track_id")
-        data["track_id"] = damage.read(track, Ellipsis, *blame)
-    lengths = {c: len(v) for c, v in data.items()}
+        arrays["track_id"] = track
+    # every size from the metadata before any column is read
+    lengths = {c: a.shape[0] for c, a in arrays.items()}
     if len(set(lengths.values())) > 1:
         raise PredictionError(f"boxes: columns have different lengths {lengths}")
+    rows = lengths["sequence"]
+    check_budget(rows * BOX_ROW_BYTES, f"prediction set {path!r}: {rows} boxes", "keep fewer boxes (a higher score threshold)")
+    for col, arr in arrays.items():
+        _check_array_size(arr, f"prediction set {path!r}, boxes/{col}")
+    data = {col: damage.read(arr, Ellipsis, *blame) for col, arr in arrays.items()}
     codes = data.pop("sequence")
     if len(codes) and (codes.min() < 0 or codes.max() >= len(seqs)):
         raise PredictionError(f"boxes: {int(((codes < 0) | (codes >= len(seqs))).sum())} rows name no listed sequence")
