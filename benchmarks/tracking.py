@@ -16,7 +16,6 @@ import os
 import time
 from pathlib import Path
 
-import pandas as pd
 
 from benchmarks._util import on_one_core
 from dogma_bench.naive import naive_predict

@@ -226,7 +226,7 @@ def test_submitted_text_is_one_literal_markdown_cell(tiny, tmp_path):
     add_entry(_predictions(tiny, tmp_path / "a.zarr", model="plain", team="lab"), store, board=board,
               required_fingerprint=fingerprint)
     add_entry(_predictions(tiny, tmp_path / "b.zarr", model=HOSTILE_TEXT, team=f"team {HOSTILE_TEXT}", shift=0.4,
-                           hardware=f"cpu\n| 1 | evil |\n<img src=http://z> ![y](http://w)"),
+                           hardware="cpu\n| 1 | evil |\n<img src=http://z> ![y](http://w)"),
               store, board=board, required_fingerprint=fingerprint)
     # an entry file from a pull request: newlines and markup in fields the command never checks
     crafted = json.loads(next((board / "entries").glob("lab--plain.json")).read_text())
