@@ -7,8 +7,7 @@ The commands are listed from the typer app itself: a command added without cases
 placeholders (``{store}``, ``{pred}``, ``{ckpt}`` …); every placeholder has a list of damages
 (missing, garbage bytes, cut short, a folder where a file goes, wrong JSON types…). The cases are
 the product, in a fixed order; a fixed-seed sample of them runs by default, the rest under
-``-m slow``. Cases that fail in parts of the package owned elsewhere are ``xfail(strict=True)``
-with the owner named, so that they turn into failures once fixed and the mark is due to go.
+``-m slow``.
 """
 
 from __future__ import annotations
@@ -324,90 +323,12 @@ NO_INPUT = {"models", "recipes"}
 ALWAYS_SLOW = {"demo"}
 
 #: damages in a part the command never reads: it succeeds (info reads no chunks, label finds the
-#: store labelled and has nothing to do, anchors read the label boxes only)
+#: store labelled and has nothing to do, anchors read the label boxes only, train --init-from
+#: copies the weights into the model typed with --model and never resolves the checkpoint's name)
 NOT_READ = {("info", "store", "garbage chunk of sequences/*/dogma"), ("label", "store", "garbage chunk of sequences/*/dogma"),
-            ("anchors", "store", "garbage chunk of sequences/*/dogma")}
+            ("anchors", "store", "garbage chunk of sequences/*/dogma"), ("train", "ckpt", "model names a module")}
 #: `check` reports a damaged store as its findings: "broken: …" lines and exit code 1
 CHECK_FINDING = re.compile(r"^(broken: .+|\d+ problem\(s\) in .+)$")
-
-# the failing cases by the part of the package that owns the fix: "command|input|damage", one per line
-OWNED_ELSEWHERE_TEXT = {
-    "the store's reader (dogma_bench/store: open_store validating grid, sequences and splits)": """
-        anchors|store|store_grid_rows_text
-        anchors|store|store_huge_grid
-        anchors|store|zarr.json sequences=["../../etc"]
-        anchors|store|zarr.json sequences={"seq-00000": 1}
-        anchors|store|zarr.json splits="test"
-        check|store|store_grid_rows_text
-        check|store|zarr.json splits="test"
-        evaluate|store|store_grid_rows_text
-        evaluate|store|zarr.json sequences=["../../etc"]
-        evaluate|store|zarr.json sequences={"seq-00000": 1}
-        evaluate|store|zarr.json splits="test"
-        info|store|store_grid_rows_text
-        info|store|store_huge_grid
-        info|store|zarr.json sequences={"seq-00000": 1}
-        info|store|zarr.json splits="test"
-        label-quality|store|store_grid_rows_text
-        label-quality|store|store_huge_grid
-        label-quality|store|zarr.json sequences=["../../etc"]
-        label-quality|store|zarr.json sequences={"seq-00000": 1}
-        label-quality|store|zarr.json splits="test"
-        label|store|store_grid_rows_text
-        label|store|store_huge_grid
-        label|store|zarr.json sequences={"seq-00000": 1}
-        label|store|zarr.json splits="test"
-        predict-naive|store|store_grid_rows_text
-        predict-naive|store|zarr.json sequences=["../../etc"]
-        predict-naive|store|zarr.json sequences={"seq-00000": 1}
-        predict-naive|store|zarr.json splits="test"
-        predict|store|store_grid_rows_text
-        predict|store|zarr.json sequences=["../../etc"]
-        predict|store|zarr.json sequences={"seq-00000": 1}
-        predict|store|zarr.json splits="test"
-        train|store|store_grid_rows_text
-        train|store|zarr.json sequences=["../../etc"]
-        train|store|zarr.json sequences={"seq-00000": 1}
-        tune-decode|store|store_grid_rows_text
-        tune-decode|store|zarr.json sequences=["../../etc"]
-        tune-decode|store|zarr.json sequences={"seq-00000": 1}
-        tune-decode|store|zarr.json splits="test"
-        view|store|store_grid_rows_text
-        view|store|zarr.json sequences={"seq-00000": 1}
-        view|store|zarr.json splits="test"
-    """,
-    "the leaderboard (dogma_bench/leaderboard: entries validated when loaded, --board checked)": """
-        leaderboard serve|board|entries_a_file
-        leaderboard serve|board|entry without metrics
-        leaderboard serve|board|team as a list
-        leaderboard show|board|entries_a_file
-        leaderboard show|board|entry without metrics
-        leaderboard show|board|garbage_file
-        leaderboard show|board|team as a list
-        leaderboard site|board|entries_a_file
-        leaderboard site|board|entry without metrics
-        leaderboard site|board|team as a list
-    """,
-    "the checkpoint reader (dogma_bench/models: model names from built-ins and entry points only, grid, anchors and "
-    "config validated, train --init-from included)": """
-        predict|ckpt|anchors malformed
-        predict|ckpt|grid rows text
-        predict|ckpt|model names a module
-        train|ckpt|10^9 input channels
-        train|ckpt|anchors malformed
-        train|ckpt|grid rows text
-        train|ckpt|model names a module
-        tune-decode|ckpt|anchors malformed
-        tune-decode|ckpt|grid rows text
-        tune-decode|ckpt|model names a module
-    """,
-    "the learning curve (dogma_bench/train/curve.py: history rows of the wrong type; no owner in issue 28's split)": """
-        learning-curve|run|history_wrong_types
-    """,
-}
-OWNED_ELSEWHERE: dict[str, str] = {line.strip(): owner for owner, text in OWNED_ELSEWHERE_TEXT.items()
-                                   for line in text.strip().splitlines()}
-
 
 @dataclass(frozen=True)
 class Case:
@@ -451,9 +372,6 @@ def _cases() -> list:
                 marks = []
                 if command in ALWAYS_SLOW or (i > 0 and rng.random() > FAST_SHARE):
                     marks.append(pytest.mark.slow)
-                owner = OWNED_ELSEWHERE.get(case.id)
-                if owner:
-                    marks.append(pytest.mark.xfail(strict=True, reason=f"owned by {owner}"))
                 params.append(pytest.param(case, id=case.id, marks=marks))
     return params
 
@@ -463,8 +381,6 @@ def test_every_command_has_damaged_input_cases():
     for command, argv in COMMANDS.items():
         assert command in NO_INPUT or _placeholders(argv), f"{command} names no input to damage"
         assert set(_placeholders(argv)) <= set(DAMAGES) | CLEAN_ONLY
-    ids = {case.values[0].id for case in _cases()}
-    assert set(OWNED_ELSEWHERE) <= ids, sorted(set(OWNED_ELSEWHERE) - ids)
 
 
 def _argv(argv: list[str], inputs: dict[str, Path], out: Path) -> list[str]:

@@ -30,9 +30,31 @@ def read_history(path: str | Path) -> list[dict]:
     opener = gzip.open if path.suffix == ".gz" else open
     try:
         with opener(path, "rt") as f:
-            return [json.loads(line) for line in f if line.strip()]
+            rows = [json.loads(line) for line in f if line.strip()]
     except (OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as err:
         raise DogmaBenchError(f"{str(path)!r} is not a readable training history ({err})") from None
+    for number, row in enumerate(rows, start=1):
+        problem = _row_problem(row)
+        if problem:
+            raise DogmaBenchError(f"{str(path)!r}, row {number}: {problem}; give the history a training run wrote")
+    return rows
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _row_problem(row) -> str | None:
+    """What is wrong with one history row (the fields the curve reads), or None."""
+    if not isinstance(row, dict):
+        return f"a row is a JSON object, not {type(row).__name__}"
+    if not (isinstance(row.get("step"), int) and not isinstance(row.get("step"), bool)):
+        return f"'step' must be an integer, not {row.get('step')!r:.40}"
+    if "loss" in row and not _is_number(row["loss"]):
+        return f"'loss' must be a number, not {row['loss']!r:.40}"
+    if "val_ap" in row and not (isinstance(row["val_ap"], dict) and all(_is_number(v) for v in row["val_ap"].values())):
+        return "'val_ap' must map names to numbers"
+    return None
 
 
 def plot_learning_curve(history: list[dict], out: str | Path, title: str = "") -> Path:
