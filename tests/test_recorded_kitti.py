@@ -175,8 +175,8 @@ def test_evaluate_against_kitti_truth_ignores_what_nobody_labelled(tracking, tmp
     c, s = np.cos(HEADING), np.sin(HEADING)
     behind = [(-6.0 * c, -6.0 * s)]  # 6 m behind the car: outside the camera's view
     dont_care = [(7.0 * np.cos(HEADING - np.deg2rad(25)), 7.0 * np.sin(HEADING - np.deg2rad(25)))]  # in the don't-care wedge
-    extra = [dict(sequence=seq, frame=t, x=x, y=y, width=1.8, length=4.0, yaw=0.0, score=0.99, track_id=100 + t)
-             for t in range(drive.frames) for x, y in behind + dont_care]
+    extra = [dict(sequence=seq, frame=t, x=x, y=y, width=1.8, length=4.0, yaw=0.0, score=0.99, track_id=1000 + k)
+             for t in range(drive.frames) for k, (x, y) in enumerate(behind + dont_care)]  # a track each, one box a frame
     in_view = dict(sequence=seq, frame=0, x=4.0 * c, y=4.0 * s, width=1.8, length=4.0, yaw=HEADING, score=0.5, track_id=99)
     boxes = pd.concat([perfect, pd.DataFrame(extra), pd.DataFrame([in_view])], ignore_index=True)
     dynamic = {seq: np.zeros((drive.frames, g.rows, g.cols), np.float32)}
