@@ -11,7 +11,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["finite_or_none", "format_number", "is_number"]
+__all__ = ["finite_or_none", "format_number", "is_int", "is_number"]
 
 
 def finite_or_none(value):
@@ -33,6 +33,11 @@ def finite_or_none(value):
 def is_number(value) -> bool:
     """A finite real number (not a bool, not None, not NaN or infinite)."""
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)) and math.isfinite(value)
+
+
+def is_int(value) -> bool:
+    """An integer (not a bool): what a count read from a file must be."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def format_number(value, digits: int, missing: str = "-") -> str:

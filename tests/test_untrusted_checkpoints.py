@@ -22,7 +22,7 @@ from dogma_bench.limits import ResourceLimitError
 from dogma_bench.models import ModelError, create_model, load_checkpoint, save_checkpoint
 from dogma_bench.pipeline import build_store
 from dogma_bench.sim import load_recipe
-from tests.conftest import DATASETS, ROOT
+from tests.conftest import DATASETS, ROOT, refused_in_one_line
 
 TINY_GRID = {"rows": 64, "cols": 64, "resolution": 0.3}
 
@@ -71,18 +71,6 @@ def _rewrite(path: Path, **changes) -> Path:
     return path
 
 
-def _one_error(capsys, argv: list[str], *needles: str) -> str:
-    code = main(argv)
-    captured = capsys.readouterr()
-    lines = [line for line in captured.err.splitlines() if line.strip()]
-    assert code == 2, captured.err + captured.out
-    assert len(lines) == 1 and lines[0].startswith("error: "), captured.err
-    assert "Traceback" not in captured.err + captured.out
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
-
-
 @pytest.fixture()
 def planted(tmp_path, monkeypatch):
     """``evil_dogma_plant.py`` in the working folder and on ``sys.path``; the file it writes on import."""
@@ -103,7 +91,7 @@ def test_checkpoint_naming_a_planted_module_never_imports_it(store_path, planted
     ckpt = _rewrite(_good_checkpoint(tmp_path / "model.pt"), model=f"{module}:Model")
     argv = {"predict": ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(tmp_path / "p.zarr")],
             "tune-decode": ["tune-decode", "--checkpoint", str(ckpt), "--data", str(store_path), "--frames", "2"]}[command]
-    line = _one_error(capsys, argv, str(ckpt), f"{module}:Model", "not built in or an installed plugin",
+    line = refused_in_one_line(capsys, argv, str(ckpt), f"{module}:Model", "not built in or an installed plugin",
                       f"--model {module}:Model")
     assert module not in sys.modules and not side_effect.exists(), line
     assert not (tmp_path / "p.zarr").exists()
@@ -112,7 +100,7 @@ def test_checkpoint_naming_a_planted_module_never_imports_it(store_path, planted
 def test_checkpoint_naming_this_prints_no_zen(store_path, tmp_path, capsys):
     was_imported = "this" in sys.modules
     ckpt = _rewrite(_good_checkpoint(tmp_path / "model.pt"), model="this:X")
-    _one_error(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(tmp_path / "p.zarr")],
+    refused_in_one_line(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(tmp_path / "p.zarr")],
                "'this:X'")
     assert was_imported or "this" not in sys.modules
     with pytest.raises(ModelError, match="not built in or an installed plugin"):
@@ -122,7 +110,7 @@ def test_checkpoint_naming_this_prints_no_zen(store_path, tmp_path, capsys):
 def test_a_wrong_model_typed_does_not_trust_the_checkpoint(store_path, planted, tmp_path, capsys):
     module, side_effect = planted
     ckpt = _rewrite(_good_checkpoint(tmp_path / "model.pt"), model=f"{module}:Model")
-    _one_error(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--model", "cnn",
+    refused_in_one_line(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--model", "cnn",
                         "--out", str(tmp_path / "p.zarr")], "not built in or an installed plugin")
     assert module not in sys.modules and not side_effect.exists()
 
@@ -166,7 +154,7 @@ def test_resume_of_a_run_naming_a_planted_module(store_path, planted, tmp_path, 
     saved = {"data": str(store_path), "data_fingerprint": open_store(store_path).fingerprint,
              "config": {"model": f"{module}:Model", "max_steps": 1}}
     (run / "train_config.json").write_text(json.dumps(saved))
-    _one_error(capsys, ["train", "--data", str(store_path), "--out", str(run), "--resume"],
+    refused_in_one_line(capsys, ["train", "--data", str(store_path), "--out", str(run), "--resume"],
                "train_config.json", f"--model {module}:Model")
     assert module not in sys.modules and not side_effect.exists()
 
@@ -211,7 +199,7 @@ def test_malformed_checkpoint_field(store_path, tmp_path, capsys, case):
     changes, field = MALFORMED[case]
     ckpt = _rewrite(_good_checkpoint(tmp_path / "model.pt"), **changes)
     out = tmp_path / "p.zarr"
-    _one_error(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(out)],
+    refused_in_one_line(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(out)],
                str(ckpt), field)
     assert not out.exists()
 
@@ -221,7 +209,7 @@ def test_option_making_the_model_huge_is_refused_before_allocation(store_path, t
     ckpt = _good_checkpoint(tmp_path / "model.pt", "convlstm")
     config = torch.load(ckpt, weights_only=True)["config"]
     _rewrite(ckpt, config={**config, "options": {**config["options"], "lstm_channels": 10**6}})
-    _one_error(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(tmp_path / "p.zarr")],
+    refused_in_one_line(capsys, ["predict", "--checkpoint", str(ckpt), "--data", str(store_path), "--out", str(tmp_path / "p.zarr")],
                str(ckpt), "lstm_channels", "memory budget")
 
 
@@ -259,7 +247,7 @@ def test_average_of_mismatched_checkpoints(tmp_path, capsys, how):
         second = _variant(tmp_path, "b", change)
         needle = {"missing weight": "presence", "extra weight": "presence", "shape": "shape", "dtype": "dtype"}[how]
     out = tmp_path / "new" / "avg.pt"
-    _one_error(capsys, ["average-checkpoints", str(first), str(second), "--out", str(out)], str(second), needle)
+    refused_in_one_line(capsys, ["average-checkpoints", str(first), str(second), "--out", str(out)], str(second), needle)
     assert not out.parent.exists()
 
 

@@ -12,11 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from dogma_bench.cli import main
 from dogma_bench.pipeline import build_store
 from dogma_bench.sim import load_recipe
 from dogma_bench.store import open_store
-from tests.conftest import DATASETS
+from tests.conftest import DATASETS, refused_in_one_line
 
 
 @pytest.fixture(scope="module")
@@ -39,18 +38,6 @@ def _set_attrs(store: Path, **changes) -> None:
     meta = json.loads((store / "zarr.json").read_text())
     meta["attributes"].update(changes)
     (store / "zarr.json").write_text(json.dumps(meta))
-
-
-def _one_error(capsys, argv: list[str], *needles: str) -> str:
-    code = main(argv)
-    captured = capsys.readouterr()
-    lines = [line for line in captured.err.splitlines() if line.strip()]
-    assert code == 2, captured.err + captured.out
-    assert len(lines) == 1 and lines[0].startswith("error: "), captured.err
-    assert "Traceback" not in captured.err + captured.out
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 def _attrs(clean: Path) -> dict:
@@ -84,7 +71,7 @@ def test_malformed_root_attribute(clean, tmp_path, capsys, case, command):
     _set_attrs(bad, **change(_attrs(clean)))
     out = tmp_path / "p.zarr"
     argv = ["info", str(bad)] if command == "info" else ["predict-naive", "--data", str(bad), "--out", str(out)]
-    _one_error(capsys, argv, str(bad), needle)
+    refused_in_one_line(capsys, argv, str(bad), needle)
     assert not out.exists()
 
 
@@ -101,7 +88,7 @@ def test_chunk_linked_out_of_the_store(clean, tmp_path, capsys, target):
     chunk.unlink()
     chunk.symlink_to(source)
     out = tmp_path / "p.zarr"
-    _one_error(capsys, ["predict-naive", "--data", str(bad), "--out", str(out)], str(bad), "outside the folder")
+    refused_in_one_line(capsys, ["predict-naive", "--data", str(bad), "--out", str(out)], str(bad), "outside the folder")
     assert not out.exists()
 
 
@@ -111,7 +98,7 @@ def test_sequence_folder_linked_out_of_the_store(clean, tmp_path, capsys):
     folder = bad / "sequences" / seq
     shutil.rmtree(folder)
     folder.symlink_to(clean / "sequences" / seq)
-    _one_error(capsys, ["info", str(bad)], str(bad), "outside the folder")
+    refused_in_one_line(capsys, ["info", str(bad)], str(bad), "outside the folder")
 
 
 def test_a_link_inside_the_store_is_read(clean, tmp_path):
@@ -131,13 +118,13 @@ def test_dogma_array_stating_a_huge_shape(clean, tmp_path, capsys):
     meta["shape"] = [10**9, *meta["shape"][1:]]
     meta_path.write_text(json.dumps(meta))
     out = tmp_path / "p.zarr"
-    _one_error(capsys, ["predict-naive", "--data", str(bad), "--out", str(out)], str(bad), "dogma")
+    refused_in_one_line(capsys, ["predict-naive", "--data", str(bad), "--out", str(out)], str(bad), "dogma")
     assert not out.exists()
 
 
 def test_crop_larger_than_the_grid(clean, tmp_path, capsys):
     out = tmp_path / "run"
-    _one_error(capsys, ["train", "--model", "cnn", "--data", str(clean), "--out", str(out), "--crop", "1000",
+    refused_in_one_line(capsys, ["train", "--model", "cnn", "--data", str(clean), "--out", str(out), "--crop", "1000",
                         "--window", "4", "--max-steps", "1"], str(clean), "crop")
     assert not out.exists()
 

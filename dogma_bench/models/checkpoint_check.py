@@ -9,7 +9,6 @@ tracking blocks, and the weights. :func:`check_checkpoint_fields` refuses a malf
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import fields
 from typing import Any
@@ -20,6 +19,7 @@ from dogma_bench.conventions import CHANNELS
 from dogma_bench.grid import PRESETS
 from dogma_bench.limits import check_budget
 from dogma_bench.models.interface import HEADS, ModelError
+from dogma_bench.numbers import is_int, is_number
 from dogma_bench.targets import DecodeParams
 
 __all__ = ["MAX_GRID_CELLS_PER_SIDE", "check_checkpoint_fields", "check_decode_block", "state_dict_bytes"]
@@ -41,16 +41,10 @@ def _fail(where: str, field: str, problem: str) -> ModelError:
                       "(or dogma_bench.models.save_checkpoint)")
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _is_json_scalar(value: Any) -> bool:
-    return value is None or isinstance(value, (bool, str)) and len(str(value)) <= _MAX_NAME or _is_number(value)
+    return value is None or isinstance(value, (bool, str)) and len(str(value)) <= _MAX_NAME or is_number(value)
 
 
 def _check_name(where: str, name: Any) -> None:
@@ -65,7 +59,7 @@ def _check_config(where: str, config: Any, channels: list[str]) -> None:
     if preset not in PRESETS:
         raise _fail(where, "config.preset", f"is {preset!r:.80}, not one of {', '.join(PRESETS)}")
     in_channels = config["in_channels"]
-    if not _is_int(in_channels) or in_channels != len(channels):
+    if not is_int(in_channels) or in_channels != len(channels):
         raise _fail(where, "config.in_channels", f"is {in_channels!r:.80}; it must be the number of channels the "
                     f"checkpoint names ({len(channels)})")
     options = config["options"]
@@ -94,10 +88,10 @@ def _check_grid(where: str, grid: Any) -> None:
         raise _fail(where, "grid", "is not a {rows, cols, resolution} table")
     for key in ("rows", "cols"):
         value = grid[key]
-        if not _is_int(value) or not 1 <= value <= MAX_GRID_CELLS_PER_SIDE:
+        if not is_int(value) or not 1 <= value <= MAX_GRID_CELLS_PER_SIDE:
             raise _fail(where, f"grid.{key}", f"is {value!r:.80}, not a number of cells in [1, {MAX_GRID_CELLS_PER_SIDE}]")
     resolution = grid["resolution"]
-    if not _is_number(resolution) or not 0 < resolution <= 100:
+    if not is_number(resolution) or not 0 < resolution <= 100:
         raise _fail(where, "grid.resolution", f"is {resolution!r:.80}, not a cell size in metres in (0, 100]")
 
 
@@ -107,9 +101,9 @@ def _check_anchors(where: str, anchors: Any) -> None:
         raise _fail(where, "anchors", "is not a {shapes, orientations_deg} table")
     shapes, orientations = anchors["shapes"], anchors["orientations_deg"]
     if (not isinstance(shapes, list) or len(shapes) != shapes_n
-            or not all(isinstance(s, list) and len(s) == 2 and all(_is_number(v) and v > 0 for v in s) for s in shapes)):
+            or not all(isinstance(s, list) and len(s) == 2 and all(is_number(v) and v > 0 for v in s) for s in shapes)):
         raise _fail(where, "anchors.shapes", f"is not {shapes_n} pairs of positive (width, length) in metres")
-    if not isinstance(orientations, list) or len(orientations) != orientations_n or not all(map(_is_number, orientations)):
+    if not isinstance(orientations, list) or len(orientations) != orientations_n or not all(map(is_number, orientations)):
         raise _fail(where, "anchors.orientations_deg", f"is not {orientations_n} finite angles in degrees")
 
 
@@ -120,10 +114,10 @@ def check_decode_block(where: str, decode: Any) -> None:
     if not isinstance(decode, dict) or not set(decode) <= known:
         raise _fail(where, "decode", f"is not a table of {', '.join(sorted(known))}")
     for key in ("score_threshold", "nms_iou"):
-        if key in decode and not _is_number(decode[key]):
+        if key in decode and not is_number(decode[key]):
             raise _fail(where, f"decode.{key}", f"is {decode[key]!r:.80}, not a number")
     candidates = decode.get("max_candidates")
-    if candidates is not None and not _is_int(candidates):
+    if candidates is not None and not is_int(candidates):
         raise _fail(where, "decode.max_candidates", f"is {candidates!r:.80}, not an integer or null")
     if "vote" in decode and not isinstance(decode["vote"], bool):
         raise _fail(where, "decode.vote", f"is {decode['vote']!r:.80}, not true or false")
@@ -141,7 +135,7 @@ def _check_train(where: str, train: Any) -> None:
     if not isinstance(train, dict):
         raise _fail(where, "train", "is not a table")
     steps = train.get("steps")
-    if steps is not None and not (_is_int(steps) and steps >= 0):
+    if steps is not None and not (is_int(steps) and steps >= 0):
         raise _fail(where, "train.steps", f"is {steps!r:.80}, not a number of steps")
     run = train.get("config")
     if run is None:
@@ -166,7 +160,7 @@ def check_checkpoint_fields(data: dict, where: str) -> None:
     name, config, channels, grid, anchors, data fingerprint, weights or optional decode / tracking /
     train blocks are malformed, with one :class:`ModelError` naming the field."""
     version = data.get("format_version")
-    if not _is_int(version) or version < 1:
+    if not is_int(version) or version < 1:
         raise _fail(where, "format_version", f"is {version!r:.80}, not a version number")
     _check_name(where, data["model"])
     channels = _check_channels(where, data["channels"])
@@ -185,7 +179,7 @@ def check_checkpoint_fields(data: dict, where: str) -> None:
     if "tracking" in data:
         tracking = data["tracking"]
         score = tracking.get("min_score") if isinstance(tracking, dict) else None
-        if not (isinstance(tracking, dict) and set(tracking) <= {"min_score"} and _is_number(score) and 0 <= score <= 1):
+        if not (isinstance(tracking, dict) and set(tracking) <= {"min_score"} and is_number(score) and 0 <= score <= 1):
             raise _fail(where, "tracking", "is not a {min_score} table with min_score in [0, 1]")
     if "train" in data:
         _check_train(where, data["train"])

@@ -9,12 +9,12 @@ before any grid-sized array is made.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from dogma_bench.confined import EscapingPathError, check_relative_key
 from dogma_bench.conventions import CHANNELS
 from dogma_bench.limits import check_budget
+from dogma_bench.numbers import is_int, is_number
 from dogma_bench.store.format import StoreError, check_sequence_id
 
 __all__ = ["MAX_FRAMES", "MAX_SEQUENCES", "check_anchors_attr", "check_root_attrs", "frame_bytes"]
@@ -31,12 +31,6 @@ def _fail(where: str, key: str, problem: str) -> StoreError:
                       "by dogma-bench (rebuild it: dogma-bench build RECIPE --out PATH)")
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def frame_bytes(rows: int, cols: int, channels: int) -> int:
@@ -49,10 +43,10 @@ def _check_grid(where: str, grid: Any, channels: int) -> None:
         raise _fail(where, "grid", "is not a {rows, cols, resolution} table")
     for key in ("rows", "cols"):
         value = grid.get(key)
-        if not _is_int(value) or value < 1:
+        if not is_int(value) or value < 1:
             raise _fail(where, f"grid.{key}", f"is {value!r:.80}, not a positive number of cells")
     resolution = grid.get("resolution")
-    if not _is_number(resolution) or not 0 < resolution <= 100:
+    if not is_number(resolution) or not 0 < resolution <= 100:
         raise _fail(where, "grid.resolution", f"is {resolution!r:.80}, not a cell size in metres in (0, 100]")
     rows, cols = grid["rows"], grid["cols"]
     check_budget(frame_bytes(rows, cols, channels), f"{where}: a grid of {rows} × {cols} cells (one float32 DOGMa frame)",
@@ -89,7 +83,7 @@ def check_root_attrs(where: str, attrs: dict) -> None:
     channels, grid, time step, sequences or splits are malformed, or whose grid would exceed the
     memory budget."""
     version = attrs.get("format_version")
-    if not _is_int(version) or version < 1:
+    if not is_int(version) or version < 1:
         raise _fail(where, "format_version", f"is {version!r:.80}, not a version number")
     channels = attrs.get("channels")
     if (not isinstance(channels, list) or not channels or len(set(map(str, channels))) != len(channels)
@@ -97,7 +91,7 @@ def check_root_attrs(where: str, attrs: dict) -> None:
         raise _fail(where, "channels", f"is {channels!r:.120}, not a list of distinct DOGMa channels ({', '.join(CHANNELS)})")
     _check_grid(where, attrs.get("grid"), len(channels))
     dt = attrs.get("dt")
-    if not _is_number(dt) or not 0 < dt <= _MAX_DT:
+    if not is_number(dt) or not 0 < dt <= _MAX_DT:
         raise _fail(where, "dt", f"is {dt!r:.80}, not a time between frames in (0, {_MAX_DT:g}] s")
     _check_splits(where, attrs.get("splits"), _check_sequences(where, attrs))
     fingerprint = attrs.get("fingerprint")
@@ -120,7 +114,7 @@ def check_anchors_attr(where: str, anchors: Any) -> None:
     shapes = anchors.get("shapes") if isinstance(anchors, dict) else None
     orientations = anchors.get("orientations_deg") if isinstance(anchors, dict) else None
     if (not isinstance(shapes, list) or len(shapes) != _ANCHOR_SHAPES
-            or not all(isinstance(s, list) and len(s) == 2 and all(_is_number(v) and v > 0 for v in s) for s in shapes)):
+            or not all(isinstance(s, list) and len(s) == 2 and all(is_number(v) and v > 0 for v in s) for s in shapes)):
         raise _fail(where, "anchors.shapes", f"is not {_ANCHOR_SHAPES} pairs of positive (width, length) in metres")
-    if not isinstance(orientations, list) or len(orientations) != _ANCHOR_ORIENTATIONS or not all(map(_is_number, orientations)):
+    if not isinstance(orientations, list) or len(orientations) != _ANCHOR_ORIENTATIONS or not all(map(is_number, orientations)):
         raise _fail(where, "anchors.orientations_deg", f"is not {_ANCHOR_ORIENTATIONS} finite angles in degrees")

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from dogma_bench.errors import DogmaBenchError
+from dogma_bench.numbers import is_number
 
 __all__ = ["read_history", "plot_learning_curve"]
 
@@ -40,9 +41,6 @@ def read_history(path: str | Path) -> list[dict]:
     return rows
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
 
 def _row_problem(row) -> str | None:
     """What is wrong with one history row (the fields the curve reads), or None."""
@@ -50,9 +48,9 @@ def _row_problem(row) -> str | None:
         return f"a row is a JSON object, not {type(row).__name__}"
     if not (isinstance(row.get("step"), int) and not isinstance(row.get("step"), bool)):
         return f"'step' must be an integer, not {row.get('step')!r:.40}"
-    if "loss" in row and not _is_number(row["loss"]):
+    if "loss" in row and not is_number(row["loss"]):
         return f"'loss' must be a number, not {row['loss']!r:.40}"
-    if "val_ap" in row and not (isinstance(row["val_ap"], dict) and all(_is_number(v) for v in row["val_ap"].values())):
+    if "val_ap" in row and not (isinstance(row["val_ap"], dict) and all(is_number(v) for v in row["val_ap"].values())):
         return "'val_ap' must map names to numbers"
     return None
 
