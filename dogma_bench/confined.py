@@ -39,29 +39,44 @@ def check_confined(folder: str | Path, what: str, max_depth: int | None = None) 
     root = os.path.realpath(text)
     if not os.path.isdir(root):
         return  # the reader reports a missing folder in its own words
-    for top, dirs, files in os.walk(root, followlinks=False):
-        entries = dirs + files
-        depth = 0 if top == root else os.path.relpath(top, root).count(os.sep) + 1
-        if max_depth is not None and depth + 1 >= max_depth:
-            dirs[:] = []  # this level's entries are checked below; nothing deeper is walked
-        for name in entries:
-            full = os.path.join(top, name)
-            relative = os.path.relpath(full, root)
+    # breadth-first over os.scandir: an entry's type comes with the directory listing (no lstat per
+    # file, which made this walk most of a prediction set's opening time)
+    level, depth = [root], 0
+    while level and (max_depth is None or depth < max_depth):
+        deeper = []
+        for top in level:
             try:
-                mode = os.lstat(full).st_mode
-            except OSError as err:
-                raise EscapingPathError(f"{what}: cannot read {relative!r} ({err.strerror})") from None
-            if stat.S_ISLNK(mode):
-                target = os.path.realpath(full)
-                if not _inside(target, root):
-                    raise EscapingPathError(f"{what}: {relative!r} is a link to {target!r}, outside the folder; "
-                                            "copy the file in (e.g. cp -rL) instead of linking it")
-                if not os.path.exists(target):
-                    raise EscapingPathError(f"{what}: {relative!r} is a dangling link; remove it")
-                mode = os.stat(target).st_mode
-            if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
-                raise EscapingPathError(f"{what}: {relative!r} is not a regular file or folder "
-                                        "(a device, FIFO or socket); remove it")
+                with os.scandir(top) as listing:
+                    entries = list(listing)
+            except OSError:
+                continue  # as os.walk did: a folder that cannot be listed cannot be read from either
+            for entry in entries:
+                try:
+                    if entry.is_symlink():
+                        _check_link(entry.path, root, what)
+                    elif entry.is_dir(follow_symlinks=False):
+                        deeper.append(entry.path)
+                    elif not entry.is_file(follow_symlinks=False):
+                        raise EscapingPathError(f"{what}: {os.path.relpath(entry.path, root)!r} is not a regular file or "
+                                                "folder (a device, FIFO or socket); remove it")
+                except OSError as err:
+                    raise EscapingPathError(f"{what}: cannot read {os.path.relpath(entry.path, root)!r} ({err.strerror})") from None
+        level, depth = deeper, depth + 1
+
+
+def _check_link(full: str, root: str, what: str) -> None:
+    """Refuse the link ``full`` unless it resolves to a regular file or folder inside ``root``."""
+    relative = os.path.relpath(full, root)
+    target = os.path.realpath(full)
+    if not _inside(target, root):
+        raise EscapingPathError(f"{what}: {relative!r} is a link to {target!r}, outside the folder; "
+                                "copy the file in (e.g. cp -rL) instead of linking it")
+    if not os.path.exists(target):
+        raise EscapingPathError(f"{what}: {relative!r} is a dangling link; remove it")
+    mode = os.stat(target).st_mode
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise EscapingPathError(f"{what}: {relative!r} is not a regular file or folder "
+                                "(a device, FIFO or socket); remove it")
 
 
 def check_relative_key(key: str, what: str) -> str:

@@ -24,7 +24,7 @@ import math
 import os
 import re
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -44,7 +44,7 @@ from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
 __all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "DEFAULT_TRACK_MIN_SCORE", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
-           "read_predictions", "validate_predictions"]
+           "read_predictions", "validate_predictions", "block_frames"]
 
 FORMAT_NAME = "dogma-bench-predictions"
 FORMAT_VERSION = 1
@@ -71,7 +71,25 @@ BOX_ROW_BYTES = 512
 MAX_METADATA_BYTES = 64 << 20
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
+#: frames per block of the dynamic scores read at once: at least this many...
+MIN_BLOCK_FRAMES = 25
+#: ...and as many as fit this budget at :data:`BLOCK_BYTES_PER_CELL` (every call to zarr costs
+#: milliseconds of its async machinery, so a few large reads beat many small ones)
+BLOCK_BYTES = 64 << 20
+#: bytes per cell and frame held while a block is scored: the predicted score as float16 and
+#: float32, the DOGMa's m_occ as float32, truth and label cells, masks and positions
+BLOCK_BYTES_PER_CELL = 16
+#: bytes of a set's dynamic scores (float16 as stored) that validation keeps for the scoring pass
+#: to use instead of reading them again; beyond this, scoring reads them a second time
+KEEP_DYNAMIC_BYTES = 512 << 20
 _SHA = re.compile(r"^[0-9a-f]{64}$")
+
+
+def block_frames(cells_per_frame: int) -> int:
+    """Frames per block of the streamed reads (validation and segmentation share it, so that the
+    blocks validation keeps are the ones scoring asks for): :data:`BLOCK_BYTES` at
+    :data:`BLOCK_BYTES_PER_CELL`, at least :data:`MIN_BLOCK_FRAMES`. For 192 × 192 cells 113."""
+    return max(MIN_BLOCK_FRAMES, BLOCK_BYTES // max(1, BLOCK_BYTES_PER_CELL * cells_per_frame))
 _ZSTD = ZstdCodec(level=3)
 
 
@@ -88,6 +106,11 @@ class PredictionSet:
     meta: dict
     boxes: pd.DataFrame
     group: zarr.Group
+    #: nodes opened so far by :meth:`array` (opening one parses its ``zarr.json``; a set is not written while scored)
+    _nodes: dict = field(default_factory=dict, repr=False, compare=False)
+    #: ``(sequence, start, stop) -> block`` of dynamic scores as stored, read (and checked) by
+    #: :func:`validate_predictions` with ``keep_dynamic``; :meth:`dynamic` hands each out once
+    _kept: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def sequences(self) -> list[str]:
@@ -95,8 +118,10 @@ class PredictionSet:
 
     def array(self, name: str) -> zarr.Array:
         """``boxes/<column>`` or ``dynamic/<sequence>``; a broken ``zarr.json`` is a :class:`~dogma_bench.damage.DamagedFileError`."""
-        group, key = name.split("/", 1)
-        return damage.node(damage.node(self.group, group, *self._blame()), key, *self._blame())
+        if name not in self._nodes:
+            group, key = name.split("/", 1)
+            self._nodes[name] = damage.node(damage.node(self.group, group, *self._blame()), key, *self._blame())
+        return self._nodes[name]
 
     def read(self, name: str, selection=Ellipsis) -> np.ndarray:
         """Values of :meth:`array` ``name``; a damaged chunk is a :class:`~dogma_bench.damage.DamagedFileError` naming its file."""
@@ -106,7 +131,11 @@ class PredictionSet:
         return f"prediction set {self.path!r}", "write the prediction set again (dogma-bench predict)"
 
     def dynamic(self, seq: str, frames=slice(None)) -> np.ndarray:
-        return np.asarray(self.read(f"dynamic/{check_sequence_id(seq)}", frames), dtype=np.float32)
+        """Predicted scores ``[t, rows, cols]`` float32 of ``frames`` (a slice) of sequence ``seq``;
+        a block validation kept is handed out (once) instead of read again."""
+        kept = self._kept.pop((seq, frames.start, frames.stop), None) if isinstance(frames, slice) else None
+        values = kept if kept is not None else self.read(f"dynamic/{check_sequence_id(seq)}", frames)
+        return np.asarray(values, dtype=np.float32)
 
 
 def check_meta(meta) -> dict:
@@ -346,14 +375,15 @@ def _count(mask) -> int:
     return int(np.count_nonzero(mask))
 
 
-def validate_predictions(pred: PredictionSet, store: Store, split: str) -> None:
+def validate_predictions(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool = False) -> None:
     """Check a prediction set against the data set and split it is for. One message per problem,
-    naming the set."""
+    naming the set. ``keep_dynamic``: keep the blocks of dynamic scores read for the check (up to
+    :data:`KEEP_DYNAMIC_BYTES`) for :meth:`PredictionSet.dynamic`, so that scoring reads them once."""
     with _naming(pred.path):
-        _validate(pred, store, split)
+        _validate(pred, store, split, keep_dynamic)
 
 
-def _validate(pred: PredictionSet, store: Store, split: str) -> None:
+def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool = False) -> None:
     meta = pred.meta
     if store.fingerprint is None:
         raise PredictionError(f"the data set {store.path!r} has no fingerprint (its build did not finish)")
@@ -376,6 +406,8 @@ def _validate(pred: PredictionSet, store: Store, split: str) -> None:
     if extra:
         raise PredictionError(f"{len(extra)} sequence(s) are not in the {split} split: {', '.join(extra[:5])}")
     grid = store.grid
+    block, kept_bytes = block_frames(grid.rows * grid.cols), 0
+    pred._kept.clear()
     for seq in expected:
         arr = pred.array(f"dynamic/{seq}")
         frames = store.frames(seq)
@@ -393,12 +425,16 @@ def _validate(pred: PredictionSet, store: Store, split: str) -> None:
             word = "missing" if arr.shape[0] < frames else "too many"
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
         _check_array_size(arr, f"prediction set {pred.path!r}, dynamic/{seq}")
-        for t in range(0, frames, 25):
-            block = pred.read(f"dynamic/{seq}", slice(t, t + 25)).astype(np.float32)
-            if not np.isfinite(block).all():
-                raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(block))} NaN or inf cells (frames {t}..{t + 24})")
-            if block.min() < 0 or block.max() > 1:
-                raise PredictionError(f"dynamic/{seq} has {_count((block < 0) | (block > 1))} scores outside [0, 1] (frames {t}..{t + 24})")
+        for t in range(0, frames, block):
+            values = pred.read(f"dynamic/{seq}", slice(t, t + block))  # float16 or float32: compared exactly as stored
+            last = min(t + block, frames) - 1
+            if not np.isfinite(values).all():
+                raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(values))} NaN or inf cells (frames {t}..{last})")
+            if values.min() < 0 or values.max() > 1:
+                raise PredictionError(f"dynamic/{seq} has {_count((values < 0) | (values > 1))} scores outside [0, 1] (frames {t}..{last})")
+            if keep_dynamic and kept_bytes + values.nbytes <= KEEP_DYNAMIC_BYTES:
+                pred._kept[(seq, t, t + block)] = values
+                kept_bytes += values.nbytes
     b = pred.boxes
     unknown = sorted(set(b["sequence"]) - set(expected))
     if unknown:

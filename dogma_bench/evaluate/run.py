@@ -13,7 +13,7 @@ import pandas as pd
 from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
-from dogma_bench.evaluate.predictions import PredictionSet, read_predictions, validate_predictions
+from dogma_bench.evaluate.predictions import PredictionSet, block_frames, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
@@ -27,7 +27,6 @@ __all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_agai
 
 AGAINST = ("auto", "labels", "truth")
 _OTHER_IOU_KEY = f"ap_iou_{PROTOCOL.other_iou_thresholds[0]:g}"
-_BLOCK = 25  # frames per streamed block
 
 
 def all_labelled(store: Store, seqs: list[str]) -> bool:
@@ -64,7 +63,7 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     split with label boxes, also the paper protocol (detection and segmentation against the
     labels) as ``paper_protocol``. ``reference``, ``paper_reference`` and ``cells`` are what
     depends on the store alone (read here when not given; :func:`evaluate` shares them)."""
-    validate_predictions(pred, store, split)
+    validate_predictions(pred, store, split, keep_dynamic=True)  # the blocks it reads are scored below, not read again
     sequences = store.split(split)
     half = store.grid.width / 2
     reference = reference_tables(store, split, against) if reference is None else reference
@@ -111,9 +110,10 @@ class ReferenceCells:
 
     def _read(self):
         store = self.store
+        block = block_frames(store.grid.rows * store.grid.cols)
         for seq in store.split(self.split):
-            for t in range(0, store.frames(seq), _BLOCK):
-                sl = slice(t, t + _BLOCK)
+            for t in range(0, store.frames(seq), block):
+                sl = slice(t, t + block)
                 m_occ = store.dogma(seq, (sl, 0)) if "truth" in self.kinds else None
                 truth = store.truth_cells(seq, sl) if "truth" in self.kinds else None
                 labels = store.label_cells(seq, sl) if "labels" in self.kinds else None
@@ -263,7 +263,7 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     if out is not None:
         check_out_outside_inputs(out, [data, *predictions])
         check_report_folder(out, overwrite)
-    store = open_store(data)
+    store = open_store(data, keep_open=True)  # nothing writes it while it is scored
     if not store.split(split):
         raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
                               f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"

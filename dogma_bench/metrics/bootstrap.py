@@ -30,6 +30,7 @@ resamples in which one is better.
 
 from __future__ import annotations
 
+import functools
 import numbers
 
 import numba
@@ -95,15 +96,23 @@ def percentile_interval(replicates, level: float = LEVEL, units: int | None = No
     if units is not None:
         if isinstance(units, bool) or not isinstance(units, numbers.Integral) or units < 2:
             raise ValueError(f"units must be an integer of at least 2 (or None), got {units!r}")
-        from scipy import stats
-
-        tail = float(stats.norm.cdf(-np.sqrt(units / (units - 1.0)) * stats.t.ppf(1.0 - tail, units - 1)))
+        tail = _expanded_tail(tail, int(units))
     values = np.asarray(replicates, dtype=np.float64)
     values = values[np.isfinite(values)]
     if values.size == 0:
         return None
     low, high = np.quantile(values, [tail, 1.0 - tail])
     return [float(low), float(high)]
+
+
+@functools.lru_cache(maxsize=64)
+def _expanded_tail(tail: float, units: int) -> float:
+    """``Phi(-sqrt(S / (S - 1)) * t_{S-1}^{-1}(1 - tail))``: the expanded interval's lower quantile.
+    scipy.special's ``ndtr`` and ``stdtrit`` are what ``scipy.stats.norm.cdf`` and ``t.ppf`` call
+    (the same doubles), without importing scipy.stats (a third of a second)."""
+    from scipy import special
+
+    return float(special.ndtr(-np.sqrt(units / (units - 1.0)) * special.stdtrit(units - 1, 1.0 - tail)))
 
 
 def _check_weights(weights, n_sequences: int) -> np.ndarray:

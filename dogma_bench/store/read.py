@@ -46,8 +46,12 @@ def is_store(path: str) -> bool:
     return root_attrs(path) is not None
 
 
-def open_store(path: str | Path) -> "Store":
-    """Open a store for reading; a missing, foreign or newer-format path is a ``StoreError``."""
+def open_store(path: str | Path, keep_open: bool = False) -> "Store":
+    """Open a store for reading; a missing, foreign or newer-format path is a ``StoreError``.
+
+    ``keep_open``: the Store keeps every sequence group and array it opens (each open reads and
+    parses a ``zarr.json``, milliseconds apiece); only for readers during whose use nothing
+    writes the store (scoring), since a kept node does not see later writes."""
     path = str(path)
     if _looks_local(path) and not Path(path).exists():
         raise StoreError(f"store {path!r} does not exist; build one with: dogma-bench build tiny --out {path}")
@@ -60,7 +64,7 @@ def open_store(path: str | Path) -> "Store":
     if isinstance(version, int) and version > FORMAT_VERSION:
         raise StoreError(f"store {path!r} has format version {version}; this toolkit reads up to {FORMAT_VERSION}: upgrade dogma-bench")
     check_root_attrs(f"store {path!r}", attrs)
-    return Store(path, attrs)
+    return Store(path, attrs, keep_open=keep_open)
 
 
 def selected_bytes(shape: tuple[int, ...], itemsize: int, selection=Ellipsis) -> int:
@@ -83,11 +87,14 @@ def selected_bytes(shape: tuple[int, ...], itemsize: int, selection=Ellipsis) ->
 class Store:
     """Read access to a store. Arrays are read lazily; indices follow the file's dimensions."""
 
-    def __init__(self, path: str, attrs: dict):
+    def __init__(self, path: str, attrs: dict, keep_open: bool = False):
         self.path = path
         self.attrs = attrs
         self.root = zarr.open_group(path, mode="r")
         self._confined: set[str] = set()  # sequences whose folder was checked for links out of the store
+        self.keep_open = keep_open  # see open_store
+        self._groups: dict[str, zarr.Group] = {}
+        self._nodes: dict[tuple[str, str], zarr.Array | zarr.Group] = {}
 
     @property
     def grid(self) -> GridSpec:
@@ -120,6 +127,9 @@ class Store:
         return list(self.attrs["splits"][name])
 
     def group(self, seq: str) -> zarr.Group:
+        """The group of sequence ``seq`` (its folder checked for links out of the store the first time)."""
+        if seq in self._groups:
+            return self._groups[seq]
         check_sequence_id(seq)
         parent = self.root[SEQUENCES] if SEQUENCES in self.root else None
         if parent is None or seq not in parent:
@@ -127,7 +137,10 @@ class Store:
         if seq not in self._confined and _looks_local(self.path):
             check_confined(Path(self.path) / SEQUENCES / seq, f"store {self.path!r}, sequence {seq!r}")
             self._confined.add(seq)
-        return parent[seq]
+        group = parent[seq]
+        if self.keep_open:
+            self._groups[seq] = group
+        return group
 
     def is_complete(self, seq: str) -> bool:
         try:
@@ -148,7 +161,13 @@ class Store:
 
     def array(self, seq: str, name: str) -> zarr.Array:
         """Array (or group) ``name`` of a sequence; a broken ``zarr.json`` is a ``DamagedFileError`` naming it."""
-        return damage.node(self.group(seq), name, *self._blame())
+        key = (seq, name)
+        if key in self._nodes:
+            return self._nodes[key]
+        node = damage.node(self.group(seq), name, *self._blame())
+        if self.keep_open:
+            self._nodes[key] = node
+        return node
 
     def read(self, seq: str, name: str, selection=Ellipsis) -> np.ndarray:
         """Values of array ``name`` of a sequence; a damaged chunk is a ``DamagedFileError`` naming its
@@ -195,7 +214,7 @@ class Store:
         return df
 
     def labels_status(self, seq: str) -> str:
-        return str(self.group(seq)["labels"].attrs.get("status", "none"))
+        return str(self.array(seq, "labels").attrs.get("status", "none"))
 
     def is_labelled(self, seq: str) -> bool:
         """Whether the sequence has generated labels (not merely none, or unavailable)."""
