@@ -22,13 +22,15 @@ import pandas as pd
 
 from dogma_bench.conventions import CLASSES
 from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, ap_replicates, auc_replicates, rmse_intervals
-from dogma_bench.metrics import StreamingAUC, average_precision, box_rmse, match, operating_point
+from dogma_bench.metrics import StreamingAUC, match
 from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
+from dogma_bench.metrics.box_errors import best_f1_threshold, rmse_of_matched
 from dogma_bench.metrics.distance_ap import (
     DISTANCES,
     TP_DISTANCE,
+    DistanceMatcher,
+    check_distance,
     distance_ap_of_matches,
-    match_by_distance,
     tp_errors_of_matches,
 )
 from dogma_bench.numbers import finite_or_none
@@ -45,24 +47,27 @@ AUC_BINS = PROTOCOL.auc_bins
 IOU_THRESHOLDS = PROTOCOL.iou_thresholds
 
 
-def _cared(pred: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, iou_threshold: float, pred_care=None,
-           matcher=None):
-    """Predictions and truth to score when only truth rows with ``care`` count (others ignored).
+def _cared(matched: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, pred_care=None):
+    """The match table and truth to score when only truth rows with ``care`` count (others ignored).
 
-    ``matcher(pred, truth)`` decides which truth a prediction would take (default: IoU matching).
+    ``matched``: the match of every prediction against every row of ``truth`` (:func:`match` or
+    :func:`match_by_distance`). A prediction it pairs with an ignored truth row is dropped (and,
+    with ``pred_care``, one outside the group that no cared truth row took). The rows kept are
+    the match of the kept predictions against ``truth[care]`` itself: greedy matching gives each
+    prediction the best still-free truth row, and the dropped predictions only ever took ignored
+    rows, so the kept ones see the same free cared rows in both matchings (and the same ties).
     """
-    m = matcher(pred, truth) if matcher is not None else match(pred, truth, iou_threshold)
     ignored_truth = set(truth.index[~care])
-    keep = ~m["truth_index"].isin(ignored_truth)
+    keep = ~matched["truth_index"].isin(ignored_truth)
     if pred_care is not None:
-        keep &= pred_care | (m["matched"] & m["truth_index"].isin(set(truth.index[care])))
-    return pred[keep.to_numpy()], truth[care]
+        keep &= pred_care | (matched["matched"] & matched["truth_index"].isin(set(truth.index[care])))
+    return matched[keep.to_numpy()], truth[care]
 
 
-def _ap(pred, truth, iou_threshold) -> float | None:
+def _ap(matched: pd.DataFrame, truth: pd.DataFrame) -> float | None:
     if len(truth) == 0:
         return None
-    return float(average_precision(pred, truth, iou_threshold))
+    return float(ap_from_curve(*curve_from_matched(matched, len(truth))[:2]))
 
 
 def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float | None = None,
@@ -79,6 +84,9 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         iou_threshold: the IoU of the headline AP and the box errors.
         sequences: the split's sequence ids, the units of the bootstrap (default: those of the
             truth and the predictions); with fewer than two, no intervals are given.
+
+    Every prediction is matched against every truth box once per IoU threshold; each breakdown's
+    matching is a restriction of that one (:func:`_cared`).
     """
     truth = truth.reset_index(drop=True)
     pred = pred.reset_index(drop=True)
@@ -86,17 +94,17 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         truth = truth[PROTOCOL.inside_grid(truth["x"], truth["y"], grid_half_extent)].reset_index(drop=True)
     has_vis = "visibility" in truth.columns
     visible = (truth["visibility"] >= IGNORE_VISIBILITY).to_numpy() if has_vis else np.ones(len(truth), bool)
-    p, t = _cared(pred, truth, visible, iou_threshold)
+    full = {thr: match(pred, truth, thr) for thr in dict.fromkeys((iou_threshold, *IOU_THRESHOLDS))}
+    matched, t = _cared(full[iou_threshold], truth, visible)
     if len(t) == 0:
         raise ValueError("no truth boxes to score against in this split")
     if sequences is None:
         sequences = set(truth["sequence"].astype(str)) | set(pred["sequence"].astype(str))
     resamples = Resamples(sequences)
-    matched = match(p, t, iou_threshold)
     precision, recall, thresholds = curve_from_matched(matched, len(t))
     # no predictions at all: AP 0, no operating point, no box errors (reported as None)
-    threshold = operating_point(p, t, iou_threshold) if len(p) else float("nan")
-    errors = box_rmse(p, t, iou_threshold, score_threshold=threshold if len(p) else 1.0)
+    threshold = best_f1_threshold(matched, len(t)) if len(matched) else float("nan")
+    errors = rmse_of_matched(matched, t, threshold if len(matched) else 1.0)
     ap = ap_from_curve(precision, recall)
     out = {
         "ap": float(ap),
@@ -119,15 +127,15 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     for other in IOU_THRESHOLDS:
         if other == iou_threshold:
             continue
-        po, to = _cared(pred, truth, visible, other)
-        mo = match(po, to, other)
+        mo, to = _cared(full[other], truth, visible)
         out[f"ap_iou_{other:g}"] = float(ap_from_curve(*curve_from_matched(mo, len(to))[:2]))
         if resamples.usable:
             out[f"ap_iou_{other:g}_interval"] = resamples.interval(ap_replicates(mo, to, resamples))
     out["distance"] = _distance_view(pred, truth, visible)
-    # recall of every truth box (visible or not) at the operating point: the visibility breakdown
-    operating = pred[pred["score"] >= threshold]
-    m_all = match(operating, truth, iou_threshold)
+    # recall of every truth box (visible or not) at the operating point: the visibility breakdown;
+    # the predictions below it come after every one above it in each frame's greedy order, so
+    # matching only those above it pairs them as the full matching does
+    m_all = full[iou_threshold][pred["score"].to_numpy(np.float64) >= threshold]
     found = np.zeros(len(truth), bool)
     found[m_all.loc[m_all["matched"], "truth_index"].to_numpy(dtype=np.int64)] = True
     if has_vis:
@@ -144,13 +152,13 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
             care = visible & (truth["cls"].astype(str) == cls).to_numpy()
             # class-agnostic predictions: one matched to another class is ignored, an unmatched
             # one counts as a false positive in every class
-            pc, tc = _cared(pred, truth, care, iou_threshold)
-            entry = {"truth_boxes": int(care.sum()), "recall": _share(found[care]), "ap": _ap(pc, tc, iou_threshold)}
+            mc, tc = _cared(full[iou_threshold], truth, care)
+            entry = {"truth_boxes": int(care.sum()), "recall": _share(found[care]), "ap": _ap(mc, tc)}
             for other in IOU_THRESHOLDS:
                 if other != iou_threshold:
-                    entry[f"ap_iou_{other:g}"] = _ap(*_cared(pred, truth, care, other), other)
-            if care.any() and len(pc):
-                e = box_rmse(pc, tc, iou_threshold, score_threshold=threshold)
+                    entry[f"ap_iou_{other:g}"] = _ap(*_cared(full[other], truth, care))
+            if care.any() and len(mc):
+                e = rmse_of_matched(mc, tc, threshold)
                 entry["rmse"] = {k: e[k] for k in ("width", "length", "position", "orientation_deg")}
                 entry["bias"] = {"width": e["width_bias"], "length": e["length_bias"]}
             out["by_class"][cls] = entry
@@ -161,9 +169,9 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
         care = visible & (truth_range >= lo) & (truth_range < hi)
         if not care.any():
             continue
-        pc, tc = _cared(pred, truth, care, iou_threshold, pred_care=(pred_range >= lo) & (pred_range < hi))
+        mr, tr = _cared(full[iou_threshold], truth, care, pred_care=(pred_range >= lo) & (pred_range < hi))
         out["by_range"][f"{lo:g}-{hi:g} m"] = {"truth_boxes": int(care.sum()), "recall": _share(found[care]),
-                                              "ap": _ap(pc, tc, iou_threshold)}
+                                              "ap": _ap(mr, tr)}
     if "track_id" in truth.columns:
         out["tracks"] = _track_consistency(pred, truth, m_all, found, iou_threshold)
     return finite_or_none(out)
@@ -173,18 +181,14 @@ def _distance_view(pred: pd.DataFrame, truth: pd.DataFrame, visible: np.ndarray)
     """nuScenes-style AP at 0.5, 1, 2, 4 m of centre distance, their mean, and ATE / ASE / AOE at
     2 m (:mod:`dogma_bench.metrics.distance_ap`), with hardly visible truth ignored as above."""
     aps, tp = {}, None
+    matcher = DistanceMatcher(pred, truth)  # the frame grouping once, for every distance
     for d in DISTANCES:
-        def near(p, t, d=d):
-            return match_by_distance(p, t, d)
-
-        p, t = _cared(pred, truth, visible, 0.5, matcher=near)
-        matched = match_by_distance(p, t, d)  # once: the AP and, at 2 m, the true-positive errors
+        matched, t = _cared(matcher(check_distance(d)), truth, visible)
         aps[f"{d:g}"] = float(distance_ap_of_matches(matched, len(t)))
         if d == TP_DISTANCE:
             tp = tp_errors_of_matches(matched, t)
     return {"ap": aps, "map": float(np.mean(list(aps.values()))), **tp, "aoe_deg": float(np.degrees(tp["aoe"])),
             "tp_distance": TP_DISTANCE}
-
 
 
 def _share(mask: np.ndarray) -> float | None:

@@ -15,7 +15,7 @@ import pandas as pd
 from .ap import curve_from_matched
 from .matching import match
 
-__all__ = ["box_rmse", "operating_point", "orientation_error"]
+__all__ = ["box_rmse", "operating_point", "orientation_error", "rmse_of_matched", "best_f1_threshold"]
 
 
 def orientation_error(yaw_pred, yaw_true) -> np.ndarray:
@@ -88,6 +88,13 @@ def box_rmse(
         threshold = _best_f1_threshold(matched, len(truth)) if len(matched) else float("nan")
     else:
         threshold = float(score_threshold)
+    return rmse_of_matched(matched, truth, threshold)
+
+
+def rmse_of_matched(matched: pd.DataFrame, truth: pd.DataFrame, score_threshold: float) -> dict:
+    """:func:`box_rmse` from a table :func:`~dogma_bench.metrics.matching.match` returned
+    (``matched``, ``truth_index``, the box columns, ``score``) at the score threshold given."""
+    threshold = score_threshold
     pairs = matched[matched["matched"].to_numpy() & (matched["score"].to_numpy(dtype=np.float64) >= threshold)]
     result = {"width": float("nan"), "length": float("nan"), "position": float("nan"),
               "orientation_deg": float("nan"), "width_bias": float("nan"), "length_bias": float("nan"),
@@ -104,6 +111,11 @@ def box_rmse(
     result["width_bias"] = float(np.mean(p["width"] - q["width"]))
     result["length_bias"] = float(np.mean(p["length"] - q["length"]))
     return result
+
+
+def best_f1_threshold(matched: pd.DataFrame, n_truth: int) -> float:
+    """:func:`operating_point` from a table :func:`~dogma_bench.metrics.matching.match` returned and the truth count."""
+    return _best_f1_threshold(matched, n_truth)
 
 
 def _rms(e: np.ndarray) -> float:

@@ -42,6 +42,7 @@ __all__ = [
     "DISTANCES",
     "TP_DISTANCE",
     "match_by_distance",
+    "DistanceMatcher",
     "distance_average_precision",
     "true_positive_errors",
     "distance_ap_of_matches",
@@ -80,11 +81,12 @@ def match_by_distance(predictions: pd.DataFrame, truth: pd.DataFrame, distance: 
     Raises:
         ValueError: as :func:`~dogma_bench.metrics.matching.match`, or a bad ``distance``.
     """
-    return _Matcher(predictions, truth)(check_distance(distance))
+    return DistanceMatcher(predictions, truth)(check_distance(distance))
 
 
-class _Matcher:
-    """Validated inputs and the frame grouping, shared by the matchings at several distances."""
+class DistanceMatcher:
+    """Validated inputs and the frame grouping, shared by the matchings at several distances:
+    ``DistanceMatcher(predictions, truth)(distance)`` is :func:`match_by_distance`."""
 
     def __init__(self, predictions: pd.DataFrame, truth: pd.DataFrame) -> None:
         self.predictions = predictions
@@ -252,7 +254,7 @@ def distance_scores(predictions: pd.DataFrame, truth: pd.DataFrame, distances=DI
     """
     aps = {}
     tp = None
-    matcher = _Matcher(predictions, truth)
+    matcher = DistanceMatcher(predictions, truth)
     for d in distances:
         matched = matcher(check_distance(d))
         aps[f"{d:g}"] = distance_ap_of_matches(matched, len(truth))
