@@ -20,6 +20,8 @@ def finite_or_none(value):
     if isinstance(value, dict):
         return {str(k): finite_or_none(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
+        if all(type(v) is float for v in value):  # a curve's tolist(): the common case, without a call per item
+            return [v if math.isfinite(v) else None for v in value]
         return [finite_or_none(v) for v in value]
     if isinstance(value, (bool, np.bool_)):
         return bool(value)

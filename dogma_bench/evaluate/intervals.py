@@ -47,11 +47,13 @@ class Resamples:
 
     def codes(self, column: pd.Series) -> np.ndarray:
         """Each row's sequence as an index into :attr:`sequences` (``ValueError`` for an unknown one)."""
-        codes = column.astype(str).map(self.code)
-        if codes.isna().any():
-            unknown = sorted(set(column.astype(str)[codes.isna()]))[:3]
+        # the few distinct names looked up, not every row's (astype(str) and map per row were most of a bootstrap)
+        rows, names = pd.factorize(column, use_na_sentinel=False)
+        found = np.array([self.code.get(str(name), -1) for name in names], dtype=np.int64)
+        if (found < 0).any():
+            unknown = sorted({str(name) for name, i in zip(names, found) if i < 0})[:3]
             raise ValueError(f"rows name sequences outside the scored split: {', '.join(unknown)}")
-        return codes.to_numpy(dtype=np.int64)
+        return found[rows] if len(rows) else np.zeros(0, dtype=np.int64)
 
     def per_sequence(self, column: pd.Series, values=None) -> np.ndarray:
         """Per sequence: the row count (or the sum of ``values``)."""

@@ -79,7 +79,7 @@ BLOCK_BYTES = 64 << 20
 #: bytes per cell and frame held while a block is scored: the predicted score as float16 and
 #: float32, the DOGMa's m_occ as float32, truth and label cells, masks and positions
 BLOCK_BYTES_PER_CELL = 16
-#: bytes of a set's dynamic scores (float16 as stored) that validation keeps for the scoring pass
+#: bytes of a set's dynamic scores (as float32) that validation keeps for the scoring pass
 #: to use instead of reading them again; beyond this, scoring reads them a second time
 KEEP_DYNAMIC_BYTES = 512 << 20
 _SHA = re.compile(r"^[0-9a-f]{64}$")
@@ -108,7 +108,7 @@ class PredictionSet:
     group: zarr.Group
     #: nodes opened so far by :meth:`array` (opening one parses its ``zarr.json``; a set is not written while scored)
     _nodes: dict = field(default_factory=dict, repr=False, compare=False)
-    #: ``(sequence, start, stop) -> block`` of dynamic scores as stored, read (and checked) by
+    #: ``(sequence, start, stop) -> block`` of dynamic scores as float32, read (and checked) by
     #: :func:`validate_predictions` with ``keep_dynamic``; :meth:`dynamic` hands each out once
     _kept: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -426,7 +426,8 @@ def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool 
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
         _check_array_size(arr, f"prediction set {pred.path!r}, dynamic/{seq}")
         for t in range(0, frames, block):
-            values = pred.read(f"dynamic/{seq}", slice(t, t + block))  # float16 or float32: compared exactly as stored
+            # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
+            values = pred.read(f"dynamic/{seq}", slice(t, t + block)).astype(np.float32, copy=False)
             last = min(t + block, frames) - 1
             if not np.isfinite(values).all():
                 raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(values))} NaN or inf cells (frames {t}..{last})")
