@@ -2,13 +2,18 @@
 
     python -m benchmarks.evaluate_versus --rev b6e4a05                      # builds a 1 000-frame test split
     python -m benchmarks.evaluate_versus --rev b6e4a05 --data x.zarr --predictions naive.zarr cnn.zarr
+    python -m benchmarks.evaluate_versus --rev 377443e b6e4a05 --data x.zarr --predictions naive.zarr cnn.zarr --rounds 3
 
 Not in the default list (it needs a git checkout). The data: ``--data`` and ``--predictions``, or a
 1 000-frame test split built here (10 sequences of ``datasets/benchmark-small.toml``, all held out
 for testing, ~2 minutes on 2 cores) with the naive reference predictor's predictions. The earlier
 commit's package is exported with ``git archive`` into a temporary folder; each round runs one
 fresh process per side, old and new alternately, so both see the same machine load (the figure is
-the median over rounds). A process scores every set with ``evaluate`` (no report folder) and
+the median over rounds). With several ``--rev``, every round runs each of them and this tree, in an
+order rotated from round to round; the first is the headline comparison, the others are under
+``others``. ``other`` per set is the total less the four stages (reading the reference tables and the
+prediction sets' boxes, the paper protocol's bookkeeping); the 1-minute load average is recorded
+before and after every round. A process scores every set with ``evaluate`` (no report folder) and
 times the stages through the names both sides have in ``dogma_bench.evaluate.run``: validation,
 segmentation, detection (headline and paper protocol), tracking. Both sides' scores are hashed
 (``protocol_version`` aside) and compared: a speed-up that changed a number shows up here.
@@ -78,8 +83,10 @@ def summarise(old: list[dict], new: list[dict]) -> dict:
     sets = new[0]["sets"]
     out = {"sets": sets, "rounds": len(new), "identical_scores": len({r["digest"] for r in old + new}) == 1}
     for side, rounds in (("old", old), ("new", new)):
+        other = [r["total_s"] - sum(r["stages_s"].get(s, 0.0) for s in STAGES) for r in rounds]
         out[side] = {"code": rounds[0].get("code"), "total_s": _median(rounds, "total_s"), "per_set_s": _median(rounds, "total_s") / sets,
-                     "stages_per_set_s": {s: _median(rounds, "", s) / sets for s in STAGES}}
+                     "stages_per_set_s": {s: _median(rounds, "", s) / sets for s in STAGES},
+                     "other_per_set_s": float(np.median(other)) / sets}
     out["speedup"] = out["old"]["total_s"] / out["new"]["total_s"]
     return out
 
@@ -103,30 +110,42 @@ def _build_test_split(work: Path) -> tuple[str, list[str]]:
     return str(store_path), [str(work / "pred.zarr")]
 
 
+def _export(rev: str, tree: Path) -> Path:
+    """The package of commit ``rev`` extracted into the new folder ``tree``."""
+    tree.mkdir(parents=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "dogma_bench"], capture_output=True, check=False)
+    if archive.returncode != 0:
+        raise SystemExit(f"cannot check out {rev!r}: {archive.stderr.decode(errors='replace').strip()}")
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive.stdout, check=True)
+    return tree
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.evaluate_versus", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--rev", required=True, help="the earlier commit")
+    parser.add_argument("--rev", required=True, nargs="+", help="the earlier commit(s); the first is the headline baseline")
     parser.add_argument("--data", help="a store (default: a 1 000-frame test split built here)")
     parser.add_argument("--predictions", nargs="*", default=[], help="prediction sets on --data's test split")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "evaluate_versus.json")
     args = parser.parse_args(argv)
+    revs = list(dict.fromkeys(args.rev))
     with tempfile.TemporaryDirectory(prefix="dogma-bench-evaluate-versus-") as tmp:
         work = Path(tmp)
-        old_tree = work / "old"
-        old_tree.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.rev, "dogma_bench"], capture_output=True, check=False)
-        if archive.returncode != 0:
-            raise SystemExit(f"cannot check out {args.rev!r}: {archive.stderr.decode(errors='replace').strip()}")
-        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive.stdout, check=True)
+        trees = {rev: _export(rev, work / f"old-{i}") for i, rev in enumerate(revs)}
         data, predictions = (args.data, args.predictions) if args.data else _build_test_split(work)
         if not predictions:
             raise SystemExit("--data needs --predictions (prediction sets on its test split)")
-        old, new = [], []
-        for _ in range(args.rounds):
-            old.append(_run_side(old_tree, data, predictions))
-            new.append(_run_side(ROOT, data, predictions))
-    result = {**summarise(old, new), "rev": args.rev, "loadavg_1min_at_end": os.getloadavg()[0]}
+        sides = [*revs, None]  # None: this tree
+        runs: dict = {side: [] for side in sides}
+        load = []
+        for k in range(args.rounds):
+            load.append(os.getloadavg()[0])
+            for side in sides[k % len(sides):] + sides[:k % len(sides)]:
+                runs[side].append(_run_side(ROOT if side is None else trees[side], data, predictions))
+        load.append(os.getloadavg()[0])
+    result = {**summarise(runs[revs[0]], runs[None]), "rev": revs[0],
+              "others": {rev: summarise(runs[rev], runs[None]) for rev in revs[1:]},
+              "loadavg_1min_between_rounds": load, "loadavg_1min_at_end": load[-1]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

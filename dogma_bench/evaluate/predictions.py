@@ -256,13 +256,28 @@ def _check_metadata_sizes(folder: str, what: str) -> None:
     parsed whole when its node is opened)."""
     if "://" in folder:
         return
-    for top, _dirs, files in os.walk(folder, followlinks=False):
-        if "zarr.json" in files:
-            meta = Path(top) / "zarr.json"
-            size = meta.stat().st_size
-            if size > MAX_METADATA_BYTES:
-                raise PredictionError(f"{what}: {meta} is {size} bytes, more than the {MAX_METADATA_BYTES >> 20} MiB "
-                                      "a prediction set's metadata may hold; write the prediction set again (dogma-bench predict)")
+    level = [folder]
+    while level:  # os.walk's tree (links to folders listed, not entered), listed by os.scandir: no stat per file
+        deeper = []
+        for top in level:
+            try:
+                with os.scandir(top) as listing:
+                    entries = list(listing)
+            except OSError:
+                continue
+            for entry in entries:
+                if entry.is_dir(follow_symlinks=False):
+                    deeper.append(entry.path)
+                elif entry.name == "zarr.json" and not entry.is_dir():
+                    _check_metadata_size(Path(entry.path), what)
+        level = deeper
+
+
+def _check_metadata_size(meta: Path, what: str) -> None:
+    size = meta.stat().st_size
+    if size > MAX_METADATA_BYTES:
+        raise PredictionError(f"{what}: {meta} is {size} bytes, more than the {MAX_METADATA_BYTES >> 20} MiB "
+                              "a prediction set's metadata may hold; write the prediction set again (dogma-bench predict)")
 
 
 def _check_array_size(arr: zarr.Array, what: str) -> None:
@@ -429,9 +444,10 @@ def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool 
             # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
             values = pred.read(f"dynamic/{seq}", slice(t, t + block)).astype(np.float32, copy=False)
             last = min(t + block, frames) - 1
-            if not np.isfinite(values).all():
+            low, high = values.min(), values.max()  # NaN propagates: any NaN fails the test below
+            if not (0 <= low and high <= 1) and not np.isfinite(values).all():
                 raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(values))} NaN or inf cells (frames {t}..{last})")
-            if values.min() < 0 or values.max() > 1:
+            if low < 0 or high > 1:
                 raise PredictionError(f"dynamic/{seq} has {_count((values < 0) | (values > 1))} scores outside [0, 1] (frames {t}..{last})")
             if keep_dynamic and kept_bytes + values.nbytes <= KEEP_DYNAMIC_BYTES:
                 pred._kept[(seq, t, t + block)] = values

@@ -246,7 +246,9 @@ def _track_sequence(df: pd.DataFrame, params: TrackerParams, dt: float) -> np.nd
         confirmed = np.array([public[k] >= 0 for k in tracks.key], bool)
         alive = np.where(confirmed, tracks.misses <= params.max_age, tracks.misses == 0)
         tracks.keep(alive)
-        new = np.setdiff1d(np.arange(len(idx)), d_cols)
+        unassigned = np.ones(len(idx), bool)
+        unassigned[d_cols] = False
+        new = np.flatnonzero(unassigned)  # np.setdiff1d's result, without its sort (a tenth of the tracker's time)
         if len(new):
             first = len(born_rows)
             tracks.birth(det[new], first)
