@@ -187,3 +187,22 @@ def test_tracking_scores_end_to_end_json():
     assert given["clear_mot"]["id_switches"] == 2  # once in each sequence
     with pytest.raises(ValueError, match="twice"):
         tracking_scores(det.assign(track_id=0), truth)  # one id for two objects in a frame
+
+
+def test_num_fragmentations_is_motmetrics_own():
+    """Our array form of num_fragmentations counts what motmetrics' per-object loop counts."""
+    from dogma_bench.tracking.metrics import num_fragmentations
+
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        acc = mm.MOTAccumulator(auto_id=False)
+        n_obj, n_hyp = rng.integers(1, 6), rng.integers(1, 6)
+        for f in range(rng.integers(1, 40)):
+            oids = np.flatnonzero(rng.random(n_obj) < 0.7)
+            hids = np.flatnonzero(rng.random(n_hyp) < 0.7) + 100
+            dist = rng.random((len(oids), len(hids)))
+            dist[dist > 0.6] = np.nan
+            acc.update(oids, hids, dist, frameid=f)
+        own = mm.metrics.create().compute(acc, metrics=["num_fragmentations", "obj_frequencies"], return_cached=True,
+                                          return_dataframe=False)
+        assert num_fragmentations(mm.metrics.events_to_df_map(acc.events), own["obj_frequencies"]) == own["num_fragmentations"]

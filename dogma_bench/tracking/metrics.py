@@ -21,7 +21,7 @@ from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
-__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS"]
+__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -131,7 +131,11 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
         names.append(seq)
     if not accs:
         raise ValueError("no truth and no predictions to score")
-    summary = mm.metrics.create().compute_many(accs, metrics=MOT_METRICS, names=names, generate_overall=True)
+    host = mm.metrics.create()
+    # the same count as motmetrics' own num_fragmentations, whose per-object pandas loop was half of compute_many;
+    # motmetrics still sums the sequences' counts for OVERALL (its num_fragmentations_m)
+    host.register(num_fragmentations, deps=["obj_frequencies"], name="num_fragmentations")
+    summary = host.compute_many(accs, metrics=MOT_METRICS, names=names, generate_overall=True)
     o = summary.loc["OVERALL"]
     motp_distance = float(o["motp"])
     return {
@@ -146,6 +150,30 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
         "per_sequence": {n: {"mota": float(summary.loc[n, "mota"]), "idf1": float(summary.loc[n, "idf1"]),
                              "id_switches": int(summary.loc[n, "num_switches"])} for n in names},
     }
+
+
+def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
+    """motmetrics' ``num_fragmentations`` in array operations: per object (of ``obj_frequencies``'
+    index), the switches from a non-MISS event to a MISS event between its first and last
+    non-MISS event, over motmetrics' event table ``df.noraw`` (events in frame order).
+
+    Args:
+        df: motmetrics' ``DataFrameMap`` of one accumulator (``noraw``: Type, OId, ... per event).
+        obj_frequencies: events per object id (motmetrics' metric of that name).
+    """
+    events = df.noraw
+    oid = events["OId"].to_numpy()
+    counted = np.isin(oid, obj_frequencies.index.to_numpy())
+    codes, _ = pd.factorize(oid[counted])
+    miss = (events["Type"].to_numpy() == "MISS")[counted]
+    order = np.argsort(codes, kind="stable")  # each object's events together, in event order
+    codes, miss = codes[order], miss[order]
+    position = np.arange(len(codes))
+    last_seen = np.full(codes.max() + 1 if len(codes) else 0, -1, np.int64)
+    np.maximum.at(last_seen, codes[~miss], position[~miss])
+    same = codes[1:] == codes[:-1]
+    onset = same & ~miss[:-1] & miss[1:]  # a MISS right after a non-MISS of the same object...
+    return int(np.count_nonzero(onset & (position[1:] < last_seen[codes[1:]])))  # ...before its last non-MISS
 
 
 def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
