@@ -15,7 +15,7 @@ import pandas as pd
 from .ap import curve_from_matched
 from .matching import match
 
-__all__ = ["box_rmse", "operating_point", "orientation_error", "rmse_of_matched", "best_f1_threshold"]
+__all__ = ["best_f1_threshold", "box_rmse", "operating_point", "orientation_error", "rmse_of_matched"]
 
 
 def orientation_error(yaw_pred, yaw_true) -> np.ndarray:
