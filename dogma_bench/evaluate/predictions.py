@@ -91,6 +91,14 @@ def block_frames(cells_per_frame: int) -> int:
     :data:`BLOCK_BYTES_PER_CELL`, at least :data:`MIN_BLOCK_FRAMES`. For 192 × 192 cells 113."""
     return max(MIN_BLOCK_FRAMES, BLOCK_BYTES // max(1, BLOCK_BYTES_PER_CELL * cells_per_frame))
 _ZSTD = ZstdCodec(level=3)
+#: every float16 bit pattern's float32 value (numpy's own conversion): a table look-up converts ~2x faster than astype
+_FLOAT16_TO_32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np.float32)
+
+
+def _as_float32(values: np.ndarray) -> np.ndarray:
+    if values.dtype == np.float16:
+        return np.take(_FLOAT16_TO_32, values.view(np.uint16))
+    return values.astype(np.float32, copy=False)
 
 
 class PredictionError(DogmaBenchError, ValueError):
@@ -442,7 +450,7 @@ def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool 
         _check_array_size(arr, f"prediction set {pred.path!r}, dynamic/{seq}")
         for t in range(0, frames, block):
             # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
-            values = pred.read(f"dynamic/{seq}", slice(t, t + block)).astype(np.float32, copy=False)
+            values = _as_float32(pred.read(f"dynamic/{seq}", slice(t, t + block)))
             last = min(t + block, frames) - 1
             low, high = values.min(), values.max()  # NaN propagates: any NaN fails the test below
             if not (0 <= low and high <= 1) and not np.isfinite(values).all():

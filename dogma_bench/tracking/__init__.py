@@ -11,7 +11,7 @@ import pandas as pd
 
 from dogma_bench.numbers import finite_or_none
 
-from .metrics import IGNORE_VISIBILITY, clear_mot, hota, prepare_tracks
+from .metrics import IGNORE_VISIBILITY, clear_mot, hota, prepare_tracks, tracking_frames
 from .occlusion import occlusion_summary, occlusion_survival, size_spread
 from .tracker import TrackerParams, track_boxes
 
@@ -35,11 +35,14 @@ def tracking_scores(pred_boxes: pd.DataFrame, truth: pd.DataFrame, params: Track
     if "sequence" not in tracks.columns:
         tracks = tracks.assign(sequence="")
     prep = {"grid_half_extent": grid_half_extent}
+    # hota prepares at prepare_tracks' own threshold; the same frames (and IoUs) serve both when it is this one
+    mot_frames = tracking_frames(tracks, truth, iou_threshold=iou_threshold, **prep)
+    hota_frames = mot_frames if iou_threshold == 0.5 else tracking_frames(tracks, truth, **prep)
     out = {
         "tracker": "given ids" if given else {k: getattr(params, k) for k in params.__dataclass_fields__},
         "tracked_boxes": int(len(tracks)), "predicted_boxes": int(len(pred_boxes)),
-        "clear_mot": clear_mot(tracks, truth, iou_threshold=iou_threshold, **prep),
-        "hota": hota(tracks, truth, **prep),
+        "clear_mot": clear_mot(None, None, iou_threshold=iou_threshold, frames=mot_frames),
+        "hota": hota(None, None, frames=hota_frames),
         "occlusion": None,
         "size_spread": size_spread(tracks, truth, iou_threshold=iou_threshold),
     }

@@ -21,7 +21,8 @@ from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
-__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations"]
+__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
+           "tracking_frames"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -66,13 +67,15 @@ def prepare_tracks(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, ignore
 
 
 class _Frame(NamedTuple):
-    """One frame's boxes as arrays: track ids ``[n]`` and boxes ``[n, 5]`` (BOX_COLUMNS), in table order."""
+    """One frame's boxes as arrays: track ids ``[n]`` and boxes ``[n, 5]`` (BOX_COLUMNS), in table order,
+    and their rotated IoU ``[n truth, m predicted]``."""
 
     frame: int
     truth_ids: np.ndarray
     truth_boxes: np.ndarray
     pred_ids: np.ndarray
     pred_boxes: np.ndarray
+    iou: np.ndarray
 
 
 def _by_frame(table: pd.DataFrame, rows: np.ndarray, last: int):
@@ -85,25 +88,33 @@ def _by_frame(table: pd.DataFrame, rows: np.ndarray, last: int):
     return [(ids[a:b], boxes[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _frames(pred: pd.DataFrame, truth: pd.DataFrame):
+def _frames(pred: pd.DataFrame, truth: pd.DataFrame) -> list[tuple[str, list[_Frame]]]:
     """Per sequence: ``(name, [_Frame, ...])`` over every frame in range.
 
     Arrays, not per-frame DataFrames: slicing a DataFrame per frame cost ~20x the metrics themselves.
+    A list, so that CLEAR MOT and HOTA of the same tracks share the IoUs (see :func:`tracking_frames`).
     """
+    return list(_frame_iter(pred, truth))
+
+
+def _frame_iter(pred: pd.DataFrame, truth: pd.DataFrame):
     t_seq, p_seq = truth["sequence"].astype(str).to_numpy(), pred["sequence"].astype(str).to_numpy()
     t_frame, p_frame = truth["frame"].to_numpy(np.int64), pred["frame"].to_numpy(np.int64)
     for seq in sorted(set(t_seq) | set(p_seq)):
         t_rows, p_rows = np.flatnonzero(t_seq == seq), np.flatnonzero(p_seq == seq)
         last = int(max(t_frame[t_rows].max() if len(t_rows) else 0, p_frame[p_rows].max() if len(p_rows) else 0))
         t_split, p_split = _by_frame(truth, t_rows, last), _by_frame(pred, p_rows, last)
-        yield seq, [_Frame(f, *t_split[f], *p_split[f]) for f in range(last + 1)]
+        yield seq, [_Frame(f, *t_split[f], *p_split[f], rotated_iou(t_split[f][1], p_split[f][1])) for f in range(last + 1)]
 
 
-def _iou(frame: _Frame) -> np.ndarray:
-    return rotated_iou(frame.truth_boxes, frame.pred_boxes)
+def tracking_frames(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, **prepare) -> list[tuple[str, list[_Frame]]]:
+    """The per-sequence, per-frame input of :func:`clear_mot` and :func:`hota` (``frames=``) after
+    :func:`prepare_tracks` (keyword arguments go to it): built once, for both metrics of the same tracks."""
+    return _frames(*prepare_tracks(pred_tracks, truth_tracks, **prepare))
 
 
-def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_threshold: float = 0.5, **prepare) -> dict:
+def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None, iou_threshold: float = 0.5,
+              frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """CLEAR MOT (MOTA, MOTP), IDF1 and track counts, computed by py-motmetrics.
 
     One ``motmetrics.MOTAccumulator`` per sequence; in each frame the distance of a truth box and a
@@ -115,16 +126,19 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
     mostly_lost, num_frames, num_objects, num_predictions, misses, false_positives,
     truth_tracks`` and ``per_sequence`` (mota, idf1, id_switches). ``motp`` is reported as the
     **mean IoU of the matched pairs**, i.e. ``1 −`` motmetrics' ``motp`` (a mean distance);
-    ``motp_distance`` is motmetrics' own figure. Keyword arguments go to :func:`prepare_tracks`.
+    ``motp_distance`` is motmetrics' own figure. Keyword arguments go to :func:`prepare_tracks`;
+    ``frames``, when given, is :func:`tracking_frames` of the tables (prepared with ``iou_threshold``),
+    which are then not read.
     """
     import motmetrics as mm
 
-    pred, truth = prepare_tracks(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
+    if frames is None:
+        frames = tracking_frames(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
     accs, names = [], []
-    for seq, frames in _frames(pred, truth):
+    for seq, seq_frames in frames:
         acc = mm.MOTAccumulator(auto_id=False)
-        for frame in frames:
-            dist = 1.0 - _iou(frame)
+        for frame in seq_frames:
+            dist = 1.0 - frame.iou
             dist[dist > 1.0 - iou_threshold] = np.nan
             acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
         accs.append(acc)
@@ -176,10 +190,12 @@ def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
     return int(np.count_nonzero(onset & (position[1:] < last_seen[codes[1:]])))  # ...before its last non-MISS
 
 
-def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
-    """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence)."""
+def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
+              frames: list[tuple[str, list[_Frame]]] | None = None) -> dict[str, dict]:
+    """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence); ``frames``:
+    see :func:`hota`."""
     out = {}
-    for seq, frames in _frames(pred, truth):
+    for seq, frames in (_frames(pred, truth) if frames is None else frames):
         t_all = np.concatenate([f.truth_ids for f in frames]) if frames else np.zeros(0, np.int64)
         p_all = np.concatenate([f.pred_ids for f in frames]) if frames else np.zeros(0, np.int64)
         t_ids, p_ids = np.unique(t_all), np.unique(p_all)
@@ -189,25 +205,28 @@ def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
         for frame in frames:
             data["gt_ids"].append(np.searchsorted(t_ids, frame.truth_ids))
             data["tracker_ids"].append(np.searchsorted(p_ids, frame.pred_ids))
-            data["similarity_scores"].append(_iou(frame))
+            data["similarity_scores"].append(frame.iou)
         out[seq] = data
     return out
 
 
-def hota(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, **prepare) -> dict:
+def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
+         frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """HOTA, DetA, AssA, LocA (means over the 19 localisation thresholds alpha = 0.05 … 0.95) and
     their curves over alpha, computed by TrackEval's ``HOTA`` metric.
 
     Similarity is the rotated IoU. Each sequence is evaluated by ``HOTA().eval_sequence`` on a
     data dict built here, and the sequences combined by ``HOTA().combine_sequences``. Keyword
-    arguments go to :func:`prepare_tracks`.
+    arguments go to :func:`prepare_tracks`; ``frames``, when given, is :func:`tracking_frames` of
+    the tables (prepared likewise), which are then not read.
     """
     import trackeval
     from trackeval.metrics import HOTA
 
-    pred, truth = prepare_tracks(pred_tracks, truth_tracks, **prepare)
+    if frames is None:
+        frames = tracking_frames(pred_tracks, truth_tracks, **prepare)
     metric = HOTA()
-    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(pred, truth).items()}
+    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(None, None, frames).items()}
     if not per_seq:
         raise ValueError("no truth and no predictions to score")
     res = metric.combine_sequences(per_seq)
