@@ -189,6 +189,27 @@ def test_tracking_scores_end_to_end_json():
         tracking_scores(det.assign(track_id=0), truth)  # one id for two objects in a frame
 
 
+def test_mot_events_are_motmetrics_own():
+    """mot_events builds the event table that MOTAccumulator.update builds, frame by frame."""
+    from dogma_bench.tracking.metrics import _Frame, mot_events
+
+    rng = np.random.default_rng(1)
+    for _ in range(80):
+        acc = mm.MOTAccumulator(auto_id=False)
+        frames, dists = [], []
+        n_obj, n_hyp = rng.integers(1, 7), rng.integers(1, 7)
+        for f in range(rng.integers(1, 40)):
+            oids = rng.permutation(np.flatnonzero(rng.random(n_obj) < 0.7))
+            hids = rng.permutation(np.flatnonzero(rng.random(n_hyp) < 0.7) + 100)
+            dist = rng.random((len(oids), len(hids)))
+            dist[dist > 0.6] = np.nan
+            acc.update(oids, hids, dist, frameid=f)
+            empty = np.zeros((0, 5))
+            frames.append(_Frame(f, oids, empty, hids, empty, np.zeros(0)))
+            dists.append(dist)
+        pd.testing.assert_frame_equal(mot_events(frames, dists), acc.events)
+
+
 def test_num_fragmentations_is_motmetrics_own():
     """Our array form of num_fragmentations counts what motmetrics' per-object loop counts."""
     from dogma_bench.tracking.metrics import num_fragmentations

@@ -22,7 +22,7 @@ from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
 __all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
-           "tracking_frames"]
+           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -136,11 +136,17 @@ def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | Non
         frames = tracking_frames(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
     accs, names = [], []
     for seq, seq_frames in frames:
-        acc = mm.MOTAccumulator(auto_id=False)
+        dists = []
         for frame in seq_frames:
             dist = 1.0 - frame.iou
             dist[dist > 1.0 - iou_threshold] = np.nan
-            acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
+            dists.append(dist)
+        if getattr(mm, "__version__", None) in MOT_EVENTS_VERSIONS:
+            acc = mot_events(seq_frames, dists)
+        else:
+            acc = mm.MOTAccumulator(auto_id=False)
+            for frame, dist in zip(seq_frames, dists):
+                acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
         accs.append(acc)
         names.append(seq)
     if not accs:
@@ -164,6 +170,99 @@ def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | Non
         "per_sequence": {n: {"mota": float(summary.loc[n, "mota"]), "idf1": float(summary.loc[n, "idf1"]),
                              "id_switches": int(summary.loc[n, "num_switches"])} for n in names},
     }
+
+
+#: py-motmetrics releases whose ``MOTAccumulator.update`` :func:`mot_events` was checked against
+#: (tests/test_tracking_metrics.py); with any other, clear_mot calls ``update`` per frame
+MOT_EVENTS_VERSIONS = ("1.4.0",)
+
+
+def mot_events(frames: list[_Frame], dists: list[np.ndarray]) -> pd.DataFrame:
+    """The event table that ``motmetrics.MOTAccumulator(auto_id=False)`` builds from
+    ``update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)`` per frame (default
+    ``max_switch_time``), the same events in the same order, built by its
+    ``new_event_dataframe_with_data``: ``update``'s per-event appends and ``setdiff1d`` were
+    ~40% of the tracking metrics. The assignment is motmetrics' own ``linear_sum_assignment``.
+    """
+    import motmetrics as mm
+    from motmetrics.lap import linear_sum_assignment
+
+    nan = np.nan
+    frame_ids, event_ids, types, o_col, h_col, d_col = [], [], [], [], [], []
+    paired, result_pair, last_match, hyp_history = {}, {}, {}, {}  # update's m, res_m, last_match, hypHistory
+    for frame, dist in zip(frames, dists):
+        oids, hids = frame.truth_ids.tolist(), frame.pred_ids.tolist()
+        no, nh = len(oids), len(hids)
+        dist = np.array(dist, dtype=float).reshape(no, nh)
+        finite = np.isfinite(dist)
+        vi, vj = np.nonzero(finite)
+        f_types = ["RAW"]
+        f_o, f_h, f_d = [nan], [nan], [nan]
+        f_types += ["RAW"] * len(vi)
+        f_o += [oids[i] for i in vi.tolist()]
+        f_h += [hids[j] for j in vj.tolist()]
+        f_d += dist[vi, vj].tolist()
+        lone_o = np.flatnonzero(~finite.any(axis=1)).tolist()
+        lone_h = np.flatnonzero(~finite.any(axis=0)).tolist()
+        f_types += ["RAW"] * (len(lone_o) + len(lone_h))
+        f_o += [oids[i] for i in lone_o] + [nan] * len(lone_h)
+        f_h += [nan] * len(lone_o) + [hids[j] for j in lone_h]
+        f_d += [nan] * (len(lone_o) + len(lone_h))
+        o_done, h_done = [False] * no, [False] * nh
+        fid = frame.frame
+
+        def event(kind: str, i: int, j: int) -> None:
+            f_types.append(kind)
+            f_o.append(oids[i])
+            f_h.append(hids[j])
+            f_d.append(float(dist[i, j]))
+
+        if no and nh:
+            for i, o in enumerate(oids):
+                if o not in paired:
+                    continue
+                h_prev = paired[o]
+                j = next((j for j in range(nh) if not h_done[j] and hids[j] == h_prev), None)
+                if j is None or not finite[i, j]:
+                    continue
+                o_done[i] = h_done[j] = True
+                event("MATCH", i, j)
+                last_match[o] = fid
+                hyp_history[hids[j]] = fid
+            dist[np.array(o_done, bool), :] = nan
+            dist[:, np.array(h_done, bool)] = nan
+            rids, cids = linear_sum_assignment(dist)
+            for i, j in zip(rids, cids):
+                if not np.isfinite(dist[i, j]):
+                    continue
+                o, h = oids[i], hids[j]
+                switch = o in paired and paired[o] != h
+                if switch and h not in hyp_history:
+                    event("ASCEND", i, j)
+                if h in result_pair and result_pair[h] != o:
+                    if o not in last_match:
+                        event("MIGRATE", i, j)
+                    event("TRANSFER", i, j)
+                hyp_history[h] = fid
+                last_match[o] = fid
+                event("SWITCH" if switch else "MATCH", i, j)
+                o_done[i] = h_done[j] = True
+                paired[o] = h
+                result_pair[h] = o
+        missed = [o for o, done in zip(oids, o_done) if not done]
+        false = [h for h, done in zip(hids, h_done) if not done]
+        f_types += ["MISS"] * len(missed) + ["FP"] * len(false)
+        f_o += missed + [nan] * len(false)
+        f_h += [nan] * len(missed) + false
+        f_d += [nan] * (len(missed) + len(false))
+        frame_ids += [fid] * len(f_types)
+        event_ids += range(len(f_types))
+        types += f_types
+        o_col += f_o
+        h_col += f_h
+        d_col += f_d
+    return mm.MOTAccumulator.new_event_dataframe_with_data(
+        {"FrameId": frame_ids, "Event": event_ids}, {"Type": types, "OId": o_col, "HId": h_col, "D": d_col})
 
 
 def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
