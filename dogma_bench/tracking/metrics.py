@@ -210,13 +210,7 @@ def mot_events(frames: list[_Frame], dists: list[np.ndarray]) -> pd.DataFrame:
         f_d += [nan] * (len(lone_o) + len(lone_h))
         o_done, h_done = [False] * no, [False] * nh
         fid = frame.frame
-
-        def event(kind: str, i: int, j: int) -> None:
-            f_types.append(kind)
-            f_o.append(oids[i])
-            f_h.append(hids[j])
-            f_d.append(float(dist[i, j]))
-
+        matched = []  # (type, i, j) of the frame's match events, in update's order
         if no and nh:
             for i, o in enumerate(oids):
                 if o not in paired:
@@ -226,29 +220,35 @@ def mot_events(frames: list[_Frame], dists: list[np.ndarray]) -> pd.DataFrame:
                 if j is None or not finite[i, j]:
                     continue
                 o_done[i] = h_done[j] = True
-                event("MATCH", i, j)
+                matched.append(("MATCH", i, j))
                 last_match[o] = fid
                 hyp_history[hids[j]] = fid
-            dist[np.array(o_done, bool), :] = nan
-            dist[:, np.array(h_done, bool)] = nan
-            rids, cids = linear_sum_assignment(dist)
+            cost = dist.copy()
+            cost[np.array(o_done, bool), :] = nan
+            cost[:, np.array(h_done, bool)] = nan
+            rids, cids = linear_sum_assignment(cost)
             for i, j in zip(rids, cids):
-                if not np.isfinite(dist[i, j]):
+                if not np.isfinite(cost[i, j]):
                     continue
                 o, h = oids[i], hids[j]
                 switch = o in paired and paired[o] != h
                 if switch and h not in hyp_history:
-                    event("ASCEND", i, j)
+                    matched.append(("ASCEND", i, j))
                 if h in result_pair and result_pair[h] != o:
                     if o not in last_match:
-                        event("MIGRATE", i, j)
-                    event("TRANSFER", i, j)
+                        matched.append(("MIGRATE", i, j))
+                    matched.append(("TRANSFER", i, j))
                 hyp_history[h] = fid
                 last_match[o] = fid
-                event("SWITCH" if switch else "MATCH", i, j)
+                matched.append(("SWITCH" if switch else "MATCH", i, j))
                 o_done[i] = h_done[j] = True
                 paired[o] = h
                 result_pair[h] = o
+        for kind, i, j in matched:
+            f_types.append(kind)
+            f_o.append(oids[i])
+            f_h.append(hids[j])
+            f_d.append(float(dist[i, j]))
         missed = [o for o, done in zip(oids, o_done) if not done]
         false = [h for h, done in zip(hids, h_done) if not done]
         f_types += ["MISS"] * len(missed) + ["FP"] * len(false)
@@ -294,14 +294,14 @@ def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
     """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence); ``frames``:
     see :func:`hota`."""
     out = {}
-    for seq, frames in (_frames(pred, truth) if frames is None else frames):
-        t_all = np.concatenate([f.truth_ids for f in frames]) if frames else np.zeros(0, np.int64)
-        p_all = np.concatenate([f.pred_ids for f in frames]) if frames else np.zeros(0, np.int64)
+    for seq, seq_frames in (_frames(pred, truth) if frames is None else frames):
+        t_all = np.concatenate([f.truth_ids for f in seq_frames]) if seq_frames else np.zeros(0, np.int64)
+        p_all = np.concatenate([f.pred_ids for f in seq_frames]) if seq_frames else np.zeros(0, np.int64)
         t_ids, p_ids = np.unique(t_all), np.unique(p_all)
-        data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(frames),
+        data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(seq_frames),
                 "num_gt_dets": int(len(t_all)), "num_tracker_dets": int(len(p_all)),
                 "num_gt_ids": int(len(t_ids)), "num_tracker_ids": int(len(p_ids)), "seq": seq}
-        for frame in frames:
+        for frame in seq_frames:
             data["gt_ids"].append(np.searchsorted(t_ids, frame.truth_ids))
             data["tracker_ids"].append(np.searchsorted(p_ids, frame.pred_ids))
             data["similarity_scores"].append(frame.iou)
