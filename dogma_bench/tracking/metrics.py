@@ -21,7 +21,8 @@ from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
-__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations"]
+__all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
+           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -66,13 +67,15 @@ def prepare_tracks(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, ignore
 
 
 class _Frame(NamedTuple):
-    """One frame's boxes as arrays: track ids ``[n]`` and boxes ``[n, 5]`` (BOX_COLUMNS), in table order."""
+    """One frame's boxes as arrays: track ids ``[n]`` and boxes ``[n, 5]`` (BOX_COLUMNS), in table order,
+    and their rotated IoU ``[n truth, m predicted]``."""
 
     frame: int
     truth_ids: np.ndarray
     truth_boxes: np.ndarray
     pred_ids: np.ndarray
     pred_boxes: np.ndarray
+    iou: np.ndarray
 
 
 def _by_frame(table: pd.DataFrame, rows: np.ndarray, last: int):
@@ -85,25 +88,33 @@ def _by_frame(table: pd.DataFrame, rows: np.ndarray, last: int):
     return [(ids[a:b], boxes[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _frames(pred: pd.DataFrame, truth: pd.DataFrame):
+def _frames(pred: pd.DataFrame, truth: pd.DataFrame) -> list[tuple[str, list[_Frame]]]:
     """Per sequence: ``(name, [_Frame, ...])`` over every frame in range.
 
     Arrays, not per-frame DataFrames: slicing a DataFrame per frame cost ~20x the metrics themselves.
+    A list, so that CLEAR MOT and HOTA of the same tracks share the IoUs (see :func:`tracking_frames`).
     """
+    return list(_frame_iter(pred, truth))
+
+
+def _frame_iter(pred: pd.DataFrame, truth: pd.DataFrame):
     t_seq, p_seq = truth["sequence"].astype(str).to_numpy(), pred["sequence"].astype(str).to_numpy()
     t_frame, p_frame = truth["frame"].to_numpy(np.int64), pred["frame"].to_numpy(np.int64)
     for seq in sorted(set(t_seq) | set(p_seq)):
         t_rows, p_rows = np.flatnonzero(t_seq == seq), np.flatnonzero(p_seq == seq)
         last = int(max(t_frame[t_rows].max() if len(t_rows) else 0, p_frame[p_rows].max() if len(p_rows) else 0))
         t_split, p_split = _by_frame(truth, t_rows, last), _by_frame(pred, p_rows, last)
-        yield seq, [_Frame(f, *t_split[f], *p_split[f]) for f in range(last + 1)]
+        yield seq, [_Frame(f, *t_split[f], *p_split[f], rotated_iou(t_split[f][1], p_split[f][1])) for f in range(last + 1)]
 
 
-def _iou(frame: _Frame) -> np.ndarray:
-    return rotated_iou(frame.truth_boxes, frame.pred_boxes)
+def tracking_frames(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, **prepare) -> list[tuple[str, list[_Frame]]]:
+    """The per-sequence, per-frame input of :func:`clear_mot` and :func:`hota` (``frames=``) after
+    :func:`prepare_tracks` (keyword arguments go to it): built once, for both metrics of the same tracks."""
+    return _frames(*prepare_tracks(pred_tracks, truth_tracks, **prepare))
 
 
-def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_threshold: float = 0.5, **prepare) -> dict:
+def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None, iou_threshold: float = 0.5,
+              frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """CLEAR MOT (MOTA, MOTP), IDF1 and track counts, computed by py-motmetrics.
 
     One ``motmetrics.MOTAccumulator`` per sequence; in each frame the distance of a truth box and a
@@ -115,18 +126,27 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
     mostly_lost, num_frames, num_objects, num_predictions, misses, false_positives,
     truth_tracks`` and ``per_sequence`` (mota, idf1, id_switches). ``motp`` is reported as the
     **mean IoU of the matched pairs**, i.e. ``1 −`` motmetrics' ``motp`` (a mean distance);
-    ``motp_distance`` is motmetrics' own figure. Keyword arguments go to :func:`prepare_tracks`.
+    ``motp_distance`` is motmetrics' own figure. Keyword arguments go to :func:`prepare_tracks`;
+    ``frames``, when given, is :func:`tracking_frames` of the tables (prepared with ``iou_threshold``),
+    which are then not read.
     """
     import motmetrics as mm
 
-    pred, truth = prepare_tracks(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
+    if frames is None:
+        frames = tracking_frames(pred_tracks, truth_tracks, iou_threshold=iou_threshold, **prepare)
     accs, names = [], []
-    for seq, frames in _frames(pred, truth):
-        acc = mm.MOTAccumulator(auto_id=False)
-        for frame in frames:
-            dist = 1.0 - _iou(frame)
+    for seq, seq_frames in frames:
+        dists = []
+        for frame in seq_frames:
+            dist = 1.0 - frame.iou
             dist[dist > 1.0 - iou_threshold] = np.nan
-            acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
+            dists.append(dist)
+        if getattr(mm, "__version__", None) in MOT_EVENTS_VERSIONS:
+            acc = mot_events(seq_frames, dists)
+        else:
+            acc = mm.MOTAccumulator(auto_id=False)
+            for frame, dist in zip(seq_frames, dists):
+                acc.update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)
         accs.append(acc)
         names.append(seq)
     if not accs:
@@ -150,6 +170,99 @@ def clear_mot(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, iou_thresho
         "per_sequence": {n: {"mota": float(summary.loc[n, "mota"]), "idf1": float(summary.loc[n, "idf1"]),
                              "id_switches": int(summary.loc[n, "num_switches"])} for n in names},
     }
+
+
+#: py-motmetrics releases whose ``MOTAccumulator.update`` :func:`mot_events` was checked against
+#: (tests/test_tracking_metrics.py); with any other, clear_mot calls ``update`` per frame
+MOT_EVENTS_VERSIONS = ("1.4.0",)
+
+
+def mot_events(frames: list[_Frame], dists: list[np.ndarray]) -> pd.DataFrame:
+    """The event table that ``motmetrics.MOTAccumulator(auto_id=False)`` builds from
+    ``update(frame.truth_ids, frame.pred_ids, dist, frameid=frame.frame)`` per frame (default
+    ``max_switch_time``), the same events in the same order, built by its
+    ``new_event_dataframe_with_data``: ``update``'s per-event appends and ``setdiff1d`` were
+    ~40% of the tracking metrics. The assignment is motmetrics' own ``linear_sum_assignment``.
+    """
+    import motmetrics as mm
+    from motmetrics.lap import linear_sum_assignment
+
+    nan = np.nan
+    frame_ids, event_ids, types, o_col, h_col, d_col = [], [], [], [], [], []
+    paired, result_pair, last_match, hyp_history = {}, {}, {}, {}  # update's m, res_m, last_match, hypHistory
+    for frame, dist in zip(frames, dists):
+        oids, hids = frame.truth_ids.tolist(), frame.pred_ids.tolist()
+        no, nh = len(oids), len(hids)
+        dist = np.array(dist, dtype=float).reshape(no, nh)
+        finite = np.isfinite(dist)
+        vi, vj = np.nonzero(finite)
+        f_types = ["RAW"]
+        f_o, f_h, f_d = [nan], [nan], [nan]
+        f_types += ["RAW"] * len(vi)
+        f_o += [oids[i] for i in vi.tolist()]
+        f_h += [hids[j] for j in vj.tolist()]
+        f_d += dist[vi, vj].tolist()
+        lone_o = np.flatnonzero(~finite.any(axis=1)).tolist()
+        lone_h = np.flatnonzero(~finite.any(axis=0)).tolist()
+        f_types += ["RAW"] * (len(lone_o) + len(lone_h))
+        f_o += [oids[i] for i in lone_o] + [nan] * len(lone_h)
+        f_h += [nan] * len(lone_o) + [hids[j] for j in lone_h]
+        f_d += [nan] * (len(lone_o) + len(lone_h))
+        o_done, h_done = [False] * no, [False] * nh
+        fid = frame.frame
+        matched = []  # (type, i, j) of the frame's match events, in update's order
+        if no and nh:
+            for i, o in enumerate(oids):
+                if o not in paired:
+                    continue
+                h_prev = paired[o]
+                j = next((j for j in range(nh) if not h_done[j] and hids[j] == h_prev), None)
+                if j is None or not finite[i, j]:
+                    continue
+                o_done[i] = h_done[j] = True
+                matched.append(("MATCH", i, j))
+                last_match[o] = fid
+                hyp_history[hids[j]] = fid
+            cost = dist.copy()
+            cost[np.array(o_done, bool), :] = nan
+            cost[:, np.array(h_done, bool)] = nan
+            rids, cids = linear_sum_assignment(cost)
+            for i, j in zip(rids, cids):
+                if not np.isfinite(cost[i, j]):
+                    continue
+                o, h = oids[i], hids[j]
+                switch = o in paired and paired[o] != h
+                if switch and h not in hyp_history:
+                    matched.append(("ASCEND", i, j))
+                if h in result_pair and result_pair[h] != o:
+                    if o not in last_match:
+                        matched.append(("MIGRATE", i, j))
+                    matched.append(("TRANSFER", i, j))
+                hyp_history[h] = fid
+                last_match[o] = fid
+                matched.append(("SWITCH" if switch else "MATCH", i, j))
+                o_done[i] = h_done[j] = True
+                paired[o] = h
+                result_pair[h] = o
+        for kind, i, j in matched:
+            f_types.append(kind)
+            f_o.append(oids[i])
+            f_h.append(hids[j])
+            f_d.append(float(dist[i, j]))
+        missed = [o for o, done in zip(oids, o_done) if not done]
+        false = [h for h, done in zip(hids, h_done) if not done]
+        f_types += ["MISS"] * len(missed) + ["FP"] * len(false)
+        f_o += missed + [nan] * len(false)
+        f_h += [nan] * len(missed) + false
+        f_d += [nan] * (len(missed) + len(false))
+        frame_ids += [fid] * len(f_types)
+        event_ids += range(len(f_types))
+        types += f_types
+        o_col += f_o
+        h_col += f_h
+        d_col += f_d
+    return mm.MOTAccumulator.new_event_dataframe_with_data(
+        {"FrameId": frame_ids, "Event": event_ids}, {"Type": types, "OId": o_col, "HId": h_col, "D": d_col})
 
 
 def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
@@ -176,38 +289,43 @@ def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
     return int(np.count_nonzero(onset & (position[1:] < last_seen[codes[1:]])))  # ...before its last non-MISS
 
 
-def hota_data(pred: pd.DataFrame, truth: pd.DataFrame) -> dict[str, dict]:
-    """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence)."""
+def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
+              frames: list[tuple[str, list[_Frame]]] | None = None) -> dict[str, dict]:
+    """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence); ``frames``:
+    see :func:`hota`."""
     out = {}
-    for seq, frames in _frames(pred, truth):
-        t_all = np.concatenate([f.truth_ids for f in frames]) if frames else np.zeros(0, np.int64)
-        p_all = np.concatenate([f.pred_ids for f in frames]) if frames else np.zeros(0, np.int64)
+    for seq, seq_frames in (_frames(pred, truth) if frames is None else frames):
+        t_all = np.concatenate([f.truth_ids for f in seq_frames]) if seq_frames else np.zeros(0, np.int64)
+        p_all = np.concatenate([f.pred_ids for f in seq_frames]) if seq_frames else np.zeros(0, np.int64)
         t_ids, p_ids = np.unique(t_all), np.unique(p_all)
-        data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(frames),
+        data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": len(seq_frames),
                 "num_gt_dets": int(len(t_all)), "num_tracker_dets": int(len(p_all)),
                 "num_gt_ids": int(len(t_ids)), "num_tracker_ids": int(len(p_ids)), "seq": seq}
-        for frame in frames:
+        for frame in seq_frames:
             data["gt_ids"].append(np.searchsorted(t_ids, frame.truth_ids))
             data["tracker_ids"].append(np.searchsorted(p_ids, frame.pred_ids))
-            data["similarity_scores"].append(_iou(frame))
+            data["similarity_scores"].append(frame.iou)
         out[seq] = data
     return out
 
 
-def hota(pred_tracks: pd.DataFrame, truth_tracks: pd.DataFrame, **prepare) -> dict:
+def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
+         frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """HOTA, DetA, AssA, LocA (means over the 19 localisation thresholds alpha = 0.05 … 0.95) and
     their curves over alpha, computed by TrackEval's ``HOTA`` metric.
 
     Similarity is the rotated IoU. Each sequence is evaluated by ``HOTA().eval_sequence`` on a
     data dict built here, and the sequences combined by ``HOTA().combine_sequences``. Keyword
-    arguments go to :func:`prepare_tracks`.
+    arguments go to :func:`prepare_tracks`; ``frames``, when given, is :func:`tracking_frames` of
+    the tables (prepared likewise), which are then not read.
     """
     import trackeval
     from trackeval.metrics import HOTA
 
-    pred, truth = prepare_tracks(pred_tracks, truth_tracks, **prepare)
+    if frames is None:
+        frames = tracking_frames(pred_tracks, truth_tracks, **prepare)
     metric = HOTA()
-    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(pred, truth).items()}
+    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(None, None, frames).items()}
     if not per_seq:
         raise ValueError("no truth and no predictions to score")
     res = metric.combine_sequences(per_seq)
