@@ -84,7 +84,9 @@ def test_state_carried_across_calls_equals_one_window():
             parts.append(out)
     for head in HEADS:
         joined = torch.cat([getattr(p, head) for p in parts], dim=1)
-        torch.testing.assert_close(joined, getattr(whole, head), rtol=0, atol=1e-6)
+        # float32 convolutions pick their kernels by input shape (oneDNN), so chunks of 1, 3 and 3 frames
+        # and the whole window agree to rounding only: 1.07e-6 apart on an AMD EPYC
+        torch.testing.assert_close(joined, getattr(whole, head), rtol=0, atol=1e-5)
     # and memory matters: the last frame alone differs from the last frame after the others
     with torch.no_grad():
         alone, _ = model(x[:, 6:7])
