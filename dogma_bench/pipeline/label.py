@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
+import numpy as np
 import zarr
 
 from dogma_bench.labels import LabelParams
 from dogma_bench.conventions import occupancy_probability
 from dogma_bench.labels.generate import labels_from_occupancy
-from dogma_bench.store.fingerprint import finalize_store, restamp_digest
+from dogma_bench.store.fingerprint import array_digest, finalize_store, restamp_digest
 from dogma_bench.store.format import LABEL_BOX_COLUMNS, LABELS_GENERATED, LABELS_UNAVAILABLE, SEQUENCES, StoreError
 from dogma_bench.limits import check_budget
 from dogma_bench.store.read import open_store
@@ -43,11 +44,14 @@ def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams, mass
         masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
     cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses)
     arr = labels["cells"]
-    for t in range(cells.shape[0]):
-        arr[t] = cells[t]
-    write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS)
-    # the labels' arrays were just rewritten: never taken from ``known``
-    restamp_digest(group, {k: v for k, v in (known or {}).items() if not k.startswith("labels/")})
+    cells = np.asarray(cells, dtype=arr.dtype)
+    arr[...] = cells  # one call: the store encodes the frames' chunks together
+    # the labels' arrays were just rewritten: never taken from ``known`` but from what was written
+    written = {k: v for k, v in (known or {}).items() if not k.startswith("labels/")}
+    written["labels/cells"] = (str(cells.dtype), cells.shape, array_digest(cells))
+    for col, values in write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS).items():
+        written[f"labels/boxes/{col}"] = (str(values.dtype), values.shape, array_digest(values))
+    restamp_digest(group, written)
     labels.attrs.update({"status": LABELLED, "params": params_dict(params)})
     return {"boxes": int(len(boxes)), "tracks": int(boxes["track_id"].nunique()) if len(boxes) else 0}
 

@@ -71,6 +71,7 @@ class Agent:
     is_ego: bool = False
     _cache: np.ndarray | None = field(default=None, repr=False)
     _cache_s: float = field(default=-1.0, repr=False)
+    _pose: tuple | None = field(default=None, repr=False)  # (s, path, pose at s)
 
     @property
     def length_of_route(self) -> float:
@@ -86,7 +87,12 @@ class Agent:
         return float(x), float(y), float(h)
 
     def pose(self) -> tuple[float, float, float]:
-        return self.pose_at(self.s)
+        """The pose at the current arc length (cached until the agent moves or changes route:
+        every other agent's pose is asked for in each agent's collision checks)."""
+        cached = self._pose
+        if cached is None or cached[0] != self.s or cached[1] is not self.path:
+            cached = self._pose = (self.s, self.path, self.pose_at(self.s))
+        return cached[2]
 
     def corners_at(self, s: float, grow: float = 0.0) -> np.ndarray:
         x, y, h = self.pose_at(s)

@@ -126,20 +126,16 @@ def visibility(
     ends = np.roll(corners, -1, axis=1)
     edge_len = np.linalg.norm(ends - starts, axis=-1)  # [N, 4]
     counts = np.maximum(1, np.ceil(edge_len * samples_per_metre).astype(int))
-    pts, owner, weight, normals = [], [], [], []
-    for i in range(n):
-        for e in range(4):
-            k = counts[i, e]
-            f = (np.arange(k) + 0.5) / k
-            pts.append(starts[i, e] + f[:, None] * (ends[i, e] - starts[i, e]))
-            owner.append(np.full(k, i))
-            weight.append(np.full(k, edge_len[i, e] / k))
-            d = ends[i, e] - starts[i, e]
-            normals.append(np.broadcast_to(np.array([d[1], -d[0]]), (k, 2)))  # outward for CCW
-    pts = np.concatenate(pts)
-    owner = np.concatenate(owner)
-    weight = np.concatenate(weight)
-    normals = np.concatenate(normals)
+    # every edge's samples at once (edge by edge in C order: object, then edge)
+    k = counts.reshape(-1)
+    edge = np.repeat(np.arange(k.shape[0]), k)
+    first = np.cumsum(k) - k
+    f = (np.arange(edge.shape[0]) - first[edge] + 0.5) / k[edge]
+    d = (ends - starts).reshape(-1, 2)
+    pts = starts.reshape(-1, 2)[edge] + f[:, None] * d[edge]
+    owner = edge // 4
+    weight = (edge_len.reshape(-1) / k)[edge]
+    normals = np.stack([d[:, 1], -d[:, 0]], axis=1)[edge]  # outward for CCW
     facing_any = np.zeros(len(pts), dtype=bool)
     seen = np.zeros(len(pts), dtype=bool)
     for sensor in rig.sensors:

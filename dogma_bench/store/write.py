@@ -43,17 +43,28 @@ _ZSTD = ZstdCodec(level=3)
 _FRAME_ZSTD = ZstdCodec(level=1)
 
 
+#: values per torch conversion call: below torch's grain size (32 768 values) a conversion runs in
+#: the calling thread, so no OpenMP pool wakes up (its threads then spin after every frame, taking
+#: the CPU of the build's other worker process)
+_F16_PIECE = 1 << 15
+
+
 def float16_frame(values: np.ndarray) -> np.ndarray:
     """``values`` as float16, rounded to nearest even as NumPy's ``astype`` does, bit for bit.
 
     Through torch because NumPy converts float32 to float16 one value at a time (22 ms for one
     paper-scale frame of 5.7·10⁶ values, a fifth of writing it), where torch uses the CPU's
     F16C conversion instructions (2 ms); both are IEEE round-to-nearest-even, overflow to inf and
-    subnormals included (tested against NumPy)."""
+    subnormals included (tested against NumPy). Converted in pieces of ``_F16_PIECE`` values in
+    this thread."""
     import torch  # lazily: the store's readers and the CLI's start-up need no torch
 
     array = np.ascontiguousarray(values, dtype=np.float32)
-    return torch.from_numpy(array).to(torch.float16).numpy()
+    out = np.empty(array.shape, np.float16)
+    src, dst = torch.from_numpy(array.reshape(-1)), torch.from_numpy(out.reshape(-1))
+    for start in range(0, src.shape[0], _F16_PIECE):
+        dst[start : start + _F16_PIECE].copy_(src[start : start + _F16_PIECE])
+    return out
 
 
 def store_header(recipe: dict, grid: GridSpec, dt: float, seed: int, sequences: list[str], splits: dict,
@@ -82,9 +93,15 @@ def store_header(recipe: dict, grid: GridSpec, dt: float, seed: int, sequences: 
 
 
 class FrameArray:
-    """An array written one frame (first-axis chunk) at a time, hashed as it goes."""
+    """An array written one frame (first-axis chunk) at a time, hashed as it goes.
 
-    def __init__(self, group: zarr.Group, path: str, shape: tuple[int, ...], dtype: str, dims: list[str], attrs: dict | None = None):
+    Frames are gathered into blocks of about ``block_bytes`` and stored one block per call:
+    every chunk is still one frame, encoded as it would be alone, but the store's per-call
+    overhead (an event-loop round trip per write) is paid once per block. :meth:`entry` stores
+    what is pending; the array is complete once it has been called."""
+
+    def __init__(self, group: zarr.Group, path: str, shape: tuple[int, ...], dtype: str, dims: list[str], attrs: dict | None = None,
+                 block_bytes: int = 8 << 20):
         parent, _, name = path.rpartition("/")
         target = group.require_group(parent) if parent else group
         self.array = target.create_array(
@@ -95,16 +112,40 @@ class FrameArray:
         self.dtype = np.dtype(dtype)
         self.hasher = ArrayHasher()
         self.next = 0
+        frame_bytes = max(1, int(np.prod(shape[1:], dtype=np.int64)) * self.dtype.itemsize)
+        self._block = np.empty((max(1, min(shape[0], block_bytes // frame_bytes)), *shape[1:]), self.dtype)
+        self._start = 0  # the first frame held in the block
 
-    def write(self, frame: int, values: np.ndarray) -> None:
+    def _check(self, frame: int) -> None:
         if frame != self.next:
             raise RuntimeError(f"{self.path}: frames must be written in order (got {frame}, expected {self.next})")
+
+    def write(self, frame: int, values: np.ndarray) -> None:
+        self._check(frame)
         values = np.asarray(values, dtype=self.dtype)
-        self.array[frame] = values
+        self._block[frame - self._start] = values
         self.hasher.update(values)
         self.next += 1
+        if self.next - self._start == len(self._block):
+            self.flush()
+
+    def write_fill(self, frame: int) -> None:
+        """Frame ``frame`` is all fill value (0): hashed, not stored (a chunk equal to the fill
+        value is never stored: zarr's ``write_empty_chunks`` is off), so reading it gives zeros."""
+        self._check(frame)
+        self.flush()
+        self.hasher.update(np.zeros(self.array.shape[1:], self.dtype))
+        self.next += 1
+        self._start = self.next
+
+    def flush(self) -> None:
+        """Store the frames gathered so far (one call; one chunk per frame)."""
+        if self.next > self._start:
+            self.array[self._start : self.next] = self._block[: self.next - self._start]
+        self._start = self.next
 
     def entry(self) -> tuple[str, tuple[int, ...], str]:
+        self.flush()
         return (str(self.dtype), tuple(self.array.shape), self.hasher.hexdigest())
 
 
@@ -123,9 +164,20 @@ class SequenceResult:
     entries: dict = field(default_factory=dict, repr=False)
 
 
-def _truth_cells_frame(truth_frame: pd.DataFrame, grid: GridSpec) -> np.ndarray:
+def _truth_boxes_by_frame(truth: pd.DataFrame) -> dict[int, list[tuple[float, ...]]]:
+    """``{frame: [(x, y, width, length, yaw), ...]}`` in row order (plain floats, as ``itertuples``
+    gives them): pandas indexing per frame costs more than rasterising the frame's boxes."""
+    frames = truth["frame"].to_numpy()
+    values = truth[["x", "y", "width", "length", "yaw"]].to_numpy(np.float64).tolist()
+    out: dict[int, list[tuple[float, ...]]] = {}
+    for f, row in zip(frames.tolist(), values):
+        out.setdefault(int(f), []).append(row)
+    return out
+
+
+def _truth_cells_frame(boxes: list[tuple[float, ...]], grid: GridSpec) -> np.ndarray:
     mask = np.zeros(grid.shape, dtype=bool)
-    for x, y, w, length, yaw in truth_frame[["x", "y", "width", "length", "yaw"]].itertuples(index=False):
+    for x, y, w, length, yaw in boxes:
         rasterize_box(mask, grid, x, y, w, length, yaw)
     return mask
 
@@ -168,11 +220,9 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     label_cells = FrameArray(group, "labels/cells", (T, grid.rows, grid.cols), "uint8", ["frame", "row", "col"],
                              {"values": {"0": "free/unknown", "1": "static", "2": "dynamic"}})
     group["labels"].attrs["status"] = "none"  # filled in by the label generation
-    truth_by_frame = {f: rows for f, rows in sim.truth.groupby("frame")}
-    empty = sim.truth.iloc[0:0]
+    truth_by_frame = _truth_boxes_by_frame(sim.truth)
     filter_s = write_s = 0.0
     t0 = time.perf_counter()
-    zeros = np.zeros(grid.shape, np.uint8)
     for t, state in states:
         t1 = time.perf_counter()
         filter_s += t1 - t0
@@ -180,8 +230,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
         dogma.write(t, stored)
         if masses is not None:
             masses[t] = stored[:2]
-        truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t, empty), grid))
-        label_cells.write(t, zeros)
+        truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t, []), grid))
+        label_cells.write_fill(t)
         t0 = time.perf_counter()
         write_s += t0 - t1
     t1 = time.perf_counter()
