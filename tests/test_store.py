@@ -293,3 +293,24 @@ def test_restamp_takes_known_digests_only_where_they_fit(serial_store, tmp_path)
     assert restamp_digest(group, right) != stored  # a known digest is taken as it is
     stale = {"dogma": (str(arr.dtype), (1, *arr.shape[1:]), "0" * 64)}
     assert restamp_digest(group, stale) == stored  # of another shape: read back instead
+
+
+def test_frame_array_blocks_and_fill_frames_store_and_hash_every_frame(tmp_path):
+    from dogma_bench.store.fingerprint import array_digest
+    from dogma_bench.store.write import FrameArray
+
+    rng = np.random.default_rng(3)
+    values = rng.integers(1, 255, (8, 5, 6), dtype=np.uint8)
+    fill = {2, 6, 7}
+    values[sorted(fill)] = 0
+    group = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    arr = FrameArray(group, "a/cells", values.shape, "uint8", ["frame", "row", "col"], block_bytes=3 * 5 * 6)
+    for t in range(values.shape[0]):
+        arr.write_fill(t) if t in fill else arr.write(t, values[t])
+    entry = arr.entry()
+    assert entry == ("uint8", values.shape, array_digest(values))
+    np.testing.assert_array_equal(group["a/cells"][...], values)
+    stored = sorted(int(p.name) for p in (tmp_path / "s.zarr" / "a" / "cells" / "c").iterdir())
+    assert stored == [t for t in range(8) if t not in fill]  # fill frames are never stored
+    with pytest.raises(RuntimeError, match="in order"):
+        arr.write(3, values[3])
