@@ -232,7 +232,7 @@ def test_supervision_warm_start_and_val_ap_are_recorded(tiny, tmp_path):
     first = tmp_path / "first"
     train(TrainConfig(model="convlstm", loss="paper", window=2, max_steps=2, val_windows=0), tiny, first)
     cfg = TrainConfig(model="convlstm", supervision="truth", window=2, max_steps=2, val_windows=1, val_ap_every=2,
-                      val_ap_frames=3, init_from=str(first / "model.pt"), lr_schedule="cosine", warmup_steps=1)
+                      init_from=str(first / "model.pt"), lr_schedule="cosine", warmup_steps=1)
     train(cfg, tiny, tmp_path / "run")
     _, config = load_checkpoint(tmp_path / "run" / "model.pt")
     assert config["train"]["config"]["supervision"] == "truth" and config["train"]["config"]["lr_decay_steps"] == 2
@@ -250,10 +250,10 @@ def test_supervision_warm_start_and_val_ap_are_recorded(tiny, tmp_path):
 
 
 def test_best_checkpoint_keeps_the_best_val_ap_over_a_resume(tiny, tmp_path):
-    from dogma_bench.train.loop import _best_val_ap
+    from dogma_bench.train.checkpoints import best_val_ap as _best_val_ap
 
     run = tmp_path / "run"
-    base = dict(model="cnn", window=2, val_windows=0, val_ap_every=1, val_ap_frames=2, checkpoint_every=1)
+    base = dict(model="cnn", window=2, val_windows=0, val_ap_every=1, checkpoint_every=1)
     train(TrainConfig(max_steps=2, **base), tiny, run)
     rows = [json.loads(l) for l in (run / "history.jsonl").read_text().splitlines()]
     scores = [r["val_ap"]["truth"] for r in rows if "val_ap" in r]
@@ -268,11 +268,40 @@ def test_best_checkpoint_keeps_the_best_val_ap_over_a_resume(tiny, tmp_path):
     assert best["steps"] == 1 + scores.index(max(scores))  # the first step that reached the best
 
 
+def _written_out_rate(cfg, step):
+    """The schedule as formulas: linear warm-up, then a cosine to the floor, then the floor."""
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    if cfg.lr_schedule == "cosine" and cfg.lr_decay_steps:
+        done = min(max(step - cfg.warmup_steps, 0) / max(cfg.lr_decay_steps - cfg.warmup_steps, 1), 1.0)
+        return cfg.lr * (cfg.lr_floor + (1 - cfg.lr_floor) * 0.5 * (1 + np.cos(np.pi * done)))
+    return cfg.lr
+
+
+@pytest.mark.parametrize("kwargs", [dict(lr=1e-3, lr_schedule="cosine", warmup_steps=10, lr_decay_steps=110, lr_floor=0.1),
+                                    dict(lr=3e-4, lr_schedule="cosine", warmup_steps=50, lr_decay_steps=3200),
+                                    dict(lr=3e-4, lr_schedule="cosine", warmup_steps=1, lr_decay_steps=300, lr_floor=0.0),
+                                    dict(lr=3e-4, lr_schedule="cosine", lr_decay_steps=40),
+                                    dict(lr=2e-4, warmup_steps=7), dict(lr=1e-3)])
+def test_the_scheduler_gives_the_written_out_rates(kwargs):
+    from dogma_bench.train.schedule import learning_rates, make_scheduler
+
+    cfg = TrainConfig(**kwargs)
+    rates = learning_rates(cfg, 3400)
+    np.testing.assert_allclose(rates, [_written_out_rate(cfg, s) for s in range(3400)], rtol=1e-9, atol=0)
+    # a resumed run's scheduler, stepped to where the run stopped, goes on with the same rates
+    optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    make_scheduler(optimizer, cfg, start=75)
+    assert optimizer.param_groups[0]["lr"] == rates[75]
+
+
 def test_learning_rate_schedule_and_old_configs():
-    cfg = TrainConfig(lr=1e-3, lr_schedule="cosine", warmup_steps=10, lr_decay_steps=110, lr_floor=0.1)
-    assert cfg.learning_rate(0) == pytest.approx(1e-4) and cfg.learning_rate(9) == pytest.approx(1e-3)
-    assert cfg.learning_rate(60) == pytest.approx(1e-3 * (0.1 + 0.9 * 0.5)) and cfg.learning_rate(500) == pytest.approx(1e-4)
-    assert TrainConfig(lr=1e-3).learning_rate(10**6) == 1e-3
+    from dogma_bench.train.schedule import learning_rates
+
+    rates = learning_rates(TrainConfig(lr=1e-3, lr_schedule="cosine", warmup_steps=10, lr_decay_steps=110, lr_floor=0.1), 501)
+    assert rates[0] == pytest.approx(1e-4) and rates[9] == pytest.approx(1e-3)
+    assert rates[60] == pytest.approx(1e-3 * (0.1 + 0.9 * 0.5)) and rates[500] == pytest.approx(1e-4)
+    assert TrainConfig.from_dict({"model": "cnn", "val_ap_frames": 30}).val_ap_every == 0  # a field that is gone
     old = TrainConfig.from_dict({"model": "cnn", "loss": {"static": 0.5, "iou": 1.0, "dw": 0.01, "dl": 0.05, "dori": 0.25,
                                                           "foreground_gain": 400.0, "focus_iou": 4.0, "focus_offsets": 1.0,
                                                           "weight_decay": 1e-7}})

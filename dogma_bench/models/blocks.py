@@ -14,7 +14,7 @@ from torch.nn import functional as F
 
 from dogma_bench.models.interface import HEADS, OPTIONAL_HEADS, ModelOutput
 
-__all__ = ["ARCHITECTURES", "scale_input", "EncoderStage", "DecoderStage", "Heads", "ConvLSTMCell", "architecture"]
+__all__ = ["ARCHITECTURES", "MEMORY_LAYOUTS", "scale_input", "EncoderStage", "DecoderStage", "Heads", "ConvLSTMCell", "architecture"]
 
 #: per preset: stem width (full resolution), per-stage downsampling factors and widths, ConvLSTM
 #: channels and kernel. ``paper`` is the paper's network (docs/models.md): 901 -> 301 -> 101 -> 51 -> 26 with a 5x5
@@ -24,6 +24,16 @@ ARCHITECTURES = {
     "small": {"stem": 16, "strides": (2, 2, 2, 2), "widths": (24, 32, 48, 64), "lstm_kernel": 3},
     "paper": {"stem": 32, "strides": (3, 3, 2, 2), "widths": (64, 128, 256, 512), "lstm_kernel": 5},
 }
+
+
+#: the recurrent path's layouts (``memory`` option, docs/models.md): ``paper``, one ConvLSTM at the
+#: coarsest resolution fed the raw encoder features; ``normed``, the same with its input
+#: group-normalised and the forget gate's bias at 3; ``multiscale``, normed ConvLSTMs also on the
+#: two coarsest skip connections, which the decoder then reads through them (no skip of those
+#: scales bypasses the memory)
+MEMORY_LAYOUTS = ("paper", "normed", "multiscale")
+#: skip connections (counted from the coarsest) that ``multiscale`` runs through a ConvLSTM
+MULTISCALE_SKIPS = 2
 
 
 def architecture(preset: str) -> dict:
@@ -103,24 +113,31 @@ class ConvLSTMCell(nn.Module):
     """Convolutional LSTM cell (Shi et al. 2015) with the state ``(h, c)`` passed in and out.
 
     ``forward(x [B, C, H, W], state) -> (h, (h, c))``; a ``None`` state is zeros. The forget
-    gate's bias starts at 1 so that memory is kept early in training.
+    gate's bias starts at ``forget_bias`` (1: memory is kept early in training; 3 keeps about 95 %
+    of the cell per frame). ``norm``: the input is group-normalised first (groups of
+    ``C / gcd(8, C)`` channels, learned scale and shift), so that features of any scale leave the
+    gates out of saturation.
     """
 
-    def __init__(self, cin: int, hidden: int, kernel: int = 3):
+    def __init__(self, cin: int, hidden: int, kernel: int = 3, forget_bias: float = 1.0, norm: bool = False):
         super().__init__()
         self.hidden = hidden
+        if norm:
+            self.norm = nn.GroupNorm(math.gcd(8, cin), cin)
         self.gates = nn.Conv2d(cin + hidden, 4 * hidden, kernel, padding=kernel // 2)
         with torch.no_grad():
             bound = 1.0 / math.sqrt((cin + hidden) * kernel * kernel)
             self.gates.weight.uniform_(-bound, bound)
             self.gates.bias.zero_()
-            self.gates.bias[hidden : 2 * hidden] = 1.0  # gate order: input, forget, output, cell
+            self.gates.bias[hidden : 2 * hidden] = forget_bias  # gate order: input, forget, output, cell
 
     def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None):
         if state is None:
             zeros = x.new_zeros(x.shape[0], self.hidden, *x.shape[-2:])
             state = (zeros, zeros)
         h, c = state
+        if hasattr(self, "norm"):
+            x = self.norm(x)
         i, f, o, g = torch.chunk(self.gates(torch.cat([x, h], dim=1)), 4, dim=1)
         c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         h = torch.sigmoid(o) * torch.tanh(c)

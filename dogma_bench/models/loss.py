@@ -170,13 +170,18 @@ def _window_loss(output: ModelOutput, targets: dict[str, torch.Tensor], weights:
     iou_t = targets["iou"]
     object_cell = targets["a_max"] > 0                       # [B, T, r, c]
     background = ~object_cell & (targets["care"] > 0)
+    # the object cells' weights (hidden objects a memory should keep, data.TargetWindows), 1 by default
+    weight = targets.get("weight")
+    objects = object_cell.float() if weight is None else object_cell * weight
     if weights.score_form == "paper":
         per_cell = (output.iou - iou_t).square().sum(dim=2)
         cell_weight = (1.0 + weights.foreground_gain * targets["a_max"].pow(weights.focus)) * (object_cell | background)
+        if weight is not None:
+            cell_weight = cell_weight * torch.where(object_cell, weight, 1.0)
         score = (cell_weight * per_cell).sum() / cell_weight.sum().clamp(min=1.0)
     else:
         per_cell = F.binary_cross_entropy(output.iou.clamp(1e-6, 1 - 1e-6), iou_t, reduction="none").mean(dim=2)
-        score = _masked_mean(per_cell, object_cell.float()) + _masked_mean(per_cell, background.float())
+        score = _masked_mean(per_cell, objects) + _masked_mean(per_cell, background.float())
     hard = per_cell.new_zeros(())
     if weights.hard_negatives > 0 and bool(background.any()):
         k = int(min(background.sum(), weights.hard_ratio * max(int(object_cell.sum()), 64)))
@@ -197,15 +202,15 @@ def _window_loss(output: ModelOutput, targets: dict[str, torch.Tensor], weights:
 
     size = _masked_mean(F.smooth_l1_loss(log_ratio(output.dw), log_ratio(targets["dw"]), reduction="none", beta=0.05)
                         + F.smooth_l1_loss(log_ratio(output.dl), log_ratio(targets["dl"]), reduction="none", beta=0.05),
-                        shape_mask.float())
+                        shape_mask * objects.unsqueeze(2))
     heading_error = torch.remainder(output.dori - targets["dori"] + math.pi / 2, math.pi) - math.pi / 2
     heading = _masked_mean(F.smooth_l1_loss(heading_error, torch.zeros_like(heading_error), reduction="none", beta=0.05),
-                           orientation_mask.float())
+                           orientation_mask * objects.unsqueeze(2))
     parts = {"static": weights.static * static, "score": weights.score * score,
              "hard_negatives": weights.hard_negatives * hard, "size": weights.size * size,
              "heading": weights.heading * heading}
     if output.centre is not None:
         centre = F.smooth_l1_loss(output.centre, targets["centre"], reduction="none", beta=0.05).sum(dim=2)
-        parts["centre"] = weights.centre * _masked_mean(centre, object_cell.float())
+        parts["centre"] = weights.centre * _masked_mean(centre, objects)
     total = sum(parts.values())
     return total, {k: float(v.detach()) for k, v in parts.items()}

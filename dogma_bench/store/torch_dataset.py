@@ -38,10 +38,14 @@ class DogmaWindows(Dataset):
     ``boxes="truth"``: ``boxes`` are the simulator's truth boxes visible enough to be scored
     (visibility ≥ 0.3, docs/scoring-protocol.md) and ``ignored`` ``[J, 6]`` the others, which
     scoring ignores; ``truth_cells`` adds ``truth_cells`` bool ``[T, rows, cols]``.
+    ``hidden_horizon`` (truth boxes only): ``hidden`` ``[H, 6]`` holds the ignored boxes whose
+    track was visible enough to be scored at most that many frames before (and ``ignored`` the
+    rest), the objects a memory can still know of.
     """
 
     def __init__(self, path: str, split: str = "train", window: int = 8, stride: int | None = None,
-                 channels: str | Sequence[str] = "all", truth_cells: bool = False, boxes: str = "labels"):
+                 channels: str | Sequence[str] = "all", truth_cells: bool = False, boxes: str = "labels",
+                 hidden_horizon: int = 0):
         if boxes not in ("labels", "truth"):
             raise ValueError(f"boxes must be 'labels' or 'truth', got {boxes!r}")
         store = open_store(path)
@@ -65,6 +69,11 @@ class DogmaWindows(Dataset):
         self.channel_index = [store.channels.index(c) for c in names]
         self.truth_cells = truth_cells
         self.box_source = boxes
+        if isinstance(hidden_horizon, bool) or not isinstance(hidden_horizon, int) or hidden_horizon < 0:
+            raise ValueError(f"hidden_horizon must be a non-negative number of frames, got {hidden_horizon!r}")
+        if hidden_horizon and boxes != "truth":
+            raise ValueError("hidden_horizon needs boxes='truth' (the visibility is the truth's)")
+        self.hidden_horizon = hidden_horizon
         self.items: list[tuple[str, int]] = []
         for seq in store.split(split):
             if not store.is_complete(seq):
@@ -101,7 +110,13 @@ class DogmaWindows(Dataset):
         loader`` measures both). Boxes stay in the whole grid's frame, as for a whole item.
         """
         seq, start = self.items[i]
-        frames = slice(start, start + self.window)
+        return self.read_frames(seq, start, self.window, rows, cols)
+
+    def read_frames(self, seq: str, start: int, length: int, rows: slice | None = None,
+                    cols: slice | None = None) -> dict:
+        """Frames ``start … start + length − 1`` of ``seq`` as an item (what :meth:`read` gives for a
+        window), for training that walks a sequence window after window."""
+        frames = slice(start, start + length)
         rows = slice(None) if rows is None else rows
         cols = slice(None) if cols is None else cols
         dogma = self.store.group(seq)["dogma"]
@@ -116,17 +131,31 @@ class DogmaWindows(Dataset):
             "start": start,
         }
         if seq not in self._boxes:
-            self._boxes[seq] = self.store.label_boxes(seq) if self.box_source == "labels" else self.store.truth_boxes(seq)
+            self._boxes[seq] = self.store.label_boxes(seq) if self.box_source == "labels" else _with_hidden_age(
+                self.store.truth_boxes(seq))
         boxes = self._boxes[seq]
-        in_window = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + self.window)]
+        in_window = boxes[(boxes["frame"] >= start) & (boxes["frame"] < start + length)]
         if self.box_source == "truth":
             visible = in_window["visibility"].to_numpy() >= MIN_VISIBILITY
-            item["ignored"] = _box_table(in_window[~visible], start)
+            remembered = ~visible & (in_window["hidden_age"].to_numpy() <= self.hidden_horizon)
+            item["ignored"] = _box_table(in_window[~visible & ~remembered], start)
+            if self.hidden_horizon:
+                item["hidden"] = _box_table(in_window[remembered], start)
             in_window = in_window[visible]
         item["boxes"] = _box_table(in_window, start)
         if self.truth_cells:
             item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, (frames, rows, cols)))
         return item
+
+
+def _with_hidden_age(boxes):
+    """Truth boxes with ``hidden_age``: frames since the track was last visible enough to be scored
+    (0 when it is now; a large number when it never was)."""
+    boxes = boxes.sort_values(["track_id", "frame"], kind="stable").copy()
+    seen = boxes["frame"].where(boxes["visibility"] >= MIN_VISIBILITY)
+    last_seen = seen.groupby(boxes["track_id"]).ffill()
+    boxes["hidden_age"] = (boxes["frame"] - last_seen).fillna(np.iinfo(np.int32).max).astype(np.int64)
+    return boxes.sort_index()
 
 
 def _box_table(boxes, start: int) -> torch.Tensor:

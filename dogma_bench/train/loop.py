@@ -1,9 +1,11 @@
-"""Training: windows of ``T`` frames, truncated back-propagation through time, Adam, checkpoints.
+"""Training: truncated back-propagation through time, Adam, checkpoints — the loop itself.
 
-Truncated BPTT: each window starts from a zero state and gradients flow through its ``T``
-frames only. The item order of epoch ``e`` is a permutation drawn from ``(seed, e)``, so a run
-is fixed by its config; ``resume`` restores weights, optimiser, the torch RNG (dropout) and the
-position in the epoch, and continues the same run. Under ``torchrun`` (``WORLD_SIZE > 1``) each
+What a run is: :mod:`dogma_bench.train.config`; what each step trains on (independent windows,
+or stateful walks through whole sequences): :mod:`dogma_bench.train.sampling`; the learning
+rate: :mod:`dogma_bench.train.schedule`; the run's files: :mod:`dogma_bench.train.checkpoints`.
+Gradients flow through one window; a run is fixed by its config; ``resume`` restores weights,
+optimiser, the torch RNG (dropout), the position in the epoch and, in stateful training, the
+state carried into the next window, and continues the same run. Under ``torchrun`` (``WORLD_SIZE > 1``) each
 of the ``W`` processes takes its ``batch_size`` items of a global batch of ``W · batch_size``
 and DistributedDataParallel averages the gradients, so ``W`` processes at batch ``b`` follow the
 same path as one process at batch ``W · b`` (without dropout, whose masks each process draws).
@@ -23,9 +25,10 @@ paper's loss exactly (``paper_loss`` weights, the paper's network). ``supervisio
 the automatic ``labels`` or the simulator's ``truth`` (:mod:`dogma_bench.train.data`). The learning
 rate warms up linearly over ``warmup_steps`` and, with ``lr_schedule="cosine"``, falls to
 ``lr_floor`` × ``lr`` along a cosine over ``lr_decay_steps`` (fixed when the run starts, so a
-resumed run keeps its schedule; after them it stays at the floor).
+resumed run keeps its schedule; after them it stays at the floor). ``--val-ap-every``: the val AP
+of whole val sequences run online (:func:`~dogma_bench.train.validate.validation_ap`) decides ``best.pt``.
 
-How long a run lasts (:meth:`TrainConfig.step_limit`): ``epochs`` alone runs that many epochs,
+How long a run lasts (:meth:`~dogma_bench.train.config.TrainConfig.step_limit`): ``epochs`` alone runs that many epochs,
 ``max_steps`` alone exactly that many steps (as many epochs as it takes), both stop at whichever
 limit comes first, neither runs one epoch; ``max_minutes`` can stop any of them earlier.
 """
@@ -33,216 +36,32 @@ limit comes first, neither runs one epoch; ``max_minutes`` can stop any of them 
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
-from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
-import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
 from dogma_bench.atomic import replacing
-from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.checkpoint import save_checkpoint
 from dogma_bench.models.interface import run_model
-from dogma_bench.models.registry import accepts, check_model_config, create_model, is_installed_model
+from dogma_bench.models.registry import accepts, check_model_config, create_model, is_installed_model, model_class
 from dogma_bench.outputs import check_target
-from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
 from dogma_bench.store import open_store
 from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
 from dogma_bench.train import distributed
-from dogma_bench.train.curve import read_history
-from dogma_bench.train.validate import validation_ap
-from dogma_bench.train.data import SUPERVISIONS, TARGETS, TargetWindows, collate_targets, store_anchors
+from dogma_bench.train.checkpoints import (append_row, best_val_ap, carry_path, deciding_ap, initialise, load_carry, restore,
+                                           save_carry, save_last)
+from dogma_bench.train.config import LOSSES, LR_SCHEDULES, TrainConfig, TrainError, preset_for_grid
+from dogma_bench.train.data import TARGETS, TargetWindows, collate_targets, store_anchors
+from dogma_bench.train.sampling import detach_state, epoch_indices, stateful_epochs_from, withhold_input
+from dogma_bench.train.schedule import make_scheduler
+from dogma_bench.train.validate import validation_ap, validation_losses
 from dogma_bench.untrusted_text import one_line
 
 __all__ = ["LOSSES", "LR_SCHEDULES", "TrainConfig", "TrainError", "train", "preset_for_grid"]
-
-LOSSES = ("balanced", "paper")
-LR_SCHEDULES = ("constant", "cosine")
-
-
-class TrainError(DogmaBenchError, ValueError):
-    """A training run cannot start or resume as asked."""
-
-
-@dataclass
-class TrainConfig:
-    """Everything that defines a run. Defaults are the paper's (docs/models.md) where it gives one."""
-
-    model: str = "convlstm"
-    preset: str | None = None          # network preset; None: from the grid (tiny / small / paper)
-    channels: str = "all"               # "all" seven channels or "masses" (m_occ, m_free)
-    window: int = 8                     # T, frames per window (the BPTT truncation length)
-    stride: int = 4                     # frames between window starts
-    crop: int | None = None             # train on crop x crop cells (None: the whole grid)
-    batch_size: int = 1                 # per process
-    epochs: int | None = None           # passes over the windows (None: 1, or as many as max_steps takes)
-    max_steps: int | None = None        # stop after this many optimiser steps (or at epochs, if sooner)
-    max_minutes: float | None = None    # or after this wall time (the step count is recorded)
-    lr: float = 1e-4
-    beta1: float = 0.9
-    beta2: float = 0.999
-    dropout: float = 0.1
-    seed: int = 0
-    val_windows: int = 16               # validation windows per epoch (whole grid, no dropout)
-    checkpoint_every: int = 200         # steps between checkpoints
-    workers: int = 0                    # DataLoader worker processes
-    loss: str = "balanced"              # "balanced" or "paper" (the paper's loss exactly)
-    supervision: str = "labels"         # targets from "labels" (the paper's protocol) or "truth"
-    paper_loss: LossWeights = field(default_factory=LossWeights)
-    balanced_loss: BalancedLoss = field(default_factory=BalancedLoss)
-    centre_offsets: bool | None = None  # the optional centre head (None: on with the balanced loss)
-    log_sizes: bool | None = None       # size offsets regressed in log space (None: on with the balanced loss)
-    lr_schedule: str = "constant"       # "constant" or "cosine"
-    warmup_steps: int = 0               # linear warm-up of the learning rate
-    lr_decay_steps: int | None = None   # cosine length (None: the run's step limit when it starts)
-    lr_floor: float = 0.05              # cosine end, as a fraction of lr
-    val_ap_every: int = 0               # steps between val AP measurements (0: none)
-    val_ap_frames: int = 30             # first frames of each val sequence the val AP uses
-    init_from: str | None = None        # start from this checkpoint's weights (see _initialise)
-
-    def __post_init__(self):
-        try:
-            if isinstance(self.paper_loss, dict):
-                self.paper_loss = LossWeights(**self.paper_loss)
-            if isinstance(self.balanced_loss, dict):
-                self.balanced_loss = BalancedLoss(**self.balanced_loss)
-        except (TypeError, ValueError) as err:
-            raise TrainError(f"loss: {err}") from None
-        if self.loss not in LOSSES:
-            raise TrainError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
-        if self.supervision not in SUPERVISIONS:
-            raise TrainError(f"supervision must be one of {', '.join(SUPERVISIONS)}, got {self.supervision!r}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise TrainError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
-        beyond_paper = self.loss == "balanced"
-        self.centre_offsets = beyond_paper if self.centre_offsets is None else bool(self.centre_offsets)
-        self.log_sizes = beyond_paper if self.log_sizes is None else bool(self.log_sizes)
-        for key in ("warmup_steps", "val_ap_every", "val_ap_frames"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if key == "val_ap_frames" else 0):
-                raise TrainError(f"{key} must be a non-negative integer, got {value!r}")
-        if self.lr_decay_steps is not None and (isinstance(self.lr_decay_steps, bool) or not isinstance(self.lr_decay_steps, int)
-                                                or self.lr_decay_steps < 1):
-            raise TrainError(f"lr_decay_steps must be a positive integer, got {self.lr_decay_steps!r}")
-        if not (0 <= self.lr_floor <= 1):
-            raise TrainError(f"lr_floor must be in [0, 1], got {self.lr_floor!r}")
-        positive = ("window", "stride", "batch_size", "val_windows", "checkpoint_every")
-        for key in positive:
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "val_windows" else 1):
-                raise TrainError(f"{key} must be a positive integer, got {value!r}")
-        for key in ("epochs", "max_steps"):
-            value = getattr(self, key)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-                raise TrainError(f"{key} must be a positive integer, got {value!r}")
-        if not (isinstance(self.dropout, (int, float)) and 0 <= self.dropout < 1):
-            raise TrainError(f"dropout must be in [0, 1), got {self.dropout!r}")
-        if self.max_minutes is not None and not (self.max_minutes > 0):
-            raise TrainError(f"max_minutes must be positive, got {self.max_minutes!r}")
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise TrainError(f"lr must be a positive number, got {self.lr!r}")
-        if not (0 <= self.beta1 < 1 and 0 <= self.beta2 < 1):
-            raise TrainError(f"Adam betas must be in [0, 1), got ({self.beta1}, {self.beta2})")
-        if self.channels not in CHANNEL_SETS:
-            raise TrainError(f"channels must be one of {', '.join(CHANNEL_SETS)}, got {self.channels!r}")
-        if self.workers < 0:
-            raise TrainError(f"workers must be >= 0, got {self.workers!r}")
-
-    def step_limit(self, steps_per_epoch: int) -> tuple[int, str]:
-        """The number of steps the run lasts and which limit sets it (``max_minutes`` aside)."""
-        by_epochs = steps_per_epoch * (self.epochs or 1)
-        epochs_text = f"{self.epochs or 1} epoch{'' if (self.epochs or 1) == 1 else 's'} of {steps_per_epoch} steps"
-        if self.max_steps is None:
-            return by_epochs, epochs_text
-        if self.epochs is None:
-            return self.max_steps, f"--max-steps {self.max_steps}"
-        if self.max_steps <= by_epochs:
-            return self.max_steps, f"--max-steps {self.max_steps}, before {epochs_text}"
-        return by_epochs, f"{epochs_text}, before --max-steps {self.max_steps}"
-
-    @property
-    def weight_decay(self) -> float:
-        return (self.paper_loss if self.loss == "paper" else self.balanced_loss).weight_decay
-
-    def loss_of(self, output, targets: dict) -> tuple[torch.Tensor, dict]:
-        """The run's loss of one window (and its parts)."""
-        if self.loss == "paper":
-            return grid_loss(output, targets, self.paper_loss)
-        return balanced_loss(output, targets, self.balanced_loss)
-
-    def learning_rate(self, step: int) -> float:
-        """The learning rate of optimiser step ``step`` (counted from 0)."""
-        lr = self.lr
-        if self.warmup_steps and step < self.warmup_steps:
-            return lr * (step + 1) / self.warmup_steps
-        if self.lr_schedule == "cosine" and self.lr_decay_steps:
-            done = min(max(step - self.warmup_steps, 0) / max(self.lr_decay_steps - self.warmup_steps, 1), 1.0)
-            return lr * (self.lr_floor + (1 - self.lr_floor) * 0.5 * (1 + math.cos(math.pi * done)))
-        return lr
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["paper_loss"] = self.paper_loss.to_dict()
-        d["balanced_loss"] = self.balanced_loss.to_dict()
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "TrainConfig":
-        d = dict(d)
-        if isinstance(d.get("loss"), dict):  # a run from before the balanced loss: the paper's, weights under "loss"
-            d.update(paper_loss=d["loss"], loss="paper")
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
-
-
-def preset_for_grid(rows: int, cols: int) -> str:
-    """The network preset that fits a grid: tiny up to 96 cells, small up to 400, else paper."""
-    n = max(rows, cols)
-    return "tiny" if n <= 96 else "small" if n <= 400 else "paper"
-
-
-def _deciding_ap(val_ap: dict) -> float | None:
-    """The val AP that decides which checkpoint is best: against the truth, else the labels."""
-    return val_ap.get("truth", val_ap.get("labels"))
-
-
-def _best_val_ap(history: Path) -> float | None:
-    """The best deciding val AP in a run's history (for a resumed run's ``best.pt``)."""
-    scores = [_deciding_ap(row["val_ap"]) for row in read_history(history) if "val_ap" in row] if history.is_file() else []
-    return max((s for s in scores if s is not None), default=None)
-
-
-def _append(path: Path, row: dict) -> None:
-    with path.open("a") as f:
-        f.write(json.dumps(row) + "\n")
-
-
-def _targets(batch: dict) -> dict:
-    return {k: batch[k] for k in TARGETS}
-
-
-@torch.no_grad()
-def _validate(model, val: TargetWindows | None, config: TrainConfig, count: int) -> dict | None:
-    if val is None or len(val) == 0 or count == 0:
-        return None
-    was_training = model.training
-    model.eval()
-    totals: dict[str, float] = {}
-    n = min(count, len(val))
-    # evenly spread windows over the split, the same ones every epoch
-    for i in np.linspace(0, len(val) - 1, n).round().astype(int):
-        batch = collate_targets([val[int(i)]])
-        out, _ = run_model(model, batch["x"])
-        loss, parts = config.loss_of(out, _targets(batch))
-        for k, v in {"loss": float(loss), **parts}.items():
-            totals[k] = totals.get(k, 0.0) + v / n
-    model.train(was_training)
-    return totals
 
 
 def train(config: TrainConfig, data: str, out: str | Path, resume: bool = False,
@@ -307,12 +126,16 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
     if truth and "m_occ" not in channels:
         raise TrainError("--supervision truth takes its static cells from m_occ: train with a channel set that has it")
 
-    def windows_of(split: str, stride: int) -> DogmaWindows:
-        return DogmaWindows(data, split, window=config.window, stride=stride, channels=channels, truth_cells=truth,
-                            boxes="truth" if truth else "labels")
+    def windows_of(split: str, window: int, stride: int) -> DogmaWindows:
+        return DogmaWindows(data, split, window=window, stride=stride, channels=channels, truth_cells=truth,
+                            boxes="truth" if truth else "labels", hidden_horizon=config.truth_horizon)
 
+    # stateful runs read windows anywhere in a sequence: the dataset's window is only the budget's
+    window = config.window if config.bptt == "windows" else config.longest_window + config.burn_in
     try:
-        windows = windows_of("train", config.stride)
+        windows = windows_of("train", config.window if config.bptt == "windows" else 1, config.stride)
+        if config.bptt == "stateful":
+            windows.window = window
     except ValueError as err:
         raise TrainError(str(err)) from None
     if len(windows) == 0:
@@ -321,12 +144,14 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
         raise TrainError(f"{str(data)!r} has no labels; run `dogma-bench label {data}` first")
     anchors = store_anchors(store)
     try:
-        train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed, supervision=config.supervision)
+        train_set = TargetWindows(windows, grid, anchors, crop=config.crop, seed=config.seed, supervision=config.supervision,
+                                  hidden_weight=config.hidden_weight)
     except ValueError as err:  # a crop larger than the grid
         raise TrainError(f"--crop for {str(data)!r}: {err}") from None
     val_set = None
     if store.split("val") and config.val_windows:
-        val_set = TargetWindows(windows_of("val", config.window), grid, anchors, supervision=config.supervision)
+        val_set = TargetWindows(windows_of("val", config.window, config.window), grid, anchors,
+                                supervision=config.supervision, hidden_weight=config.hidden_weight)
     return train_set, val_set, anchors
 
 
@@ -336,78 +161,102 @@ def _model_and_optimizer(config: TrainConfig, preset: str, channels: list[str]):
     options = {k: True for k in ("centre_offsets", "log_sizes") if getattr(config, k)}
     if options and not accepts(config.model, options):
         options = {}  # a plugin without these options trains with the heads it has
-    model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout, **options)
+    if config.memory is not None:
+        if not getattr(model_class(config.model), "recurrent", False) or not accepts(config.model, {"memory": config.memory}):
+            raise TrainError(f"--memory {config.memory} needs a recurrent model with a memory option (convlstm); "
+                             f"{config.model!r} has none")
+        options["memory"] = config.memory
+    try:
+        model = create_model(config.model, preset=preset, in_channels=len(channels), dropout=config.dropout, **options)
+    except ValueError as err:
+        raise TrainError(str(err)) from None
     check_model_config(model, config.model)  # before any step: a checkpoint must be able to rebuild it
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, config.beta2),
                                  weight_decay=config.weight_decay)
     return model, optimizer
 
 
-def _initialise(model, path: str) -> dict:
-    """Copy a checkpoint's weights into ``model`` where the names match (a warm start).
+def _train_step(net, optimizer, scheduler, batch: dict, config: TrainConfig, step: int, state=None,
+                scored_from: int = 0):
+    """One optimiser step on ``batch`` from ``state``; returns the loss, its parts and the state after it.
 
-    A tensor of the same shape is copied; one that differs only in its first axis (a head with
-    more or fewer output channels, e.g. the optional centre head added) gets the leading
-    channels both have, the rest keeps its fresh initialisation. Returns what was done, for the
-    run's config.
-    """
-    from dogma_bench.models.checkpoint import checkpoint_config, file_sha256
-
-    source = checkpoint_config(path)["state_dict"]
-    own = model.state_dict()
-    copied, partial = 0, []
-    with torch.no_grad():
-        for name, tensor in own.items():
-            theirs = source.get(name)
-            if theirs is None:
-                continue
-            if theirs.shape == tensor.shape:
-                tensor.copy_(theirs)
-                copied += 1
-            elif theirs.dim() == tensor.dim() and theirs.shape[1:] == tensor.shape[1:]:
-                n = min(theirs.shape[0], tensor.shape[0])
-                tensor[:n].copy_(theirs[:n])
-                partial.append(name)
-    if copied == 0 and not partial:
-        raise TrainError(f"--init-from {path!r} shares no weights with a {type(model).__name__}; give a checkpoint of the same model")
-    return {"checkpoint": str(path), "sha256": file_sha256(path), "copied": copied, "partial": partial,
-            "fresh": [k for k in own if k not in source]}
-
-
-def _restore(last: Path, model, optimizer) -> tuple[int, int, float]:
-    """Weights, optimiser and RNG of a run's ``last.pt``; returns (step, frames seen, wall seconds)."""
-    try:
-        state = torch.load(last, map_location="cpu", weights_only=True)
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"])
-        return int(state["step"]), int(state["frames"]), float(state["wall_s"])
-    except Exception as err:  # noqa: BLE001 - a damaged or foreign last.pt fails in many ways
-        raise TrainError(f"{str(last)!r} cannot be resumed ({type(err).__name__}: {one_line(err, 160)}); "
-                         "start a new run with a new --out (or --overwrite)") from None
-
-
-def _epoch_indices(config: TrainConfig, windows: int, epoch: int, in_epoch: int, steps_per_epoch: int, rank: int,
-                   world: int) -> list[int]:
-    """This process's window indices for the rest of ``epoch`` from its step ``in_epoch``: one
-    permutation of the ``windows`` per ``(seed, epoch)``, dealt to the processes batch by batch."""
-    order = np.random.default_rng([config.seed, epoch]).permutation(windows)
-    order = order[: steps_per_epoch * config.batch_size * world].reshape(steps_per_epoch, world, config.batch_size)
-    return order[in_epoch:, rank].reshape(-1).tolist()
-
-
-def _train_step(net, optimizer, batch: dict, config: TrainConfig, step: int) -> tuple[float, dict]:
-    """One optimiser step on ``batch``; returns the loss and its parts."""
-    output, _ = run_model(net, batch["x"])
-    loss, parts = config.loss_of(output, _targets(batch))
+    The frames before ``scored_from`` are run (they warm the state up) but not scored."""
+    output, state = run_model(net, batch["x"], state)
+    T = batch["x"].shape[1]
+    targets = {k: batch[k][:, scored_from:] for k in TARGETS}
+    loss, parts = config.loss_of(output.frames(scored_from, T), targets)
     if not torch.isfinite(loss):
         raise TrainError(f"the loss became {float(loss)} at step {step}; lower --lr")
-    for group in optimizer.param_groups:
-        group["lr"] = config.learning_rate(step)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
-    return float(loss.detach()), parts
+    scheduler.step()
+    return float(loss.detach()), parts, state
+
+
+class _Feed:
+    """The steps of a run from step ``step`` on: ``(epoch, batch, fresh, scored_from, ends_epoch)``.
+
+    ``fresh``: the batch starts from a zero state (every window of ``bptt="windows"``, a stateful
+    group's first window). Withheld input is applied here, keyed by step and lane."""
+
+    def __init__(self, config: TrainConfig, train_set: TargetWindows, rank: int, world: int):
+        self.config, self.train_set, self.rank, self.world = config, train_set, rank, world
+        self.channels = train_set.windows.channel_names
+        if config.bptt == "stateful":
+            store = train_set.windows.store
+            self.sequences = list(store.split("train"))
+            self.lengths = [store.frames(s) for s in self.sequences]
+            if len(self.sequences) < config.batch_size * world:
+                raise TrainError(f"{len(self.sequences)} training sequences are fewer than one global batch of "
+                                 f"{config.batch_size * world} sequences played side by side; lower --batch-size")
+
+    def steps_per_epoch(self) -> int:
+        """Steps of the first epoch (all epochs without a window curriculum)."""
+        if self.config.bptt == "windows":
+            return len(self.train_set) // (self.config.batch_size * self.world)
+        return len(next(stateful_epochs_from(self.config, self.lengths, self.world, 0))[2])
+
+    def steps_of_epochs(self, epochs: int) -> int:
+        if self.config.bptt == "windows":
+            return self.steps_per_epoch() * epochs
+        feed = stateful_epochs_from(self.config, self.lengths, self.world, 0)
+        return sum(len(next(feed)[2]) for _ in range(epochs))
+
+    def _withhold(self, batch: dict, step: int, scored_from: int) -> dict:
+        if self.config.withhold_rate <= 0:
+            return batch
+        B = batch["x"].shape[0]
+        batch["x"] = torch.stack([withhold_input(batch["x"][b], self.channels, self.config,
+                                                 [step, self.rank * B + b], scored_from) for b in range(B)])
+        return batch
+
+    def __call__(self, step: int) -> Iterator[tuple[int, dict, bool, int, bool]]:
+        config = self.config
+        if config.bptt == "windows":
+            spe = self.steps_per_epoch()
+            while True:
+                epoch, in_epoch = divmod(step, spe)
+                self.train_set.epoch = epoch
+                mine = epoch_indices(config, len(self.train_set), epoch, in_epoch, spe, self.rank, self.world)
+                # its own generator: a loader otherwise draws its worker seed from the global RNG, which
+                # would shift the dropout masks of a resumed run
+                loader = DataLoader(self.train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
+                                    collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
+                for batch in loader:
+                    yield epoch, self._withhold(batch, step, config.burn_in), True, config.burn_in, (step + 1) % spe == 0
+                    step += 1
+        B = config.batch_size
+        for epoch, first, chunks in stateful_epochs_from(config, self.lengths, self.world, step):
+            self.train_set.epoch = epoch
+            for k in range(step - first, len(chunks)):
+                chunk = chunks[k]
+                lanes = chunk.lanes[self.rank * B : (self.rank + 1) * B]
+                items = [self.train_set.chunk(self.sequences[i], chunk.start, chunk.length, self.train_set.sequence_crop(i))
+                         for i in lanes]
+                yield epoch, self._withhold(collate_targets(items), step, chunk.scored_from), chunk.fresh, \
+                    chunk.scored_from, k == len(chunks) - 1
+                step += 1
 
 
 def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
@@ -419,28 +268,31 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
     channels = list(CHANNEL_SETS[config.channels])
     train_set, val_set, anchors = _datasets(config, store, data, channels)
     model, optimizer = _model_and_optimizer(config, preset, channels)
-    step, frames_seen, wall_before = _restore(last, model, optimizer) if resume else (0, 0, 0.0)
-    initialised = _initialise(model, config.init_from) if config.init_from and not resume else None
+    step, frames_seen, wall_before = restore(last, model, optimizer) if resume else (0, 0, 0.0)
+    initialised = initialise(model, config.init_from) if config.init_from and not resume else None
     if resume:  # what the run started from stays on record
         initialised = json.loads((out / "train_config.json").read_text()).get("initialised_from")
     net = distributed.wrap(model)
     net.train()
 
-    global_batch = config.batch_size * world
-    steps_per_epoch = len(train_set) // global_batch
+    feed = _Feed(config, train_set, rank, world)
+    steps_per_epoch = feed.steps_per_epoch()
     if steps_per_epoch == 0:
-        raise TrainError(f"{len(train_set)} training windows are fewer than one global batch of {global_batch}")
-    total, limit = config.step_limit(steps_per_epoch)
+        raise TrainError(f"{len(train_set)} training windows are fewer than one global batch of {config.batch_size * world}")
+    total, limit = config.step_limit(steps_per_epoch, feed.steps_of_epochs(config.epochs or 1))
     if config.lr_schedule == "cosine" and config.lr_decay_steps is None:
         config.lr_decay_steps = total  # fixed now: a resumed run keeps this schedule
+    scheduler = make_scheduler(optimizer, config, start=step)
     meta = {"data": str(data), "data_fingerprint": store.fingerprint, "preset": preset, "channels": channels,
             "config": config.to_dict(), "world_size": world, "torch": torch.__version__}
     if initialised is not None:
         meta["initialised_from"] = initialised
+    steps = feed(step)
+    state = None
     # every check has passed: only now is the run folder touched
-    fresh, existed = not resume, out.is_dir()
+    fresh_run, existed = not resume, out.is_dir()
     if rank == 0:
-        if fresh and overwrite and out.exists():
+        if fresh_run and overwrite and out.exists():
             shutil.rmtree(out)
         out.mkdir(parents=True, exist_ok=True)
     history = out / "history.jsonl"
@@ -453,7 +305,9 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
         return {"steps": step, "frames": frames_seen, "wall_s": round(wall_before + time.perf_counter() - t0, 1),
                 "world_size": world, "config": config.to_dict()}
 
-    def save(kind: str) -> None:
+    def save() -> None:
+        if config.bptt == "stateful":  # every process its own lanes' state
+            save_carry(carry_path(out, rank), step, state)
         if rank != 0:
             return
         summary = run_summary()
@@ -461,9 +315,7 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
                         data_fingerprint=store.fingerprint, train=summary)
         with replacing(out / "train_config.json") as tmp:
             tmp.write_text(json.dumps(meta, indent=2) + "\n")
-        with replacing(last) as tmp:
-            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
-                        "step": step, "frames": frames_seen, "wall_s": summary["wall_s"]}, tmp)
+        save_last(last, model, optimizer, step, frames_seen, summary["wall_s"])
 
     def save_best(ap: dict) -> None:
         """``best.pt``: the weights of the best val AP so far (against the truth where the store
@@ -473,56 +325,53 @@ def _train(config, data, out, resume, progress, rank, world, overwrite) -> dict:
 
     t0 = time.perf_counter()
     last_loss, val = None, None
-    best_ap = _best_val_ap(history) if resume else None
-    frames_per_step = config.window * config.batch_size * world
+    best_ap = best_val_ap(history) if resume else None
     try:
         while step < total:
-            epoch, in_epoch = divmod(step, steps_per_epoch)
-            train_set.epoch = epoch
-            mine = _epoch_indices(config, len(train_set), epoch, in_epoch, steps_per_epoch, rank, world)
-            # its own generator: a loader otherwise draws its worker seed from the global RNG, which
-            # would shift the dropout masks of a resumed run
-            loader = DataLoader(train_set, batch_size=config.batch_size, sampler=mine, num_workers=config.workers,
-                                collate_fn=collate_targets, generator=torch.Generator().manual_seed(config.seed + epoch))
-            for batch in loader:
-                tick = time.perf_counter()
-                last_loss, parts = _train_step(net, optimizer, batch, config, step)
-                step += 1
-                frames_seen += frames_per_step
-                rate = frames_per_step / max(time.perf_counter() - tick, 1e-9)
-                if rank == 0:
-                    _append(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2)})
-                    if progress:
-                        progress({"step": step, "total": total, "limit": limit, "epoch": epoch, "loss": last_loss,
-                                  "frames_per_s": rate})
-                if rank == 0 and config.val_ap_every and step % config.val_ap_every == 0 and store.split("val"):
-                    ap = validation_ap(model, checkpoint_dict(), store, config.val_ap_frames)
-                    _append(history, {"step": step, "epoch": epoch, "val_ap": ap})
-                    score = _deciding_ap(ap)
-                    if score is not None and (best_ap is None or score > best_ap):
-                        best_ap = score
-                        save_best(ap)
-                out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
-                if step % config.checkpoint_every == 0 or step == total or out_of_time:
-                    save("periodic")
-                if out_of_time:
-                    total = step
-                if step >= total or step % steps_per_epoch == 0:
-                    break
-            if step % steps_per_epoch == 0 or step >= total:
-                val = _validate(model, val_set, config, config.val_windows) if rank == 0 else None
+            epoch, batch, fresh, scored_from, ends_epoch = next(steps)
+            if fresh:
+                state = None
+            elif resume and state is None:  # a resume inside a sequence: the state it stopped with
+                state = load_carry(carry_path(out, rank), step)
+            tick = time.perf_counter()
+            last_loss, parts, state = _train_step(net, optimizer, scheduler, batch, config, step, state, scored_from)
+            state = detach_state(state) if config.bptt == "stateful" else None
+            step += 1
+            frames_done = batch["x"].shape[0] * batch["x"].shape[1] * world
+            frames_seen += frames_done
+            rate = frames_done / max(time.perf_counter() - tick, 1e-9)
+            if rank == 0:
+                append_row(history, {"step": step, "epoch": epoch, "loss": last_loss, **parts, "frames_per_s": round(rate, 2),
+                                     **({"window": batch["x"].shape[1]} if config.bptt == "stateful" else {})})
+                if progress:
+                    progress({"step": step, "total": total, "limit": limit, "epoch": epoch, "loss": last_loss,
+                              "frames_per_s": rate})
+            if rank == 0 and config.val_ap_every and step % config.val_ap_every == 0 and store.split("val"):
+                ap = validation_ap(model, checkpoint_dict(), store)
+                append_row(history, {"step": step, "epoch": epoch, "val_ap": ap})
+                score = deciding_ap(ap)
+                if score is not None and (best_ap is None or score > best_ap):
+                    best_ap = score
+                    save_best(ap)
+            out_of_time = config.max_minutes is not None and (time.perf_counter() - t0) / 60 >= config.max_minutes
+            if out_of_time:
+                total = step
+            if ends_epoch or step >= total:
+                val = validation_losses(model, val_set, config.loss_of, config.val_windows) if rank == 0 else None
                 if rank == 0 and val is not None:
-                    _append(history, {"step": step, "epoch": epoch, "validation": val})
-                save("epoch")
+                    append_row(history, {"step": step, "epoch": epoch, "validation": val})
+                save()
+            elif step % config.checkpoint_every == 0:
+                save()
     except BaseException:
         # a fresh run that never reached a checkpoint cannot be resumed: leave nothing behind
-        if rank == 0 and fresh and not last.exists():
+        if rank == 0 and fresh_run and not last.exists():
             shutil.rmtree(out, ignore_errors=True)
             if existed:  # the folder was there (empty, or replaced by --overwrite): leave it empty
                 out.mkdir(parents=True, exist_ok=True)
         raise
     wall = wall_before + time.perf_counter() - t0
-    if config.max_minutes is not None and step < config.step_limit(steps_per_epoch)[0]:
+    if config.max_minutes is not None and step < config.step_limit(steps_per_epoch, feed.steps_of_epochs(config.epochs or 1))[0]:
         limit = f"--max-minutes {config.max_minutes:g}, at step {step}"
     return {"steps": step, "frames": frames_seen, "wall_s": wall, "loss": last_loss, "validation": val,
             "limit": limit, "model": str(out / "model.pt")}
