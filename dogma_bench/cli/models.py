@@ -64,6 +64,16 @@ def train_cmd(
     val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve, and best.pt: the weights at the best; 0: none)."),
     score_form: str = typer.Option("paper", "--score-form", help="With --loss balanced: the score term as the paper's weighted squared error ('paper') or cross-entropy ('bce')."),
     init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights where they fit (a warm start)."),
+    memory: Optional[str] = typer.Option(None, "--memory", help="The recurrent path: 'paper' (default), 'normed' (normalised input, forget bias 3) or 'multiscale' (normed ConvLSTMs on the two coarsest skips too)."),
+    bptt: str = typer.Option("windows", "--bptt", help="'windows' (independent windows from a zero state) or 'stateful' (whole sequences, consecutive windows, state carried)."),
+    burn_in: int = typer.Option(0, "--burn-in", help="Frames after a zero state that are run but not scored."),
+    window_max: Optional[int] = typer.Option(None, "--window-max", help="With --bptt stateful: the window grows from --window to this."),
+    window_curriculum_steps: int = typer.Option(0, "--window-curriculum-steps", help="Steps over which the window grows to --window-max."),
+    withhold_rate: float = typer.Option(0.0, "--withhold-rate", help="Chance per window that a few frames' input is withheld (targets unchanged)."),
+    withhold_frames: int = typer.Option(2, "--withhold-frames", help="Frames withheld in a row."),
+    withhold_region: str = typer.Option("frame", "--withhold-region", help="'frame' (whole frames) or 'square' (a square of half the crop)."),
+    truth_horizon: int = typer.Option(0, "--truth-horizon", help="With --supervision truth: hidden objects are positives for this many frames after last seen."),
+    hidden_weight: float = typer.Option(1.0, "--hidden-weight", help="Loss weight of the cells of those hidden positives."),
 ) -> None:
     """Train a model on a data set's train split (truncated BPTT, Adam); under torchrun, with DDP."""
     import torch
@@ -81,7 +91,10 @@ def train_cmd(
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
                              dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss,
                              supervision=supervision, lr_schedule=lr_schedule, warmup_steps=warmup_steps,
-                             val_ap_every=val_ap_every, init_from=init_from,
+                             val_ap_every=val_ap_every, init_from=init_from, memory=memory, bptt=bptt, burn_in=burn_in,
+                             window_max=window_max, window_curriculum_steps=window_curriculum_steps,
+                             withhold_rate=withhold_rate, withhold_frames=withhold_frames, withhold_region=withhold_region,
+                             truth_horizon=truth_horizon, hidden_weight=hidden_weight,
                              balanced_loss={"score_form": score_form})
     except ValueError as err:
         raise TrainError(str(err)) from None
@@ -125,19 +138,25 @@ def predict_cmd(
     score_threshold: Optional[float] = typer.Option(None, "--score-threshold", help="Lowest predicted IoU kept as a box (default: the checkpoint's tuned value, else 0.1)."),
     nms_iou: Optional[float] = typer.Option(None, "--nms-iou", help="Rotated IoU above which NMS suppresses a box (default: the checkpoint's tuned value, else 0.1)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
+    reset_state_every: Optional[int] = typer.Option(None, "--reset-state-every", help="Reset the recurrent state to zero every K frames (1: no memory, the memory ablation; recorded in the meta block). Default: never."),
     overwrite: Overwrite = False,
 ) -> None:
     """Run a trained model over a split, online, and write a prediction set the harness scores."""
     import torch
 
+    from dogma_bench.models import ModelError
     from dogma_bench.models.predict import predict_checkpoint
     from dogma_bench.store import open_store
 
     if threads is not None:
         torch.set_num_threads(max(1, threads))
+    if reset_state_every is not None and reset_state_every < 1:
+        raise ModelError(f"--reset-state-every must be at least 1 frame, got {reset_state_every}; 1 resets before "
+                         "every frame (no memory), leave it out to carry the state through each sequence")
     meta, boxes, dynamic = predict_checkpoint(checkpoint, open_store(data), split, out=out, name=name, model=model,
                                               team=team, code=code, overwrite=overwrite,
-                                              decode_changes={"score_threshold": score_threshold, "nms_iou": nms_iou})
+                                              decode_changes={"score_threshold": score_threshold, "nms_iou": nms_iou},
+                                              reset_state_every=reset_state_every)
     frames = sum(v.shape[0] for v in dynamic.values())
     typer.echo(f"wrote {out}: {len(boxes)} boxes over {frames} frames of the {split} split "
                f"({meta['ms_per_frame']:.1f} ms per frame)")

@@ -58,8 +58,12 @@ META_FIELDS = {
 #: targets came from (``labels``: the automatic labels, the paper's protocol; ``truth``: the
 #: simulator's truth; ``none``: no training, e.g. the naive reference); ``track_min_score``, the
 #: least score of the boxes the harness's tracker follows (the model's operating point, a
-#: number in [0, 1]; default :data:`DEFAULT_TRACK_MIN_SCORE`)
-OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none"), "track_min_score": float}
+#: number in [0, 1]; default :data:`DEFAULT_TRACK_MIN_SCORE`); ``reset_state_every``, the
+#: frames after which the model's recurrent state was reset to zero (1: no memory, the memory
+#: ablation; absent: never, the state carried through each whole sequence)
+OPTIONAL_META_FIELDS = {"supervision": ("labels", "truth", "none"), "track_min_score": float, "reset_state_every": int}
+#: the largest ``reset_state_every`` accepted (frames)
+MAX_RESET_STATE_EVERY = 10**9
 #: the largest ``ms_per_frame`` believed: an hour per frame (a larger one is a typo or a bomb)
 MAX_MS_PER_FRAME = 3.6e6
 #: dtypes of the ``dynamic`` arrays (docs/predictions.md; the writer stores float16)
@@ -166,6 +170,10 @@ def check_meta(meta) -> dict:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
                 raise PredictionError(f"meta.{key} must be a number in [0, 1], got {value!r}")
             out[key] = float(value)
+        elif values is int:
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_RESET_STATE_EVERY:
+                raise PredictionError(f"meta.{key} must be a whole number of frames from 1 to {MAX_RESET_STATE_EVERY}, "
+                                      f"got {value!r:.80}")
         elif value not in values:
             raise PredictionError(f"meta.{key} must be one of {', '.join(values)}, got {value!r}")
     for key, kind in META_FIELDS.items():
@@ -223,7 +231,7 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
 
 def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str, ms_per_frame: float, hardware: str,
                     team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE, supervision: str | None = None,
-                    track_min_score: float | None = None) -> dict:
+                    track_min_score: float | None = None, reset_state_every: int | None = None) -> dict:
     """The meta block of a prediction set made on ``split`` of ``store`` (``docs/predictions.md``).
 
     ``data_fingerprint`` is the store's, or :data:`NO_FINGERPRINT` for a store still being built
@@ -236,6 +244,8 @@ def prediction_meta(model: str, checkpoint_sha256: str, store: Store, split: str
         meta["supervision"] = supervision
     if track_min_score is not None:
         meta["track_min_score"] = float(track_min_score)
+    if reset_state_every is not None:
+        meta["reset_state_every"] = int(reset_state_every)
     return meta
 
 

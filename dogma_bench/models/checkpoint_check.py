@@ -18,6 +18,7 @@ import torch
 from dogma_bench.conventions import CHANNELS
 from dogma_bench.grid import PRESETS
 from dogma_bench.limits import check_budget
+from dogma_bench.models.blocks import MEMORY_LAYOUTS
 from dogma_bench.models.interface import HEADS, ModelError
 from dogma_bench.numbers import is_int, is_number
 from dogma_bench.targets import DecodeParams
@@ -32,6 +33,23 @@ _MAX_NAME = 200
 _MAX_ITEMS = 64
 # the training targets a run can come from (train.data.SUPERVISIONS; models/ sits above train/)
 _SUPERVISIONS = ("labels", "truth")
+# the recurrent-training fields of a run's record (train.config.TrainConfig), each a check and what it must be
+_BPTT_MODES = ("windows", "stateful")
+_WITHHOLD_REGIONS = ("frame", "square")
+_RUN_FIELDS = {
+    "bptt": (lambda v: v in _BPTT_MODES, f"one of {', '.join(_BPTT_MODES)}"),
+    "withhold_region": (lambda v: v in _WITHHOLD_REGIONS, f"one of {', '.join(_WITHHOLD_REGIONS)}"),
+    "memory": (lambda v: v is None or v in MEMORY_LAYOUTS, f"null or one of {', '.join(MEMORY_LAYOUTS)}"),
+    "burn_in": (lambda v: is_int(v) and v >= 0, "a number of frames >= 0"),
+    "window": (lambda v: is_int(v) and v >= 1, "a number of frames >= 1"),
+    "window_max": (lambda v: v is None or is_int(v) and v >= 1, "null or a number of frames >= 1"),
+    "window_curriculum_steps": (lambda v: is_int(v) and v >= 0, "a number of steps >= 0"),
+    "withhold_rate": (lambda v: is_number(v) and 0 <= v <= 1, "a number in [0, 1]"),
+    "withhold_frames": (lambda v: is_int(v) and v >= 1, "a number of frames >= 1"),
+    "truth_horizon": (lambda v: is_int(v) and v >= 0, "a number of frames >= 0"),
+    "hidden_weight": (lambda v: is_number(v) and v >= 0, "a finite number >= 0"),
+    "val_ap_every": (lambda v: is_int(v) and v >= 0, "a number of steps >= 0"),
+}
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _FINGERPRINT = re.compile(r"^[0-9a-f]{64}$")
 
@@ -148,6 +166,9 @@ def _check_train(where: str, train: Any) -> None:
     if run.get("supervision", "labels") not in _SUPERVISIONS:
         raise _fail(where, "train.config.supervision", f"is {run['supervision']!r:.80}, not one of "
                     f"{', '.join(_SUPERVISIONS)}")
+    for key, (ok, what) in _RUN_FIELDS.items():
+        if key in run and not ok(run[key]):
+            raise _fail(where, f"train.config.{key}", f"is {run[key]!r:.80}, not {what}")
 
 
 def state_dict_bytes(state: dict) -> int:

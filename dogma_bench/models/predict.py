@@ -50,19 +50,29 @@ def check_model_fits(config: dict, store: Store) -> list[int]:
 
 
 def online_frames(model: GridModel, config: dict, store: Store, seq: str, chunk: int = 10,
-                  frames: int | None = None) -> Iterator[tuple[int, dict[str, Any], float]]:
+                  frames: int | None = None, reset_state_every: int | None = None
+                  ) -> Iterator[tuple[int, dict[str, Any], float]]:
     """The model's outputs for each frame of ``seq`` as a car would get them: the sequence runs
     from its first frame in chunks of ``chunk`` frames, the recurrent state carried from chunk to
-    chunk; ``frames`` limits it to its first frames.
+    chunk; ``frames`` limits it to its first frames. ``reset_state_every`` ``K``: the state is
+    reset to zero before frames ``0, K, 2K, …`` (``K = 1``: every frame alone, no memory), the
+    same as running each ``K``-frame piece from a zero state.
 
     Yields ``(frame, outputs, seconds)``: ``seconds`` is the forward time of the chunk on its
     first frame and 0 on the others. The model must be in eval mode.
     """
     index = check_model_fits(config, store)
     states = store.dogma(seq, slice(0, frames))[:, index]
+    if reset_state_every is not None and (isinstance(reset_state_every, bool) or not isinstance(reset_state_every, int)
+                                          or reset_state_every < 1):
+        raise ModelError(f"reset_state_every must be a whole number of frames >= 1, got {reset_state_every!r}")
+    # chunks never straddle a reset: the state is dropped exactly at the multiples of K
+    starts = sorted(set(range(0, states.shape[0], chunk)) | set(range(0, states.shape[0], reset_state_every or states.shape[0] or 1)))
     state = None
-    for start in range(0, states.shape[0], chunk):
-        x = torch.from_numpy(np.ascontiguousarray(states[start : start + chunk], dtype=np.float32))[None]
+    for start, stop in zip(starts, [*starts[1:], states.shape[0]]):
+        if reset_state_every and start % reset_state_every == 0:
+            state = None
+        x = torch.from_numpy(np.ascontiguousarray(states[start:stop], dtype=np.float32))[None]
         tick = time.perf_counter()
         with torch.no_grad():
             out, state = run_model(model, x, state)
@@ -73,12 +83,13 @@ def online_frames(model: GridModel, config: dict, store: Store, seq: str, chunk:
 
 def predict_split(model: GridModel, config: dict, store: Store, split: str = "test", chunk: int = 10,
                   params: DecodeParams | None = None, progress: Callable[[str, int], None] | None = None,
-                  frames: int | None = None) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
+                  frames: int | None = None, reset_state_every: int | None = None
+                  ) -> tuple[pd.DataFrame, dict[str, np.ndarray], float]:
     """Boxes (``sequence, frame, x, y, width, length, yaw, score``), dynamic probabilities per
     sequence ``[T, rows, cols]``, and the model's milliseconds per frame (forward + decode).
 
-    Each sequence runs online (:func:`online_frames`); ``frames`` limits each sequence to its
-    first frames.
+    Each sequence runs online (:func:`online_frames`, with its ``reset_state_every``); ``frames``
+    limits each sequence to its first frames.
     """
     grid = store.grid
     check_model_fits(config, store)
@@ -94,7 +105,7 @@ def predict_split(model: GridModel, config: dict, store: Store, split: str = "te
         check_budget(4 * n * grid.rows * grid.cols, f"store {store.path!r}: the dynamic probabilities of {seq} "
                      f"({n} frames of {grid.rows} × {grid.cols} cells)")
         probs = np.empty((n, grid.rows, grid.cols), np.float32)
-        for t, frame, seconds in online_frames(model, config, store, seq, chunk, frames):
+        for t, frame, seconds in online_frames(model, config, store, seq, chunk, frames, reset_state_every):
             tick = time.perf_counter()
             boxes, probs[t] = decode_frame(frame, grid, anchors, params)
             rows += [(seq, t, *b) for b in boxes.tolist()]
@@ -136,8 +147,8 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
                        params: DecodeParams | None = None, name: str | None = None, model: str | None = None,
                        team: str = DEFAULT_TEAM, code: str = DEFAULT_CODE,
                        progress: Callable[[str, int], None] | None = None,
-                       overwrite: bool = False, decode_changes: dict | None = None
-                       ) -> tuple[dict, pd.DataFrame, dict[str, np.ndarray]]:
+                       overwrite: bool = False, decode_changes: dict | None = None,
+                       reset_state_every: int | None = None) -> tuple[dict, pd.DataFrame, dict[str, np.ndarray]]:
     """Load a checkpoint, run it over ``split`` (:func:`predict_split`) and build the meta block;
     returns ``(meta, boxes, dynamic)``, written to ``out`` by
     :func:`~dogma_bench.evaluate.predictions.write_prediction_set` when given.
@@ -146,6 +157,7 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
     ``name`` is the model name in the meta block (default: the checkpoint's model); ``model``, when
     given, must be the checkpoint's model (a check, not a choice); it is also the one way to load a
     checkpoint naming a ``package.module:Class`` (the user typed it: :func:`load_checkpoint`).
+    ``reset_state_every``: the memory ablation (:func:`online_frames`), recorded in the meta block.
     """
     if out is not None and not overwrite:
         check_new_path(out)  # before the minutes of prediction
@@ -156,10 +168,11 @@ def predict_checkpoint(checkpoint: str | Path, store: Store, split: str = "test"
         raise ModelError(f"--model {model!r} does not match the checkpoint {str(checkpoint)!r}, which holds {config['model']!r}")
     if params is None:
         params = checkpoint_decode(config, **(decode_changes or {}))
-    boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress)
+    boxes, dynamic, ms = predict_split(net, config, store, split, params=params, progress=progress,
+                                       reset_state_every=reset_state_every)
     meta = prediction_meta(name or config["model"], file_sha256(checkpoint), store, split, ms, hardware_name(),
                            team=team, code=code, supervision=checkpoint_supervision(config),
-                           track_min_score=checkpoint_track_min_score(config))
+                           track_min_score=checkpoint_track_min_score(config), reset_state_every=reset_state_every)
     if out is not None:
         write_prediction_set(out, meta, boxes, dynamic, overwrite=overwrite)
     return meta, boxes, dynamic
