@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List
+from typing import List, Optional
 
 import typer
 from dogma_bench.cli.app import app
@@ -24,6 +24,10 @@ def evaluate(
     overwrite: bool = typer.Option(False, "--overwrite", "--overwrite-tracked",
                                    help="Write the report into a folder that is not empty (files tracked by git included), "
                                         "replacing the report's files."),
+    ablated: List[Path] = typer.Option([], "--ablated",
+                                       help="A prediction set made with --reset-state-every 1 by the checkpoint of one of "
+                                            "PREDICTIONS (repeatable): scored beside it, and the memory gain (online minus "
+                                            "reset every frame) reported."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
@@ -32,7 +36,8 @@ def evaluate(
 
     from dogma_bench.evaluate.console import print_scores
 
-    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against, overwrite=overwrite)
+    results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against, overwrite=overwrite,
+                        ablated=[str(p) for p in ablated])
     print_scores(Console(), results, used, full_table=str(Path(out) / "table.md"))
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")
@@ -66,6 +71,8 @@ def leaderboard_add(
     baseline: bool = typer.Option(False, "--baseline", help="Mark the entry as a baseline shipped with the toolkit."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Every check and number of a real submission, on any data set "
                                                           "(its fingerprint reported, not enforced); writes nothing."),
+    ablated: Optional[Path] = typer.Option(None, "--ablated", help="The same checkpoint's predictions with "
+                                           "--reset-state-every 1: the entry carries the memory gain (online minus reset)."),
 ) -> None:
     """Recompute the metrics of PREDICTIONS on the benchmark and add the entry."""
     from dogma_bench.leaderboard import BENCHMARK_SMALL_FINGERPRINT
@@ -74,9 +81,12 @@ def leaderboard_add(
 
     from dogma_bench.untrusted_text import one_line
 
-    entry = submit(predictions, data, board=board, baseline=baseline, dry_run=dry_run)
+    entry = submit(predictions, data, board=board, baseline=baseline, dry_run=dry_run, ablated=ablated)
     m = entry["metrics"]
     who = f"{one_line(entry['model'])} ({one_line(entry['team'])})"
+    gain = (m.get("memory_gain") or {}).get("ap") or {}
+    scores = f"AP {_shown(m['ap'])}, AUC {_shown(m['auc'])}" + (
+        f", memory gain AP {_shown(gain.get('gain'))}" if ablated is not None else "")
     if dry_run:
         fp, problems = str(entry["data_fingerprint"]), entry["data_problems"]
         if problems:
@@ -86,11 +96,11 @@ def leaderboard_add(
         else:
             verdict = (f"not the benchmark's ({BENCHMARK_SMALL_FINGERPRINT[:12]}…): a real submission predicts on "
                        "`dogma-bench build benchmark-small --out benchmark-small.zarr`")
-        typer.echo(f"dry run: {who} passes every check of a submission; AP {_shown(m['ap'])}, "
-                   f"AUC {_shown(m['auc'])} against the {entry['against']}; nothing written")
+        typer.echo(f"dry run: {who} passes every check of a submission; {scores} against the {entry['against']}; "
+                   "nothing written")
         typer.echo(f"data set fingerprint {fp[:12]}… (recomputed from its content): {verdict}")
         return
-    typer.echo(f"added {who}: AP {_shown(m['ap'])}, AUC {_shown(m['auc'])}; {board}/README.md and {board}/site/ regenerated")
+    typer.echo(f"added {who}: {scores}; {board}/README.md and {board}/site/ regenerated")
 
 
 def _shown(value) -> str:

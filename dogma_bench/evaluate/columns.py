@@ -144,7 +144,7 @@ _OTHER_IOU = f"{PROTOCOL.other_iou_thresholds[0]:g}"
 _REPORT_ONLY = frozenset({REPORT})
 
 # every column of every score table, in the order they are shown: who and when, the ranking
-# scores (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion, tracking, the
+# scores (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion and memory, tracking, the
 # paper protocol (against the labels), then the submission's cost and provenance
 COLUMNS: tuple[Column, ...] = (
     Column("model", "Model", digits=None, better=None, where=_EVERYWHERE, entry=("model",)),
@@ -168,12 +168,20 @@ COLUMNS: tuple[Column, ...] = (
     _metric("aoe_deg", "AOE", ("detection", "distance", "aoe_deg"), ("metrics", "distance", "aoe_deg"), unit="deg",
             digits=1, better="low", where=_REPORT_ONLY),
     _metric("occluded_recall", "Occluded recall", ("detection", "occluded_recall"), ("metrics", "occluded_recall"),
-            where={REPORT, MARKDOWN, SITE}),
+            interval=True, where=_EVERYWHERE),
     _tracking("mota", "MOTA", ("clear_mot", "mota")),
     _tracking("idf1", "IDF1", ("clear_mot", "idf1")),
     _tracking("hota", "HOTA", ("hota", "hota"), where=_EVERYWHERE),
     _tracking("id_switches", "ID switches", ("clear_mot", "id_switches"), digits=0, where=_REPORT_ONLY, better="low"),
-    _tracking("occlusion_survival", "Occlusion survival", ("occlusion", "survival"), where=_REPORT_ONLY),
+    _metric("occlusion_survival", "Occlusion survival", ("tracking", "occlusion", "survival"),
+            ("metrics", "tracking", "occlusion_survival"), interval=True, where={REPORT, CONSOLE}),
+    # online minus reset before every frame (dogma_bench/evaluate/memory.py): only where the ablated twin was scored
+    _metric("memory_gain_ap", "Memory gain AP", ("memory_gain", "ap", "gain"), ("metrics", "memory_gain", "ap", "gain"),
+            interval=True, where=_EVERYWHERE),
+    _metric("memory_gain_occluded_recall", "Memory gain occl. recall", ("memory_gain", "occluded_recall", "gain"),
+            ("metrics", "memory_gain", "occluded_recall", "gain"), interval=True, where=_EVERYWHERE),
+    _metric("memory_gain_occlusion_survival", "Memory gain survival", ("memory_gain", "occlusion_survival", "gain"),
+            ("metrics", "memory_gain", "occlusion_survival", "gain"), interval=True, where=_REPORT_ONLY),
     _metric("paper_ap", "AP (labels, paper protocol)", ("paper_protocol", "ap"), ("metrics", "paper_protocol", "ap"),
             interval=True, where={REPORT, MARKDOWN, SITE}),
     _metric("paper_auc", "AUC (labels, paper protocol)", ("paper_protocol", "auc"),

@@ -22,7 +22,8 @@ from dogma_bench.metrics.bootstrap import (
 )
 from dogma_bench.metrics.box_errors import orientation_error
 
-__all__ = ["Resamples", "ap_replicates", "rmse_intervals", "auc_replicates", "REPLICATE_DIGITS"]
+__all__ = ["Resamples", "ap_replicates", "rmse_intervals", "auc_replicates", "share_replicates", "survival_replicates",
+           "REPLICATE_DIGITS"]
 
 REPLICATE_DIGITS = 6  # replicates kept in metrics.json (for paired comparisons) are rounded to this
 
@@ -102,3 +103,27 @@ def auc_replicates(dynamic_counts: dict[str, np.ndarray], static_counts: dict[st
         dyn[resamples.code[str(seq)]] += counts
         sta[resamples.code[str(seq)]] += static_counts[seq]
     return bootstrap_auc(dyn, sta, resamples.weights)
+
+
+def share_replicates(sequence: pd.Series, hit, resamples: Resamples) -> np.ndarray:
+    """The share of rows that are hits in every resample: a sequence drawn ``k`` times counts its
+    rows and hits ``k`` times (``sequence``: each row's sequence; ``hit``: ``[N]`` bool).
+
+    ``[B]`` float64; NaN where a resample holds no row. Hand-written: two weighted sums per
+    resample, ``weights @ hits / weights @ rows`` (the RMSE's bootstrap without the root).
+    """
+    rows = resamples.per_sequence(sequence)
+    hits = resamples.per_sequence(sequence, np.asarray(hit, dtype=np.float64))
+    w = resamples.weights.astype(np.float64)
+    total = w @ rows
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total > 0, (w @ hits) / np.where(total > 0, total, 1.0), np.nan)
+
+
+def survival_replicates(events: dict, resamples: Resamples) -> np.ndarray:
+    """Occlusion survival (:func:`dogma_bench.tracking.occlusion_summary`: the share of the events
+    matched before the occlusion that kept their id) of every resample, from the event table
+    (``{column: list}``, :data:`dogma_bench.tracking.occlusion.OCCLUSION_COLUMNS`)."""
+    table = pd.DataFrame({k: events.get(k, []) for k in ("sequence", "matched_before", "survived")})
+    chance = table[table["matched_before"].astype(bool).to_numpy()]
+    return share_replicates(chance["sequence"], chance["survived"].astype(bool).to_numpy(), resamples)

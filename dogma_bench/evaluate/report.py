@@ -77,6 +77,9 @@ def caption(results: dict[str, dict], against: str) -> str:
     if boot:
         text += (f" In brackets: {100 * boot['level']:.0f} % bootstrap intervals over the {boot['sequences']} test "
                  f"sequences ({boot['resamples']} resamples, seed {boot['seed']}).")
+    if any(r.get("memory_gain") for r in results.values()):
+        text += (" Memory gain: the score online minus that of the same checkpoint with its state reset before every "
+                 "frame (the row marked reset every frame), its interval the paired bootstrap of the difference.")
     return text
 
 

@@ -111,7 +111,9 @@ class SetScores:
 
     ``detection``, ``segmentation`` and ``tracking`` keep the nested form the scoring functions
     give (:func:`~dogma_bench.evaluate.scoring.score_detections`, ``docs/scoring.md``); what the
-    tables read from them is checked on :meth:`from_dict`.
+    tables read from them is checked on :meth:`from_dict`. ``memory_gain``: the set's scores
+    minus those of its ablated twin (:func:`dogma_bench.evaluate.memory.memory_gain`), where
+    that was scored beside it.
     """
 
     meta: dict
@@ -122,12 +124,15 @@ class SetScores:
     tracking: dict | None = None
     paper_protocol: PaperProtocolScores | None = None
     protocol_version: int = PROTOCOL_VERSION
+    memory_gain: dict | None = None
 
     def to_dict(self) -> dict:
         out = {"protocol_version": self.protocol_version, "meta": self.meta, "against": self.against, "split": self.split,
                "detection": self.detection, "segmentation": self.segmentation, "tracking": self.tracking}
         if self.paper_protocol is not None:
             out["paper_protocol"] = self.paper_protocol.to_dict()
+        if self.memory_gain is not None:
+            out["memory_gain"] = self.memory_gain
         return out
 
     @classmethod
@@ -145,7 +150,8 @@ class SetScores:
                      detection=detection, segmentation=segmentation,
                      tracking=_mapping(data.get("tracking"), where, "tracking", optional=True),
                      paper_protocol=PaperProtocolScores.from_dict(paper, _where(where, "paper_protocol")) if paper else None,
-                     protocol_version=_protocol_version(data.get("protocol_version"), where))
+                     protocol_version=_protocol_version(data.get("protocol_version"), where),
+                     memory_gain=_mapping(data.get("memory_gain"), where, "memory_gain", optional=True))
         as_dict = scores.to_dict()
         for c in columns_for(REPORT):  # every number a table shows
             if c.key == "model" or c.is_text:

@@ -13,10 +13,13 @@ import pandas as pd
 from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
+from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, survival_replicates
+from dogma_bench.evaluate.memory import AblationError, check_ablated_pair, memory_gain
 from dogma_bench.evaluate.predictions import PredictionSet, block_frames, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
+from dogma_bench.numbers import finite_or_none
 from dogma_bench.outputs import check_target
 from dogma_bench.protocol import DEFAULT_TRACK_MIN_SCORE, PROTOCOL
 from dogma_bench.store.read import Store, open_store
@@ -82,6 +85,7 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
     # the tracker follows boxes from the model's stated operating point (meta.track_min_score)
     params = TrackerParams(min_score=pred.meta.get("track_min_score", DEFAULT_TRACK_MIN_SCORE))
     tracking = tracking_scores(boxes, reference, params=params, dt=store.dt, grid_half_extent=half)
+    _survival_interval(tracking, sequences)
     paper_scores = None
     if paper:
         det, seg = score_detections(pred.boxes, labels, grid_half_extent=half, sequences=sequences), segmentation["labels"]
@@ -91,6 +95,18 @@ def score_prediction_set(pred: PredictionSet, store: Store, split: str, against:
             matched_pairs=det["matched_pairs"])
     return SetScores(meta=pred.meta, against=against, split=split, detection=detection,
                      segmentation=segmentation[against], tracking=tracking, paper_protocol=paper_scores).to_dict()
+
+
+def _survival_interval(tracking: dict, sequences: list[str]) -> None:
+    """Occlusion survival's bootstrap interval (and its replicates, for the memory gain's paired
+    comparison) beside it in ``tracking["occlusion"]``, on the resamples of the other intervals."""
+    occlusion, events = tracking.get("occlusion"), tracking.get("occlusion_events")
+    resamples = Resamples(sequences)
+    if not occlusion or not events or occlusion.get("survival") is None or not resamples.usable:
+        return
+    replicates = survival_replicates(events, resamples)
+    occlusion["survival_interval"] = resamples.interval(replicates)
+    occlusion["survival_replicates"] = finite_or_none(np.round(replicates, REPLICATE_DIGITS).tolist())
 
 
 class ReferenceCells:
@@ -251,17 +267,45 @@ def result_labels(paths: list[str], models: list[str]) -> list[str]:
     return labels
 
 
+def _twins(sets: list[PredictionSet], labels: list[str], ablated: list[PredictionSet],
+           ablated_paths: list[str]) -> dict[int, int]:
+    """``{index of an ablated set: index of its online set}``: each ablated set's twin is the one
+    prediction set of its checkpoint (:func:`~dogma_bench.evaluate.memory.check_ablated_pair`)."""
+    twins: dict[int, int] = {}
+    for j, (pred, path) in enumerate(zip(ablated, ablated_paths)):
+        sha = pred.meta.get("checkpoint_sha256")
+        same = [i for i, s in enumerate(sets) if s.meta.get("checkpoint_sha256") == sha]
+        if not same:
+            raise AblationError(f"the ablated set {path!r} (checkpoint {str(sha)[:12]}…) has no online twin: no prediction "
+                                "set given is of its checkpoint; give the set that checkpoint predicted with its state "
+                                "carried beside it (`dogma-bench evaluate ONLINE --ablated RESET`)")
+        online = [i for i in same if sets[i].meta.get("reset_state_every") is None] or same
+        if len(online) > 1:
+            raise AblationError(f"the ablated set {path!r} has {len(online)} online twins of its checkpoint "
+                                f"({', '.join(labels[i] for i in online)}); score one of them with it at a time")
+        check_ablated_pair(sets[online[0]].meta, pred.meta, labels[online[0]], path)
+        if online[0] in twins.values():
+            raise AblationError(f"{labels[online[0]]!r} is given two ablated twins; give one --ablated set per model")
+        twins[j] = online[0]
+    return twins
+
+
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
-             against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False) -> tuple[dict[str, dict], str]:
+             against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False,
+             ablated: list[str | Path] = ()) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
 
     A folder ``out`` that is not empty (files tracked by git included) is refused before any
     scoring unless ``overwrite`` (``overwrite_tracked`` is its former name); the report's files
-    then replace their namesakes. Returns ``({model name: metrics}, against)``.
+    then replace their namesakes. ``ablated``: prediction sets made with ``--reset-state-every
+    1``, each the twin of the one prediction set of its checkpoint (anything else refused,
+    :mod:`dogma_bench.evaluate.memory`); each is scored as a row of its own, ``<twin> (reset every
+    frame)``, and its twin's scores gain ``memory_gain``. Returns ``({model name: metrics}, against)``.
     """
     overwrite = overwrite or overwrite_tracked
+    ablated = [str(p) for p in ablated]
     if out is not None:
-        check_out_outside_inputs(out, [data, *predictions])
+        check_out_outside_inputs(out, [data, *predictions, *ablated])
         check_report_folder(out, overwrite)
     store = open_store(data, keep_open=True)  # nothing writes it while it is scored
     if not store.split(split):
@@ -269,16 +313,26 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
                               f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
                               ", or build the store with more sequences")
     against = resolve_against(store, split, against)
+    sets = [read_predictions(path) for path in predictions]
+    resets = [read_predictions(path) for path in ablated]
+    result_labels([str(p) for p in [*predictions, *ablated]], [s.meta["model"] for s in [*sets, *resets]])  # none twice
+    labels = result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets])
+    twins = _twins(sets, labels, resets, ablated)  # refused before minutes of scoring
     reference = reference_tables(store, split, against)
     paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
     seqs = store.split(split)
     care = against == "truth" and has_care(store, seqs)
     kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
     cells = ReferenceCells(store, split, kinds, care)
-    sets = [read_predictions(path) for path in predictions]
     results: dict[str, dict] = {}
-    for label, pred in zip(result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets]), sets):
+    for i, (label, pred) in enumerate(zip(labels, sets)):
         results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
+        for j in (j for j, twin in twins.items() if twin == i):
+            name = f"{label} (reset every frame)"
+            while name in labels or name in results:
+                name += "'"
+            results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
+            results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
     if out is not None:
         _write_report_atomically(results, Path(out), against)
     return results, against

@@ -21,7 +21,14 @@ import numpy as np
 import pandas as pd
 
 from dogma_bench.conventions import CLASSES
-from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, ap_replicates, auc_replicates, rmse_intervals
+from dogma_bench.evaluate.intervals import (
+    REPLICATE_DIGITS,
+    Resamples,
+    ap_replicates,
+    auc_replicates,
+    rmse_intervals,
+    share_replicates,
+)
 from dogma_bench.metrics import StreamingAUC, match
 from dogma_bench.metrics.ap import ap_from_curve, curve_from_matched
 from dogma_bench.metrics.box_errors import best_f1_threshold, rmse_of_matched
@@ -146,6 +153,12 @@ def score_detections(pred: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
             for lo, hi in VISIBILITY_BINS
         }
         out["occluded_recall"] = out["by_visibility"]["0.0-0.3"]["recall"]
+        lo, hi = VISIBILITY_BINS[0]
+        hidden = (vis >= lo) & (vis < hi)
+        if resamples.usable and hidden.any():
+            replicates = share_replicates(truth["sequence"][hidden], found[hidden], resamples)
+            out["occluded_recall_interval"] = resamples.interval(replicates)
+            out["bootstrap"]["occluded_recall_replicates"] = np.round(replicates, REPLICATE_DIGITS).tolist()
     if "cls" in truth.columns:
         out["by_class"] = {}
         for cls in CLASSES:

@@ -24,13 +24,15 @@ def publish_site(board: Path) -> None:
 
 
 def submit(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
-           date: str | None = None, required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints, dry_run: bool = False) -> dict:
+           date: str | None = None, required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints, dry_run: bool = False,
+           ablated: str | Path | None = None) -> dict:
     """:func:`~dogma_bench.leaderboard.entries.add_entry`, then ``board/site/`` rebuilt from every entry; returns the entry.
 
     ``dry_run``: every check and every number of a real submission, on any data set, nothing written.
+    ``ablated``: the checkpoint's predictions reset every frame, for the entry's memory gain.
     """
     return add_entry(predictions, data, board=board, baseline=baseline, date=date, required_fingerprint=required_fingerprint,
-                     dry_run=dry_run, publish=None if dry_run else publish_site)
+                     dry_run=dry_run, publish=None if dry_run else publish_site, ablated=ablated)
 
 
 def rescore(predictions: list[str | Path], data: str | Path, board: str | Path = "leaderboard",

@@ -22,6 +22,7 @@ from dogma_bench.atomic import replacing, write_text_atomic
 from dogma_bench.confined import check_confined
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.columns import MARKDOWN, columns_for
+from dogma_bench.evaluate.memory import check_ablated_pair, is_ablated, memory_gain
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import resolve_against, score_prediction_set
 from dogma_bench.leaderboard.lock import board_lock, check_board_folder, remove_stale_temporaries
@@ -208,16 +209,18 @@ def _tracking_summary(tracking: dict | None) -> dict | None:
             "fragmentations": mot.get("fragmentations")}
     if tracking.get("occlusion"):
         keep["occlusion_survival"] = tracking["occlusion"].get("survival")
+        keep["occlusion_survival_interval"] = tracking["occlusion"].get("survival_interval")
     return keep
 
 
 def _scored(result: dict) -> dict:
     """The parts of an entry that come from scoring: what it was scored against, metrics, curves."""
     det, seg = result["detection"], result["segmentation"]
-    keep = ("ap", "ap_interval", "ap_iou_0.3", "ap_iou_0.3_interval", "rmse", "occluded_recall", "by_class", "by_range",
-            "by_visibility", "tracks", "truth_boxes", "predicted_boxes", "distance")
+    keep = ("ap", "ap_interval", "ap_iou_0.3", "ap_iou_0.3_interval", "rmse", "occluded_recall", "occluded_recall_interval",
+            "by_class", "by_range", "by_visibility", "tracks", "truth_boxes", "predicted_boxes", "distance")
+    gain = result.get("memory_gain")
     boot_det, boot_seg = det.get("bootstrap") or {}, seg.get("bootstrap") or {}
-    return {
+    scored = {
         "against": result["against"],
         "protocol_version": result["protocol_version"],
         "metrics": {
@@ -234,6 +237,9 @@ def _scored(result: dict) -> dict:
             "roc": _thin(seg["roc_curve"]["fpr"], seg["roc_curve"]["tpr"]),
         },
     }
+    if gain:  # online minus the ablated twin (dogma_bench/evaluate/memory.py), where that was submitted
+        scored["metrics"]["memory_gain"] = {k: v for k, v in gain.items() if k != "ablated"}
+    return scored
 
 
 # ---------------------------------------------------------------- checks of a submission
@@ -317,6 +323,8 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
     (:func:`dogma_bench.leaderboard.board.rescore` also rebuilds the site, as ``publish``).
 
     For a change of the scoring harness: the entries' numbers come from the harness of this toolkit.
+    An entry that carries a memory gain needs its ablated set among ``predictions`` too (found by
+    its content, ``ablated_predictions_sha256``; refused otherwise), and its gain is rescored.
     The store's content is verified as for :func:`add_entry`. Every set is scored before any file
     is written; under the board's lock, each entry is then replaced atomically, and if a write
     fails the entries already replaced get their old text back.
@@ -326,20 +334,34 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
     store, fingerprint, _ = _verified_store(data, _fingerprints(required_fingerprint), dry_run=False)
     with board_lock(board):
         remove_stale_temporaries(board)
-        files = {e.get("predictions_sha256"): (f, e) for f, e in _board_files(board)}
-        updated: list[tuple[Path, dict]] = []
-        for path in predictions:
-            pred = read_predictions(path)
-            digest = predictions_digest(pred)
-            if digest not in files:
-                raise LeaderboardError(f"{str(path)!r} is not the prediction set of any entry on {board}/ (content sha256 "
+        entries = _board_files(board)
+        given = [(str(path), pred, predictions_digest(pred)) for path, pred in ((p, read_predictions(p)) for p in predictions)]
+        known = {e.get("predictions_sha256") for _, e in entries} | {e.get("ablated_predictions_sha256") for _, e in entries}
+        for path, _, digest in given:
+            if digest not in known:
+                raise LeaderboardError(f"{path!r} is not the prediction set of any entry on {board}/ (content sha256 "
                                        f"{digest[:12]}…); add it with `dogma-bench leaderboard add`")
-            file, entry = files[digest]
-            entry = {**entry, **_scored(score_prediction_set(pred, store, SPLIT, resolve_against(store, SPLIT, "auto")))}
+        against = resolve_against(store, SPLIT, "auto")
+        updated: list[tuple[Path, dict]] = []
+        for file, entry in entries:
+            # an entry's own set: by content (where its ablated twin has the same content, the one that is not ablated)
+            own = sorted((g for g in given if g[2] == entry.get("predictions_sha256")), key=lambda g: is_ablated(g[1].meta))
+            if not own:
+                continue
+            path, pred, _ = own[0]
+            twin = _ablated_of(entry, given, path)
+            entry = {**entry, **_scored(_score(pred, path, store, against, twin))}
             entry["data_fingerprint"] = fingerprint
             if "supervision" in pred.meta:  # entries from before the field: what the predictions say
                 entry.setdefault("supervision", pred.meta["supervision"])
             updated.append((file, entry))
+        used = {e.get(k) for _, e in updated for k in ("predictions_sha256", "ablated_predictions_sha256")}
+        for path, _, digest in given:
+            if digest not in used:
+                raise LeaderboardError(f"{path!r} is the ablated set of an entry on {board}/ whose own prediction set is not "
+                                       "given; give both to rescore the entry and its memory gain")
+        order = [g[2] for g in given]  # the entries in the order their sets were given
+        updated.sort(key=lambda u: order.index(u[1]["predictions_sha256"]))
         before = {file: file.read_text(encoding="utf-8") for file, _ in updated}
         written: list[Path] = []
         try:
@@ -356,10 +378,40 @@ def rescore_entries(predictions: list[str | Path], data: str | Path, board: str 
     return [entry for _, entry in updated]
 
 
+def _ablated_of(entry: dict, given: list, path: str):
+    """``(path, set)`` of the ablated twin among ``given`` of an entry that carries a memory gain
+    (None for an entry without one); an entry with a gain whose twin is not given is refused,
+    since its gain would stay a number of another harness."""
+    sha = entry.get("ablated_predictions_sha256")
+    if not sha:
+        return None
+    twin = [(p, pred) for p, pred, digest in given if digest == sha and is_ablated(pred.meta)]
+    if not twin:
+        raise LeaderboardError(f"the entry of {path!r} carries a memory gain: give its ablated prediction set too (content "
+                               f"sha256 {sha[:12]}…, predicted with --reset-state-every 1), so that the gain is rescored")
+    return twin[0]
+
+
+def _score(pred, path: str, store: Store, against: str, twin=None) -> dict:
+    """The scores of ``pred``; with ``twin`` (``(path, set)`` of its ablated twin, checked to be
+    one), its ``memory_gain`` too."""
+    result = score_prediction_set(pred, store, SPLIT, against)
+    if twin is not None:
+        check_ablated_pair(pred.meta, twin[1].meta, path, twin[0])
+        result["memory_gain"] = memory_gain(result, score_prediction_set(twin[1], store, SPLIT, against))
+    return result
+
+
 def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "leaderboard", baseline: bool = False,
               date: str | None = None, required_fingerprint: str | tuple[str, ...] = BENCHMARK_SMALL.fingerprints,
-              dry_run: bool = False, publish: Callable[[Path], None] | None = None) -> dict:
+              dry_run: bool = False, publish: Callable[[Path], None] | None = None,
+              ablated: str | Path | None = None) -> dict:
     """Score ``predictions`` on the benchmark's test split, add the entry and regenerate the table.
+
+    ``ablated``: the same checkpoint's predictions with its state reset before every frame
+    (``dogma-bench predict --reset-state-every 1``; the pair is checked, then the ablated set is
+    validated and scored like the entry's own): the entry carries the memory gain
+    (``metrics.memory_gain``) and the ablated set's content digest (``ablated_predictions_sha256``).
 
     The store's content is verified first (:mod:`.verify`: the fingerprint recomputed from its
     header and digests, the test sequences re-hashed). Team and model must be one line, with a slug
@@ -382,9 +434,13 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
     team, model = pred.meta["team"], pred.meta["model"]
     check_names(team, model)
     digest = predictions_digest(pred)
+    twin = None
+    if ablated is not None:
+        twin = (str(ablated), read_predictions(ablated))
+        check_ablated_pair(pred.meta, twin[1].meta, str(predictions), twin[0])  # early, before minutes of scoring
     _refuse_duplicate(_board_files(board), team, model, digest)  # early, before minutes of scoring
     against = resolve_against(store, SPLIT, "auto")
-    result = score_prediction_set(pred, store, SPLIT, against)
+    result = _score(pred, str(predictions), store, against, twin)
     entry = {
         **{k: pred.meta[k] for k in ("model", "team", "code", "checkpoint_sha256", "hardware", "ms_per_frame")},
         **({"supervision": pred.meta["supervision"]} if "supervision" in pred.meta else {}),
@@ -393,6 +449,7 @@ def add_entry(predictions: str | Path, data: str | Path, board: str | Path = "le
         "split": SPLIT,
         "baseline": bool(baseline),
         "predictions_sha256": digest,
+        **({"ablated_predictions_sha256": predictions_digest(twin[1])} if twin else {}),
         **_scored(result),
     }
     if dry_run:

@@ -20,7 +20,7 @@ import shutil
 from html import escape
 from pathlib import Path
 
-from dogma_bench.evaluate.columns import SITE, columns_for
+from dogma_bench.evaluate.columns import SITE, columns_for, format_value
 from dogma_bench.leaderboard.entries import BENCHMARK_SMALL, _slug, load_entries
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
@@ -268,6 +268,30 @@ def _distance_rows(distance) -> dict | None:
     return rows
 
 
+_GAIN_ROWS = (("ap", "AP"), ("occluded_recall", "Occluded recall"), ("occlusion_survival", "Occlusion survival"),
+              ("auc", "AUC (static / dynamic cells)"))
+
+
+def _memory_gain(gain) -> str:
+    """The entry's memory gain (online minus the state reset before every frame), where it has one."""
+    if not isinstance(gain, dict) or not gain:
+        return ""
+    rows = []
+    for key, title in _GAIN_ROWS:
+        block = gain.get(key) if isinstance(gain.get(key), dict) else {}
+        interval = block.get("gain_interval")
+        interval = interval if isinstance(interval, list) and len(interval) == 2 and all(is_number(v) for v in interval) else None
+        shown = format_value(block.get("gain"), interval) if is_number(block.get("gain")) else "\u2013"
+        share = block.get("probability_positive")
+        rows.append([_text(title), _num(block.get("online"), 3), _num(block.get("reset"), 3), _text(shown),
+                     _text(f"{100 * share:.0f} %") if is_number(share) else "\u2013"])
+    return ("<h2>Memory gain</h2>\n<p class=\"note\">The scores online (state carried through each sequence) minus those "
+            "of the same checkpoint with its state reset before every frame (<code>dogma-bench predict "
+            "--reset-state-every 1</code>); in brackets the paired 95&nbsp;% bootstrap interval of the difference over "
+            "the test sequences.</p>\n"
+            + _table(["", "online", "reset every frame", "gain", "online higher in"], rows, numeric={1, 2, 3, 4}) + "\n")
+
+
 def _model_card(entry: dict) -> str:
     items = [("Model", _text(entry.get("model"))), ("Team", _text(entry.get("team"))),
              ("Date", _text(entry.get("date"))), ("Code", _link(entry.get("code"))),
@@ -308,7 +332,7 @@ def _entry_page(entry: dict, paper: dict) -> str:
 {_breakdown("By range", m.get("by_range"))}
 {_breakdown("By visibility", m.get("by_visibility"))}
 {_breakdown("nuScenes style: matched by centre distance", _distance_rows(m.get("distance")))}
-<h2>Tracks</h2>
+{_memory_gain(m.get("memory_gain"))}<h2>Tracks</h2>
 {tracks_html}
 <h2>Model card</h2>
 {_model_card(entry)}

@@ -89,7 +89,9 @@ def _table(path: Path, where: str, value, optional: bool = True) -> dict:
 
 
 _TEXT = ("model", "team", "date", "hardware", "against")
-_OPTIONAL_TEXT = ("code", "checkpoint_sha256", "supervision", "split", "predictions_sha256", "data_fingerprint")
+_OPTIONAL_TEXT = ("code", "checkpoint_sha256", "supervision", "split", "predictions_sha256", "ablated_predictions_sha256",
+                  "data_fingerprint")
+_GAIN_METRICS = ("ap", "occluded_recall", "occlusion_survival", "auc")
 _RMSE = ("width", "length", "position", "orientation_deg")
 
 
@@ -126,8 +128,15 @@ def check_entry(entry: object, path: str | Path) -> dict:
         _interval(path, f"metrics.rmse.{key}_interval", rmse.get(f"{key}_interval"))
     _number_or_none(path, "metrics.distance.map", _table(path, "metrics.distance", metrics.get("distance")).get("map"))
     tracking = _table(path, "metrics.tracking", metrics.get("tracking"))
-    for key in ("hota", "idf1", "mota"):
+    for key in ("hota", "idf1", "mota", "occlusion_survival"):
         _number_or_none(path, f"metrics.tracking.{key}", tracking.get(key))
+    _interval(path, "metrics.tracking.occlusion_survival_interval", tracking.get("occlusion_survival_interval"))
+    gain = _table(path, "metrics.memory_gain", metrics.get("memory_gain"))
+    for key in _GAIN_METRICS if gain else ():
+        block = _table(path, f"metrics.memory_gain.{key}", gain.get(key))
+        for part in ("online", "reset", "gain", "probability_positive"):
+            _number_or_none(path, f"metrics.memory_gain.{key}.{part}", block.get(part))
+        _interval(path, f"metrics.memory_gain.{key}.gain_interval", block.get("gain_interval"))
     paper = _table(path, "metrics.paper_protocol", metrics.get("paper_protocol"))
     for key in ("ap", "auc"):
         _number_or_none(path, f"metrics.paper_protocol.{key}", paper.get(key))
