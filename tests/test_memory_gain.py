@@ -181,3 +181,32 @@ def test_leaderboard_entry_carries_the_memory_gain(pair, tmp_path):
     path.write_text(json.dumps(bad))
     with pytest.raises(DogmaBenchError, match="metrics.memory_gain.ap.gain"):
         load_entries(board)
+
+
+@pytest.mark.slow
+def test_rescore_tool_writes_the_memory_gain_into_a_card(pair, tmp_path):
+    import importlib.util
+    import shutil
+
+    from tests.conftest import ROOT
+
+    work, store, _ = pair
+    spec = importlib.util.spec_from_file_location("rescore_tool", ROOT / "docs" / "tools" / "rescore.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    root = tmp_path / "checkout"
+    (root / "baselines" / "convlstm").mkdir(parents=True)
+    shutil.copy(work / "run" / "model.pt", root / "baselines" / "convlstm" / "model.pt")
+    marks = "<!-- scores:begin -->\nold\n<!-- scores:end -->\n"
+    (root / "baselines" / "convlstm" / "MODEL_CARD.md").write_text("# card\n\n" + marks)
+    (root / "README.md").write_text("# readme\n\n" + marks)
+    assert tool.main(["--data", str(store), "--work", str(tmp_path / "work"), "--root", str(root), "--no-board"]) == 0
+    assert (tmp_path / "work" / "convlstm-reset.zarr").is_dir()
+    assert read_predictions(tmp_path / "work" / "convlstm-reset.zarr").meta["reset_state_every"] == 1
+    card = (root / "baselines" / "convlstm" / "MODEL_CARD.md").read_text()
+    models = json.loads((tmp_path / "work" / "report" / "metrics.json").read_text())["models"]
+    gain = models["convlstm"]["memory_gain"]
+    assert "Memory gain (truth; online minus" in card and "old" not in card
+    assert tool.memory_gain_line(models["convlstm"]) in card and f"{gain['auc']['online']:.3f} online" in card
+    readme = (root / "README.md").read_text()
+    assert "reset every frame" not in readme and "`convlstm` (Engel 2018)" in readme

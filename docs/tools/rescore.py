@@ -2,16 +2,21 @@
 
     .venv/bin/python docs/tools/rescore.py --data benchmark-small.zarr --work /tmp/rescore
 
-1. predicts the test split with the naive reference and every shipped checkpoint into WORK/
-   (reused when WORK/<name>.zarr is already a prediction set for this store's fingerprint);
-2. a shipped checkpoint whose entry holds other predictions (it was retrained) or another
-   checkpoint (re-tuned) gets a new entry
-   (``leaderboard add --baseline``); ``dogma-bench leaderboard rescore`` on all of them: the
-   entries with the same prediction content get fresh metrics (model, team, date, timing kept);
-   ``leaderboard/README.md`` and the site regenerate;
-3. ``dogma-bench evaluate`` of the three side by side into WORK/report/;
+1. predicts the test split with the naive reference and every shipped checkpoint into WORK/,
+   and each recurrent checkpoint again with its state reset before every frame
+   (WORK/<name>-reset.zarr, ``predict --reset-state-every 1``: the memory ablation); a set is
+   reused when it is already a prediction set of this checkpoint for this store's fingerprint;
+2. a shipped checkpoint whose entry holds other predictions (it was retrained), another
+   checkpoint (re-tuned), or no memory gain (or another reset set) for a recurrent model gets a
+   new entry (``leaderboard add --baseline``, with ``--ablated`` for a recurrent model);
+   ``dogma-bench leaderboard rescore`` on all of them: the entries with the same prediction
+   content get fresh metrics and memory gains (model, team, date, timing kept);
+   ``leaderboard/README.md`` and the site regenerate (``--no-board``: this step left out, for a
+   store that is not the benchmark, e.g. to try the tool on small data);
+3. ``dogma-bench evaluate`` of them side by side (each reset set ``--ablated``) into WORK/report/;
 4. rewrites the score tables of ``README.md`` and ``baselines/*/MODEL_CARD.md`` (between their
-   ``<!-- scores:begin -->`` / ``<!-- scores:end -->`` marks) from WORK/report/metrics.json.
+   ``<!-- scores:begin -->`` / ``<!-- scores:end -->`` marks) from WORK/report/metrics.json, a
+   recurrent model's card with its memory gain.
 
 Run it after any change of the harness or of the data set (a relabelled store gets a new
 fingerprint: the predictions are made again, their content, and so the entries they belong to,
@@ -28,7 +33,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-CLI = [str(Path(sys.executable).parent / "dogma-bench")]  # the console script of this environment
+# this interpreter on this checkout's package (run from ROOT, `-m` puts it first on the path)
+CLI = [sys.executable, "-m", "dogma_bench"]
 NAMES = {"naive-velocity": "naive velocity clustering (no learning)", "cnn": "`cnn` (Hoermann 2018)",
          "convlstm": "`convlstm` (Engel 2018)", "convlstm-truth": "`convlstm`, trained on the truth",
          "convlstm-paper-loss": "`convlstm`, the paper's loss"}
@@ -40,8 +46,9 @@ def _run(args: list[str]) -> None:
     subprocess.run(CLI + args, check=True, cwd=ROOT)
 
 
-def _current(path: Path, fingerprint: str, checkpoint: Path | None) -> bool:
-    """``path`` holds predictions on this store, by this checkpoint as it is now (when given)."""
+def _current(path: Path, fingerprint: str, checkpoint: Path | None, reset: int | None = None) -> bool:
+    """``path`` holds predictions on this store, by this checkpoint as it is now (when given),
+    with the state reset every ``reset`` frames (None: carried)."""
     from dogma_bench.evaluate import read_predictions
     from dogma_bench.models.checkpoint import file_sha256
 
@@ -49,33 +56,55 @@ def _current(path: Path, fingerprint: str, checkpoint: Path | None) -> bool:
         meta = read_predictions(path).meta
     except Exception:  # noqa: BLE001 - anything unreadable is made again
         return False
-    return meta["data_fingerprint"] == fingerprint and (checkpoint is None or meta["checkpoint_sha256"] == file_sha256(checkpoint))
+    return (meta["data_fingerprint"] == fingerprint and meta.get("reset_state_every") == reset
+            and (checkpoint is None or meta["checkpoint_sha256"] == file_sha256(checkpoint)))
 
 
-def predict(data: str, work: Path, jobs: int = 2) -> dict[str, Path]:
-    """The prediction sets, made ``jobs`` at a time (one torch thread each)."""
+def is_recurrent(checkpoint: Path) -> bool:
+    """The checkpoint's model carries a state from frame to frame (it has a memory gain)."""
+    from dogma_bench.models.checkpoint import checkpoint_config
+    from dogma_bench.models.registry import model_class
+
+    return bool(getattr(model_class(checkpoint_config(checkpoint)["model"]), "recurrent", False))
+
+
+def shipped_checkpoints(root: Path = ROOT) -> dict[str, Path]:
+    """``{name: model.pt}`` of the shipped baselines that ``root`` holds."""
+    paths = {name: root / "baselines" / name / "model.pt" for name in SHIPPED}
+    return {name: path for name, path in paths.items() if path.is_file()}
+
+
+def predict(data: str, work: Path, jobs: int = 2, shipped: dict[str, Path] | None = None) -> dict[str, Path]:
+    """The prediction sets, made ``jobs`` at a time (one torch thread each): ``{name: path}``, a
+    recurrent checkpoint's reset-every-frame set as ``<name>-reset``."""
     import shutil
     from concurrent.futures import ThreadPoolExecutor
 
     from dogma_bench.store import open_store
 
+    shipped = shipped_checkpoints() if shipped is None else shipped
     fingerprint = open_store(data).fingerprint
     work.mkdir(parents=True, exist_ok=True)
-    paths = {"naive-velocity": work / "naive.zarr", **{name: work / f"{name}.zarr" for name in SHIPPED}}
+    plan = {"naive-velocity": (work / "naive.zarr", None, None)}
+    for name, checkpoint in shipped.items():
+        plan[name] = (work / f"{name}.zarr", checkpoint, None)
+        if is_recurrent(checkpoint):
+            plan[f"{name}-reset"] = (work / f"{name}-reset.zarr", checkpoint, 1)
     todo = []
-    for name, path in paths.items():
-        if _current(path, fingerprint, None if name == "naive-velocity" else ROOT / "baselines" / name / "model.pt"):
+    for name, (path, checkpoint, reset) in plan.items():
+        if _current(path, fingerprint, checkpoint, reset):
             print(f"reusing {path}")
             continue
         shutil.rmtree(path, ignore_errors=True)
-        if name == "naive-velocity":
+        if checkpoint is None:
             todo.append(["predict-naive", "--data", data, "--out", str(path)])
         else:
-            todo.append(["predict", "--checkpoint", str(ROOT / "baselines" / name / "model.pt"), "--data", data,
-                         "--split", "test", "--out", str(path), "--threads", "1", "--name", name])
+            todo.append(["predict", "--checkpoint", str(checkpoint), "--data", data, "--split", "test", "--out", str(path),
+                         "--threads", "1", "--name", name.removesuffix("-reset"),
+                         *(["--reset-state-every", str(reset)] if reset else [])])
     with ThreadPoolExecutor(jobs) as pool:
         list(pool.map(_run, todo))
-    return paths
+    return {name: path for name, (path, _, _) in plan.items()}
 
 
 def _cell(value, interval=None, digits=3, unit="") -> str:
@@ -86,6 +115,7 @@ def _cell(value, interval=None, digits=3, unit="") -> str:
 
 
 def readme_table(models: dict) -> str:
+    models = {n: r for n, r in models.items() if not (r.get("meta") or {}).get("reset_state_every")}  # no ablation rows
     best = max(models, key=lambda n: models[n]["detection"]["ap"])
     models = {n: models[n] for n in sorted(models, key=lambda n: (list(NAMES).index(n) if n in NAMES else len(NAMES), n))}
     lines = ["| model | AP | AUC | AP@IoU0.3 | width / length / position RMSE | orient. RMSE | mAP (centre dist.) | "
@@ -127,7 +157,25 @@ def card_table(r: dict) -> str:
             f"{_cell(prm.get('length'), prm.get('length_interval'), unit=' m')} | "
             f"{_cell(prm.get('position'), prm.get('position_interval'), unit=' m')} | "
             f"{_cell(prm.get('orientation_deg'), prm.get('orientation_deg_interval'), 1, '°')} | – | – | – | – | – | – |")
-    return "\n".join(lines) + "\n\n" + class_table(d) + "\n\n" + memory_line(r)
+    gain = memory_gain_line(r)
+    return "\n".join(lines) + "\n\n" + class_table(d) + "\n\n" + memory_line(r) + (f"\n\n{gain}" if gain else "")
+
+
+def memory_gain_line(r: dict) -> str:
+    """The memory gain (online minus the state reset before every frame), where it was scored."""
+    gain = r.get("memory_gain")
+    if not gain:
+        return ""
+    parts = []
+    for key, title in (("ap", "AP"), ("occluded_recall", "occluded recall"), ("occlusion_survival", "occlusion survival"),
+                       ("auc", "AUC")):
+        b = gain.get(key) or {}
+        share = b.get("probability_positive")
+        parts.append(f"{title} {_cell(b.get('gain'), b.get('gain_interval'))} ({_cell(b.get('online'))} online, "
+                     f"{_cell(b.get('reset'))} reset" + (f"; online higher in {100 * share:.0f} % of the resamples"
+                                                        if share is not None else "") + ")")
+    return ("Memory gain (truth; online minus the same checkpoint with its state reset before every frame, "
+            "`predict --reset-state-every 1`; paired 95 % bootstrap over the test sequences): " + ", ".join(parts) + ".")
 
 
 def class_table(d: dict) -> str:
@@ -166,7 +214,7 @@ def replace_marked(path: Path, table: str) -> None:
     if not pattern.search(text):
         raise SystemExit(f"{path}: no <!-- scores:begin --> / <!-- scores:end --> marks")
     path.write_text(pattern.sub(lambda m: m.group(1) + table + "\n" + m.group(2), text))
-    print(f"rewrote the score table of {path.relative_to(ROOT)}")
+    print(f"rewrote the score table of {path}")
 
 
 def _entry_of(board: str, model: str) -> Path | None:
@@ -180,21 +228,31 @@ def _entry_of(board: str, model: str) -> Path | None:
 def renew_baselines(paths: dict[str, Path], board: str) -> None:
     """Remove the entry of a shipped model whose predictions are no longer its predictions (the
     checkpoint was retrained, or the data set was built on another CPU family, whose DOGMa differs
-    in the last bits): it is added again from the new ones."""
+    in the last bits), or whose memory gain is missing or of other reset predictions: it is added
+    again from the new ones."""
     from dogma_bench.evaluate import read_predictions
     from dogma_bench.leaderboard.entries import predictions_digest
 
-    for name in ("naive-velocity", *SHIPPED):
+    for name in (n for n in paths if not n.endswith("-reset")):
         entry = _entry_of(board, name)
         if not entry:
             continue
         held, pred = json.loads(entry.read_text()), read_predictions(paths[name])
+        reset = paths.get(f"{name}-reset")
         if held.get("predictions_sha256") != predictions_digest(pred):
             print(f"{name}: retrained, its entry {entry.name} is replaced")
             entry.unlink()
         elif held.get("checkpoint_sha256") != pred.meta["checkpoint_sha256"]:
             print(f"{name}: its checkpoint changed (e.g. decoding or tracker gate tuned), its entry {entry.name} is replaced")
             entry.unlink()
+        elif reset is not None and held.get("ablated_predictions_sha256") != predictions_digest(read_predictions(reset)):
+            print(f"{name}: its entry {entry.name} has no memory gain of these reset predictions; it is replaced")
+            entry.unlink()
+
+
+def _ablated_args(paths: dict[str, Path], name: str) -> list[str]:
+    reset = paths.get(f"{name}-reset")
+    return ["--ablated", str(reset)] if reset is not None else []
 
 
 def main(argv=None) -> int:
@@ -202,21 +260,31 @@ def main(argv=None) -> int:
     parser.add_argument("--data", required=True, help="the benchmark-small store")
     parser.add_argument("--work", required=True, type=Path, help="folder for the prediction sets and the report")
     parser.add_argument("--board", default=str(ROOT / "leaderboard"), help="leaderboard folder")
+    parser.add_argument("--root", default=ROOT, type=Path,
+                        help="the checkout whose baselines/*/model.pt are predicted and whose README.md and model cards "
+                             "are rewritten (default: this one)")
+    parser.add_argument("--no-board", action="store_true", help="leave the leaderboard out (step 2): for a store that is "
+                                                                "not the benchmark")
     parser.add_argument("--tables-only", action="store_true", help="only step 4, from an existing WORK/report/")
     args = parser.parse_args(argv)
     report = args.work / "report"
+    shipped = shipped_checkpoints(args.root)
     if not args.tables_only:
-        paths = predict(args.data, args.work)
-        renew_baselines(paths, args.board)
-        for name in ("naive-velocity", *SHIPPED):
-            if not _entry_of(args.board, name):
-                _run(["leaderboard", "add", str(paths[name]), "--data", args.data, "--board", args.board, "--baseline"])
-        _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
-        _run(["evaluate", *map(str, paths.values()), "--data", args.data, "--split", "test", "--out", str(report), "--overwrite"])
+        paths = predict(args.data, args.work, shipped=shipped)
+        online = [n for n in paths if not n.endswith("-reset")]
+        if not args.no_board:
+            renew_baselines(paths, args.board)
+            for name in online:
+                if not _entry_of(args.board, name):
+                    _run(["leaderboard", "add", str(paths[name]), "--data", args.data, "--board", args.board, "--baseline",
+                          *_ablated_args(paths, name)])
+            _run(["leaderboard", "rescore", *map(str, paths.values()), "--data", args.data, "--board", args.board])
+        _run(["evaluate", *[str(paths[n]) for n in online], *[a for n in online for a in _ablated_args(paths, n)],
+              "--data", args.data, "--split", "test", "--out", str(report), "--overwrite"])
     models = json.loads((report / "metrics.json").read_text())["models"]
-    replace_marked(ROOT / "README.md", readme_table(models))
-    for name in SHIPPED:
-        replace_marked(ROOT / "baselines" / name / "MODEL_CARD.md", card_table(models[name]))
+    replace_marked(args.root / "README.md", readme_table(models))
+    for name in shipped:
+        replace_marked(args.root / "baselines" / name / "MODEL_CARD.md", card_table(models[name]))
     return 0
 
 
