@@ -60,7 +60,8 @@ def test_one_registry_of_columns():
     keys = [c.key for c in COLUMNS]
     assert len(keys) == len(set(keys))
     assert all(c.better in ("high", "low", None) and c.where <= {REPORT, CONSOLE, MARKDOWN, SITE} for c in COLUMNS)
-    assert [c.key for c in columns_for(CONSOLE)] == ["model", "ap", "ap_iou_0.3", "auc", "hota"]
+    assert [c.key for c in columns_for(CONSOLE)] == ["model", "ap", "ap_iou_0.3", "auc", "occluded_recall", "hota",
+                                                     "occlusion_survival", "memory_gain_ap", "memory_gain_occluded_recall"]
     assert column("width").title == "Width [m]" and column("orientation_deg").digits == 1
     # text columns: no number format, no best value
     assert all(c.better is None for c in COLUMNS if c.is_text)

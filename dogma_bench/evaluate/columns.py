@@ -144,7 +144,7 @@ _OTHER_IOU = f"{PROTOCOL.other_iou_thresholds[0]:g}"
 _REPORT_ONLY = frozenset({REPORT})
 
 # every column of every score table, in the order they are shown: who and when, the ranking
-# scores (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion and memory, tracking, the
+# scores (AP, AUC), the paper's Table I errors, the nuScenes view, occlusion, tracking, memory, the
 # paper protocol (against the labels), then the submission's cost and provenance
 COLUMNS: tuple[Column, ...] = (
     Column("model", "Model", digits=None, better=None, where=_EVERYWHERE, entry=("model",)),
