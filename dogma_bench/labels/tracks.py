@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
-from dogma_bench.labels.boxes import footprint_extent, footprint_span
+from dogma_bench.labels.boxes import footprint_extent, footprint_span, region_box
 
 __all__ = ["TrackRule", "label_tracks", "LABEL_COLUMNS"]
 
@@ -49,6 +50,13 @@ class TrackRule:
     min_heading_speed: float = 0.5  # m/s: below this the heading comes from the rectangles
     smooth_frames: int = 5  # moving-average window of the centres
     heading_frames: int = 11  # moving-average window of the centres the heading is taken from
+    large_heading_frames: int = 31  # the window for large objects (a car's pieces make its centre jump)
+    snap_degrees: float = 20.0  # degrees: a large object's heading turns onto its region's sides within this
+    piece_distance: float = 0.8  # m: regions of two tracks this close in a frame may be pieces of one object
+    piece_share: float = 0.6  # share of their common frames in which they must be that close
+    piece_span: float = 2.0  # m: one of the two must span this much (a car: pedestrians are never merged)
+    max_object_length: float = 5.8  # m: the union of the pieces may not be longer than the longest road user
+    max_object_width: float = 2.4  # m: nor wider than the widest
 
 
 def _associate(dets: list[np.ndarray], dt: float, rule: TrackRule) -> list[list[tuple[int, np.ndarray]]]:
@@ -83,6 +91,83 @@ def _associate(dets: list[np.ndarray], dt: float, rule: TrackRule) -> list[list[
                 tracks.append([(t, frame[c])])
                 alive.append(len(tracks) - 1)
     return tracks
+
+
+def _span(pts: np.ndarray) -> float:
+    """Largest extent (m) of cell centres ``[n, 2]``: the longest side of their bounding box."""
+    return float(np.ptp(pts, axis=0).max()) if len(pts) > 1 else 0.0
+
+
+def _pieces_of_one(a: np.ndarray, b: np.ndarray, rule: TrackRule) -> bool:
+    """Whether two regions' cell centres ``[n, 2]`` (m) of one frame may be pieces of one object:
+    within ``piece_distance`` of each other, and together no larger than a car (the long axis
+    of the union's principal directions, so a diagonal car is measured along itself)."""
+    if cKDTree(a).query(b, k=1, distance_upper_bound=rule.piece_distance)[0].min() > rule.piece_distance:
+        return False
+    u = np.vstack([a, b])
+    d = u - u.mean(axis=0)
+    _, vec = np.linalg.eigh(d.T @ d)
+    proj = d @ vec
+    ext = np.ptp(proj, axis=0)
+    return bool(ext.max() <= rule.max_object_length and ext.min() <= rule.max_object_width)
+
+
+def _merge_pieces(tracks: list[list[tuple[int, np.ndarray]]], regions: dict, resolution: float, blur: float,
+                  rule: TrackRule) -> tuple[list[list[tuple[int, np.ndarray]]], dict]:
+    """Join tracks that follow pieces of one car (docs/labels.md).
+
+    A car's dynamic cells often come in pieces (the faces seen at a grazing angle flicker, a
+    slow car's front and back faces are dynamic and its side is not), which the association
+    follows as separate tracks. Two tracks are one object when, in at least ``piece_share`` of
+    the frames both are seen, their regions are within ``piece_distance`` of each other and
+    their union is no larger than a car, and one of them spans ``piece_span`` (so that two
+    pedestrians walking side by side are never joined). Joined tracks take, per frame, the
+    union of their regions; ``regions`` gains the unions (keyed ``(frame, -k)``).
+    """
+    n = len(tracks)
+    if n < 2:
+        return tracks, regions
+    pts = [{t: regions[(t, int(b[6]))] for t, b in tr} for tr in tracks]
+    span = np.array([np.median([_span(p) for p in d.values()]) for d in pts])
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(n):
+        for j in range(i + 1, n):
+            if max(span[i], span[j]) < rule.piece_span:
+                continue
+            common = pts[i].keys() & pts[j].keys()
+            if not common:
+                continue
+            close = sum(_pieces_of_one(pts[i][t], pts[j][t], rule) for t in common)
+            if close >= rule.piece_share * len(common):
+                parent[root(j)] = root(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    if len(groups) == n:
+        return tracks, regions
+    regions = dict(regions)
+    out = []
+    key = 0
+    for members in groups.values():
+        if len(members) == 1:
+            out.append(tracks[members[0]])
+            continue
+        frames = sorted(set().union(*(pts[m].keys() for m in members)))
+        merged = []
+        for t in frames:
+            u = np.vstack([pts[m][t] for m in members if t in pts[m]])
+            key += 1
+            regions[(t, -key)] = u
+            merged.append((t, np.array([*region_box(u, resolution, blur), len(u), -key], dtype=np.float64)))
+        out.append(merged)
+    return out, regions
 
 
 def _smooth(values: np.ndarray, window: int) -> np.ndarray:
@@ -151,17 +236,48 @@ def _anchored_centres(points: list[np.ndarray], yaw: np.ndarray, sensor: np.ndar
     return out
 
 
-def _heading(centre: np.ndarray, moving: np.ndarray, fallback: np.ndarray, dt: float, rule: TrackRule) -> np.ndarray:
+def _heading(centre: np.ndarray, moving: np.ndarray, fallback: np.ndarray, dt: float, rule: TrackRule,
+             window: int | None = None) -> np.ndarray:
     """Heading per frame (rad) from the motion of the centres ``[n, 2]`` smoothed over
     ``heading_frames``; frames not ``moving`` take that of the nearest moving frame, and a track
     that never moves keeps ``fallback``."""
     if not moving.any() or len(centre) < 2:
         return fallback
-    hv = np.gradient(_smooth(centre, rule.heading_frames), dt, axis=0)
+    hv = np.gradient(_smooth(centre, window or rule.heading_frames), dt, axis=0)
     heading = np.arctan2(hv[:, 1], hv[:, 0])
     idx = np.flatnonzero(moving)
     nearest = idx[np.abs(np.arange(len(centre))[:, None] - idx[None, :]).argmin(axis=1)]
     return np.where(moving, heading, heading[nearest])
+
+
+def _face_heading(pts: np.ndarray, yaw: float, rule: TrackRule) -> float:
+    """The heading (rad) within ``snap_degrees`` of ``yaw`` whose rectangle hugs the region's cell
+    centres ``[n, 2]`` (m) closest: each cell's distance to the nearest side of the bounding
+    rectangle at that heading, summed (the closeness criterion of L-shape fitting).
+
+    A car's region is its visible faces (an L or an I), whose sides are the car's axes to a
+    degree or two, where the motion of its fragments' centres wanders by ten degrees and more.
+    A minimum-area rectangle does not do: around a thin L it often lies along the diagonal.
+    Searched in whole degrees (a closed form needs the corner, which an I does not have).
+    """
+    theta = yaw + np.radians(np.arange(-rule.snap_degrees, rule.snap_degrees + 1.0))
+    c, s = np.cos(theta), np.sin(theta)
+    along = pts[:, :1] * c + pts[:, 1:] * s  # [n, angles]
+    across = -pts[:, :1] * s + pts[:, 1:] * c
+    def edge(proj: np.ndarray) -> np.ndarray:
+        return np.minimum(proj - proj.min(axis=0), proj.max(axis=0) - proj)
+    cost = np.minimum(edge(along), edge(across)).sum(axis=0)
+    return float(theta[np.argmin(cost)])
+
+
+def _snap_heading(yaw: np.ndarray, pts: list[np.ndarray], seen: np.ndarray, rule: TrackRule) -> np.ndarray:
+    """Per frame, the motion heading ``yaw`` ``[n]`` (rad) turned onto the sides of the region
+    (:func:`_face_heading`; ``pts`` the regions of the ``seen`` frames), smoothed over
+    ``smooth_frames`` as a unit vector; unseen frames keep the motion heading."""
+    out = yaw.copy()
+    out[seen] = [_face_heading(p, h, rule) for p, h in zip(pts, yaw[seen])]
+    v = _smooth(np.column_stack([np.cos(out), np.sin(out)]), rule.smooth_frames)
+    return np.arctan2(v[:, 1], v[:, 0])
 
 
 def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, regions=None, sensor=None,
@@ -183,13 +299,19 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
     seen = np.isin(all_frames, frames)
     if regions is not None:
         pts = [regions[(t, int(b[6]))] for t, b in track]
+        large = np.median([_span(p) for p in pts]) >= rule.piece_span
         # twice: the placed boxes move more steadily than the regions' middles (whose visible
         # faces come and go), so the second heading is taken from the first placement's motion
         for _ in range(2):
             width, length = _track_sizes(pts, yaw[seen], resolution, rule, blur, near_blur + far_blur)
             anchored = _anchored_centres(pts, yaw[seen], sensor[frames], width, length, resolution, near_blur)
             placed = np.stack([np.interp(all_frames, frames, anchored[:, i]) for i in (0, 1)], axis=1)
-            yaw = _heading(placed, speed > rule.min_heading_speed, yaw, dt, rule)
+            if large:  # moving where the centre moves steadily over the long window, not where pieces jump
+                w = rule.large_heading_frames
+                slow = np.hypot(*np.gradient(_smooth(placed, w), dt, axis=0).T) <= rule.min_heading_speed
+                yaw = _snap_heading(_heading(placed, ~slow, yaw, dt, rule, w), pts, seen, rule)
+            else:
+                yaw = _heading(placed, speed > rule.min_heading_speed, yaw, dt, rule)
         pos = _smooth(placed, rule.smooth_frames)
     else:  # rectangles only: their own extents along and across the heading, pushed behind the visible side
         obs_w = np.interp(all_frames, frames, boxes[:, 2])
@@ -232,7 +354,10 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
         if sensor.shape != (len(dets), 2):
             raise ValueError(f"sensor must be [T, 2] = [{len(dets)}, 2], got {sensor.shape}")
     parts = []
-    for track in _associate(dets, dt, rule):
+    tracks = _associate(dets, dt, rule)
+    if lookup is not None:
+        tracks, lookup = _merge_pieces(tracks, lookup, resolution, blur, rule)
+    for track in tracks:
         refined = _refine(track, dt, rule, lookup, sensor, resolution, blur, near_blur, far_blur)
         if refined is not None:
             parts.append(refined.assign(track_id=len(parts)))
