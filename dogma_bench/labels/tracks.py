@@ -50,6 +50,7 @@ class TrackRule:
     min_heading_speed: float = 0.5  # m/s: below this the heading comes from the rectangles
     smooth_frames: int = 5  # moving-average window of the centres
     heading_frames: int = 11  # moving-average window of the centres the heading is taken from
+    large_size_percentile: float = 85.0  # of the spans of large objects (their headings now hold: the spans are tight)
     large_heading_frames: int = 31  # the window for large objects (a car's pieces make its centre jump)
     snap_degrees: float = 20.0  # degrees: a large object's heading turns onto its region's sides within this
     piece_distance: float = 0.8  # m: regions of two tracks this close in a frame may be pieces of one object
@@ -180,7 +181,7 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, rule: TrackRule, blur: float,
-                 span_blur: float):
+                 span_blur: float, percentile: float | None = None):
     """One ``(width, length)`` for a track from its regions' footprints along and across ``yaw``.
 
     Per frame, a region that fills at least ``rule.min_fill`` of its span's rectangle is seen
@@ -204,8 +205,9 @@ def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, r
     # median of per-frame roots is not)
     whole = filled if filled.any() else np.ones(len(points), bool)
     length, width = np.sqrt(moment_sq[whole].mean(axis=0)) - 2 * blur
-    if max(length, width) >= rule.small_cells * resolution and filled.mean() < 0.5:
-        length, width = np.percentile(ext, rule.size_percentile, axis=0)
+    # small or not by all the frames: a car's few filled frames may be a corner of it
+    if np.sqrt(moment_sq.mean(axis=0)).max() - 2 * blur >= rule.small_cells * resolution and filled.mean() < 0.5:
+        length, width = np.percentile(ext, percentile or rule.size_percentile, axis=0)
     # no road user is thinner than this: a region one cell thick is a face, its depth unseen
     return max(float(width), rule.min_width), max(float(length), rule.min_length)
 
@@ -303,7 +305,8 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
         # twice: the placed boxes move more steadily than the regions' middles (whose visible
         # faces come and go), so the second heading is taken from the first placement's motion
         for _ in range(2):
-            width, length = _track_sizes(pts, yaw[seen], resolution, rule, blur, near_blur + far_blur)
+            width, length = _track_sizes(pts, yaw[seen], resolution, rule, blur, near_blur + far_blur,
+                                         rule.large_size_percentile if large else None)
             anchored = _anchored_centres(pts, yaw[seen], sensor[frames], width, length, resolution, near_blur)
             placed = np.stack([np.interp(all_frames, frames, anchored[:, i]) for i in (0, 1)], axis=1)
             if large:  # moving where the centre moves steadily over the long window, not where pieces jump
