@@ -29,7 +29,7 @@ from scipy import ndimage
 
 from dogma_bench.grid import GridSpec
 
-__all__ = ["BoxRule", "frame_boxes", "frame_regions", "footprint_extent", "footprint_span", "region_box"]
+__all__ = ["BoxRule", "frame_boxes", "frame_regions", "region_medians", "footprint_extent", "footprint_span", "region_box"]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -114,23 +114,31 @@ def frame_regions(labels: np.ndarray, p_occ: np.ndarray, grid: GridSpec, rule: B
 
     ``labels`` uint8 ``[rows, cols]`` (2 = dynamic), ``p_occ`` float ``[rows, cols]``.
     """
-    rule = rule or BoxRule()
+    xs, ys = _centres(grid)
+    return [np.column_stack([xs[sl][cells], ys[sl][cells]]) for sl, cells in _regions(labels, p_occ, rule or BoxRule())]
+
+
+def _regions(labels: np.ndarray, p_occ: np.ndarray, rule: BoxRule) -> list[tuple[tuple[slice, slice], np.ndarray]]:
+    """``(slice, cell mask within it)`` of each region :func:`frame_regions` keeps, in its order."""
     mask = (labels == 2) & (p_occ > rule.min_occupancy)
     joined = ndimage.binary_dilation(mask, structure=_EIGHT, iterations=rule.join_cells) if rule.join_cells else mask
     regions, n = ndimage.label(joined, structure=_EIGHT)
     regions[~mask] = 0
     if n == 0:
         return []
-    xs, ys = _centres(grid)
     out = []
     for k, sl in enumerate(ndimage.find_objects(regions), start=1):
         if sl is None:
             continue
         cells = regions[sl] == k
-        if int(cells.sum()) < rule.min_cells:
-            continue
-        out.append(np.column_stack([xs[sl][cells], ys[sl][cells]]))
+        if int(cells.sum()) >= rule.min_cells:
+            out.append((sl, cells))
     return out
+
+
+def region_medians(labels: np.ndarray, p_occ: np.ndarray, values: np.ndarray, rule: BoxRule | None = None) -> np.ndarray:
+    """Median of ``values`` ``[rows, cols]`` over each region of :func:`frame_regions` (same order), ``[K]``."""
+    return np.array([float(np.median(values[sl][cells])) for sl, cells in _regions(labels, p_occ, rule or BoxRule())])
 
 
 def region_box(points: np.ndarray, resolution: float, blur: float = 0.0, yaw: float | None = None) -> tuple:

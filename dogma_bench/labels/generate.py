@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dogma_bench.grid import GridSpec
-from dogma_bench.labels.boxes import BoxRule, frame_regions, region_box
+from dogma_bench.labels.boxes import BoxRule, frame_regions, region_box, region_medians
 from dogma_bench.labels.cells import CellRule, label_cells, occupancy_probability
 from dogma_bench.labels.tracks import TrackRule, label_tracks
 
@@ -29,13 +29,15 @@ def generate_labels(dogma: np.ndarray, grid: GridSpec, dt: float, ego_poses=None
     Returns ``(cells uint8 [T, rows, cols], boxes DataFrame)``: cells 0 free/unknown, 1 static,
     2 dynamic; boxes with ``frame, track_id, x, y, width, length, yaw, vx, vy`` (grid frame;
     velocities over ground). ``ego_poses`` ``[T, 3]`` world poses ``(x, y, yaw)``: with a moving
-    ego the sequence is labelled in a world frame and mapped back (:func:`labels_from_occupancy`).
+    ego the sequence is labelled in a world frame and mapped back (:func:`labels_from_occupancy`),
+    and the filter's velocity variances (channels 4 and 5) weed out structure seen to flicker.
     """
     params = params or LabelParams()
     dogma = np.asarray(dogma)
     if dogma.ndim != 4 or dogma.shape[1] != 7 or dogma.shape[2:] != grid.shape:
         raise ValueError(f"dogma must be [T, 7, {grid.rows}, {grid.cols}], got {dogma.shape}")
-    return labels_from_occupancy(occupancy_probability(dogma), grid, dt, params, ego_poses=ego_poses)
+    variance = dogma[:, 4].astype(np.float32) + dogma[:, 5] if ego_poses is not None else None
+    return labels_from_occupancy(occupancy_probability(dogma), grid, dt, params, ego_poses=ego_poses, velocity_variance=variance)
 
 
 def world_shifts(ego_poses, frames: int, grid: GridSpec) -> np.ndarray:
@@ -71,14 +73,18 @@ def world_cells(p_occ: np.ndarray, offset: np.ndarray, resolution: float, rule: 
     return np.stack([labels[t, r:r + rows, c:c + cols] for t, (r, c) in enumerate(shift)])
 
 
-def labels_from_occupancy(p_occ: np.ndarray, grid: GridSpec, dt: float, params: LabelParams | None = None, ego_poses=None):
+def labels_from_occupancy(p_occ: np.ndarray, grid: GridSpec, dt: float, params: LabelParams | None = None, ego_poses=None,
+                          velocity_variance: np.ndarray | None = None):
     """:func:`generate_labels` from the occupancy probabilities ``[T, rows, cols]`` alone (all the
     rule needs: reading two of the seven channels keeps memory low at paper scale).
 
     With a moving ego (``ego_poses`` ``[T, 3]``, world frame) the cell rule runs in a world grid
     (:func:`world_cells`), the rectangles of each frame are found in its own grid and moved into
     the world by the ego's displacement for tracking (the sensor at the ego), and the tracked
-    boxes are moved back into each frame's grid.
+    boxes are moved back into each frame's grid. ``velocity_variance`` ``[T, rows, cols]``
+    (m²/s², the filter's ``var_v_east + var_v_north``), read only with a moving ego: tracks whose
+    regions' median exceeds ``TrackRule.max_velocity_variance`` are dropped (the filter never
+    settles on the velocity of structure that a moving rig sees flicker; a mover's it does).
     """
     params = params or LabelParams()
     offset = world_shifts(ego_poses, p_occ.shape[0], grid)
@@ -91,8 +97,11 @@ def labels_from_occupancy(p_occ: np.ndarray, grid: GridSpec, dt: float, params: 
     res, blur = grid.resolution, params.boxes.blur
     dets = [np.asarray([(*region_box(pts, res, blur), len(pts)) for pts in frame], dtype=np.float64).reshape(-1, 6)
             for frame in regions]
+    variance = None
+    if moving and velocity_variance is not None:  # the check that tells a mover from structure a moving rig sees flicker
+        variance = [region_medians(cells[t], p_occ[t], velocity_variance[t], params.boxes) for t in range(p_occ.shape[0])]
     boxes = label_tracks(dets, dt, params.tracks, regions=regions, sensor=offset, resolution=res, blur=blur,
-                         near_blur=params.boxes.near_blur, far_blur=params.boxes.far_blur)
+                         near_blur=params.boxes.near_blur, far_blur=params.boxes.far_blur, variance=variance)
     if moving and len(boxes):
         f = boxes["frame"].to_numpy()
         boxes["x"] -= offset[f, 0]

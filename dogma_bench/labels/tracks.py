@@ -50,6 +50,8 @@ class TrackRule:
     min_heading_speed: float = 0.5  # m/s: below this the heading comes from the rectangles
     smooth_frames: int = 5  # moving-average window of the centres
     heading_frames: int = 11  # moving-average window of the centres the heading is taken from
+    max_velocity_variance: float = 1.0  # m²/s²: median filter velocity variance of a track's cells (moving ego)
+    min_straightness: float = 0.0  # net displacement over path length of the smoothed positions
     large_size_percentile: float = 85.0  # of the spans of large objects (their headings now hold: the spans are tight)
     large_heading_frames: int = 31  # the window for large objects (a car's pieces make its centre jump)
     snap_degrees: float = 20.0  # degrees: a large object's heading turns onto its region's sides within this
@@ -282,6 +284,18 @@ def _snap_heading(yaw: np.ndarray, pts: list[np.ndarray], seen: np.ndarray, rule
     return np.arctan2(v[:, 1], v[:, 0])
 
 
+def _straightness(pos: np.ndarray) -> float:
+    """Net displacement over path length of positions ``[n, 2]`` (m): 1 for a straight run, near
+    0 for a box that wanders back and forth (structure whose visible part slides as the rig passes)."""
+    path = float(np.hypot(*np.diff(pos, axis=0).T).sum())
+    return float(np.hypot(*(pos[-1] - pos[0]))) / path if path > 0 else 0.0
+
+
+def _velocity_variance(track: list[tuple[int, np.ndarray]], variance: list[np.ndarray]) -> float:
+    """Median over a track's frames of its regions' median filter velocity variance (m²/s²)."""
+    return float(np.median([variance[t][int(b[6])] for t, b in track]))
+
+
 def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, regions=None, sensor=None,
             resolution: float = 0.2, blur: float = 0.0, near_blur: float = 0.0, far_blur: float = 0.0) -> pd.DataFrame | None:
     frames = np.array([t for t, _ in track])
@@ -328,6 +342,8 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
         out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
         out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
         pos = smooth + out_along[:, None] * u + out_across[:, None] * v
+    if _straightness(pos) < rule.min_straightness:
+        return None
     yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
     return pd.DataFrame({"frame": all_frames, "x": pos[:, 0], "y": pos[:, 1], "width": width, "length": length,
                          "yaw": yaw, "vx": vel[:, 0], "vy": vel[:, 1]})
@@ -335,7 +351,7 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
 
 def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = None, regions: list[list[np.ndarray]] | None = None,
                  sensor: np.ndarray | None = None, resolution: float = 0.2, blur: float = 0.0,
-                 near_blur: float = 0.0, far_blur: float = 0.0) -> pd.DataFrame:
+                 near_blur: float = 0.0, far_blur: float = 0.0, variance: list[np.ndarray] | None = None) -> pd.DataFrame:
     """Label boxes of a sequence from its per-frame rectangles (``frame_boxes`` of each frame).
 
     ``regions`` (optional): per frame, the cell centres ``[n, 2]`` of each rectangle's region
@@ -358,6 +374,8 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
             raise ValueError(f"sensor must be [T, 2] = [{len(dets)}, 2], got {sensor.shape}")
     parts = []
     tracks = _associate(dets, dt, rule)
+    if variance is not None:
+        tracks = [tr for tr in tracks if _velocity_variance(tr, variance) <= rule.max_velocity_variance]
     if lookup is not None:
         tracks, lookup = _merge_pieces(tracks, lookup, resolution, blur, rule)
     for track in tracks:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
+import numpy as np
 import zarr
 
 from dogma_bench.labels import LabelParams
@@ -41,7 +42,11 @@ def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams, mass
     poses = group["ego_pose"][...]
     if masses is None:
         masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
-    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses)
+    variance = None
+    if np.abs(poses[:, :2] - poses[:1, :2]).max() > 0.1 * grid.resolution:  # a moving ego also checks the filter's velocity variance
+        variance = group["dogma"][:, 4:6].astype(np.float32).sum(axis=1)
+    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses,
+                                         velocity_variance=variance)
     arr = labels["cells"]
     for t in range(cells.shape[0]):
         arr[t] = cells[t]
