@@ -30,6 +30,8 @@ __all__ = ["Agent", "Crowd", "CLASSES", "Dynamics", "DYNAMICS"]
 
 PATH_STEP = 0.1  # m between route samples
 CONTACT_MARGIN = 0.1  # m: agents keep at least this gap to each other and to structure
+OCCLUDER_KINDS = ("parked_car", "kiosk", "column", "wall")  # what a route may cross behind
+OCCLUDER_REACH = (3.0, 15.0)  # m: how near to and far from the ego such an occluder stands
 
 
 @dataclass(frozen=True)
@@ -148,6 +150,8 @@ class Crowd:
         self._planning_cache: dict[float, object] = {}
         self.lane_routes = self._lane_routes()
         self.entries = self._walk_entries()
+        self.ego_xy = np.asarray(ego_corners, dtype=np.float64).mean(axis=0) if ego_corners is not None else None
+        self.occluders = [p for p, kind in zip(world.polygons, world.kinds) if kind in OCCLUDER_KINDS]
 
     # --- routes ---------------------------------------------------------------------------
 
@@ -195,16 +199,69 @@ class Crowd:
         y = self.rng.uniform(s.south_front + 0.5, s.north_front - 0.5)
         return np.array([x, y])
 
+    def _walkable(self, q: np.ndarray, radius: float) -> bool:
+        s = self.world.street
+        return (abs(q[0]) < self.H - 1.0 and s.south_front + 0.5 < q[1] < s.north_front - 0.5
+                and not self._obstacles(radius).intersects(shapely.Point(q)))
+
+    def _ego_position(self) -> np.ndarray | None:
+        for a in self.agents:
+            if a.is_ego:
+                return np.array(a.pose()[:2])
+        return self.ego_xy
+
+    def _behind_occluder(self, start: np.ndarray, radius: float) -> list[np.ndarray] | None:
+        """Two waypoints that cross the shadow of one occluder (:data:`OCCLUDER_KINDS`, standing
+        within :data:`OCCLUDER_REACH` of the ego; one of the three nearest ``start``) on its far side
+        as seen from the ego, the one nearer ``start`` first; None when the drawn occluder offers no
+        walkable such crossing."""
+        ego = self._ego_position()
+        if ego is None or not self.occluders:
+            return None
+        near = [p for p in self.occluders if OCCLUDER_REACH[0] <= np.linalg.norm(p.mean(axis=0) - ego) <= OCCLUDER_REACH[1]]
+        if not near:
+            return None
+        # one of the three nearest to the walker, so that it gets there within a sequence
+        order = np.argsort([np.linalg.norm(p.mean(axis=0) - start) for p in near], kind="stable")
+        poly = near[int(order[int(self.rng.integers(min(3, len(near))))])]
+        c = poly.mean(axis=0)
+        u = (c - ego) / np.linalg.norm(c - ego)
+        v = np.array([-u[1], u[0]])
+        depth = float(((poly - c) @ u).max())
+        half_span = float(np.abs((poly - c) @ v).max())
+        behind = c + u * (depth + radius + float(self.rng.uniform(0.5, 2.5)))
+        reach = half_span + radius + float(self.rng.uniform(1.5, 6.0))
+        a, b = behind - v * reach, behind + v * reach
+        if np.linalg.norm(b - start) < np.linalg.norm(a - start):
+            a, b = b, a
+        if not (self._walkable(a, radius) and self._walkable(b, radius)):
+            return None
+        if not (self._clear(np.stack([start, a]), radius) and self._clear(np.stack([a, b]), radius)):
+            return None
+        return [a, b]
+
     def _free_route(self, start: np.ndarray, cls: str, radius: float, class_recipe: AgentClassRecipe):
-        """A walkable route start -> waypoints -> an exit, every leg clear of structure."""
+        """A walkable route start -> waypoints -> an exit, every leg clear of structure. With the
+        class's ``behind_occluders`` chance the waypoints cross behind one to three occluders (seen
+        from the ego) instead of being drawn anywhere."""
         dyn = DYNAMICS[cls]
         points = [np.asarray(start, dtype=np.float64)]
-        for _ in range(int(self.rng.integers(1, 4))):
-            for _attempt in range(25):
-                q = self._random_walk_point()
-                if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
-                    points.append(q)
-                    break
+        behind = None
+        if class_recipe.behind_occluders > 0 and self.rng.random() < class_recipe.behind_occluders:
+            behind = self._behind_occluder(points[0], radius)
+        if behind is not None:
+            points += behind
+            for _ in range(int(self.rng.integers(0, 3))):  # up to two more crossings behind other occluders
+                more = self._behind_occluder(points[-1], radius)
+                if more is not None:
+                    points += more
+        else:
+            for _ in range(int(self.rng.integers(1, 4))):
+                for _attempt in range(25):
+                    q = self._random_walk_point()
+                    if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
+                        points.append(q)
+                        break
         exits = self.rng.permutation(len(self.entries))
         for e in exits:
             q = np.asarray(self.entries[e], dtype=np.float64)
@@ -275,15 +332,60 @@ class Crowd:
         self.next_id += 1
         return agent
 
+    def _add_group(self, leader: Agent) -> int:
+        """With the class's ``group_probability``, companions walking beside ``leader`` on routes
+        offset sideways by ``group_spacing`` (alternating sides), with its stops and about its speed.
+        A companion whose offset route or first pose is not free is left out. Returns how many joined."""
+        rec: AgentClassRecipe = getattr(self.recipe, leader.cls)
+        if rec.group_probability <= 0 or self.rng.random() >= rec.group_probability:
+            return 0
+        companions = int(self.rng.integers(1, rec.group_max))
+        spacing = float(rec.group_spacing.sample(self.rng))
+        line = LineString(leader.path[int(round(leader.s / PATH_STEP)):])
+        added = 0
+        for k in range(companions):
+            width = float(rec.width.sample(self.rng))
+            length = float(rec.length.sample(self.rng))
+            cruise = leader.cruise_speed * float(np.clip(self.rng.normal(1.0, 0.03), 0.9, 1.1))
+            offset = (1 if k % 2 == 0 else -1) * (k // 2 + 1) * spacing
+            if line.length < 2 * PATH_STEP:
+                break
+            curve = line.offset_curve(offset)
+            if curve.is_empty or curve.geom_type != "LineString" or len(curve.coords) < 2:
+                continue
+            points = np.asarray(curve.coords)
+            radius = 0.5 * np.hypot(width, length) + CONTACT_MARGIN
+            if not self._clear(points, radius):
+                continue
+            path, heading = route_arrays(points)
+            stops = []
+            for s_stop, seconds in leader.stops:
+                p = leader.path[min(int(round(s_stop / PATH_STEP)), len(leader.path) - 1)]
+                stops.append((float(np.argmin(np.linalg.norm(path - p, axis=1))) * PATH_STEP, seconds))
+            mate = Agent(track_id=-1, cls=leader.cls, width=width, length=length, cruise_speed=cruise,
+                         path=path, heading=heading, free_roaming=True, stops=sorted(stops), speed=leader.speed)
+            if not self._pose_is_free(mate, 0.0, margin=0.3):
+                continue
+            mate.track_id = self.next_id
+            self.next_id += 1
+            self.agents.append(mate)
+            added += 1
+        return added
+
     def populate(self) -> None:
-        """Place the recipe's counts of agents anywhere along their routes (frame 0)."""
+        """Place the recipe's counts of agents anywhere along their routes (frame 0); a group
+        counts all its walkers."""
         for cls in CLASSES:
             count = getattr(self.recipe, cls).count
+            placed = 0
             for _ in range(count):
+                if placed >= count:
+                    break
                 for _attempt in range(20):
                     agent = self._new_agent(cls, initial=True)
                     if agent is not None:
                         self.agents.append(agent)
+                        placed += 1 + (self._add_group(agent) if agent.free_roaming else 0)
                         break
 
     def add_ego(self, path: np.ndarray, heading: np.ndarray, width: float, length: float, speed: float) -> Agent:
@@ -304,6 +406,8 @@ class Crowd:
                 agent = self._new_agent(cls, initial=False)
                 if agent is not None:
                     self.agents.append(agent)
+                    if agent.free_roaming:
+                        self._add_group(agent)
 
     # --- collision checks -----------------------------------------------------------------
 

@@ -1,4 +1,5 @@
-"""The static shared space: street, parking lane, building fronts, walls, parked cars, poles, trees.
+"""The static shared space: street, parking lane, building fronts, walls, parked cars, poles, trees,
+and, where a recipe asks for them, cars parked along the curbs, kiosks and advertising columns.
 
 World frame: metres, x east, y north; the parked ego vehicle stands at the origin heading
 east in a central parking lane ("standing in the middle of the road on a parking lane", as in
@@ -25,6 +26,7 @@ __all__ = ["StaticWorld", "StreetGeometry", "generate_layout", "PARKING_HALF_WID
 
 PARKING_HALF_WIDTH = 1.25  # m, half width of the central parking lane
 SIDEWALK_CLEARANCE = 1.0  # m, least gap between two static objects on a sidewalk
+CURB_GAP = 0.3  # m between the curb (the driving lane's edge) and a car parked along it
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,67 @@ def _parked_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces
         x += slot
 
 
+def _fits(pieces: _Pieces, forbidden, poly: np.ndarray, clearance: float) -> bool:
+    """Whether ``poly`` stays out of ``forbidden`` and ``clearance`` metres from every piece."""
+    geom = Polygon(poly)
+    if forbidden.intersects(geom):
+        return False
+    return not any(geom.distance(Polygon(other)) < clearance for other in pieces.polygons)
+
+
+def _forbidden(f: _Frame):
+    """The driving lanes, the parking lane and the side street: no sidewalk object goes there."""
+    parts = [box(-f.H - 10, -f.carriage, f.H + 10, f.carriage)]
+    if f.cross_x is not None:
+        parts.append(box(f.cross_x - f.cross_half, 0.0, f.cross_x + f.cross_half, f.H + 10))
+    return prep(shapely.union_all(parts))
+
+
+def _curb_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: _Pieces) -> None:
+    """Cars parked along both curbs, on the sidewalk side, ``scene.curb_parking`` of the slots filled."""
+    forbidden = _forbidden(f)
+    for side in (1, -1):
+        x = -f.H - 3.0
+        while x < f.H + 3.0:
+            slot = float(rng.uniform(5.4, 7.0))
+            car_len = float(rng.uniform(3.9, 4.9))
+            car_w = float(rng.uniform(1.7, 1.9))
+            if rng.random() < scene.curb_parking:
+                cx = x + slot / 2 + float(rng.uniform(-0.3, 0.3))
+                cy = side * (f.carriage + CURB_GAP + car_w / 2 + float(rng.uniform(0.0, 0.15)))
+                yaw = float(rng.normal(0.0, 0.02)) + (0.0 if side == -1 else np.pi)
+                poly = _ccw(box_corners(cx, cy, car_w, car_len, yaw))
+                if _fits(pieces, forbidden, poly, 0.4):
+                    pieces.add(poly, "parked_car")
+            x += slot
+
+
+def _kiosks_and_columns(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: _Pieces) -> None:
+    """Kiosks and bus shelters (boxes) and advertising columns (round) on both sidewalks, a
+    walkable gap from everything else: ``scene.kiosks`` and ``scene.columns`` of each per side (mean)."""
+    forbidden = _forbidden(f)
+    for side, front in ((1, f.north_front), (-1, f.south_front)):
+        lo, hi = f.carriage + 1.0, abs(front) - 2.0
+        if hi <= lo:
+            continue
+        for _ in range(int(rng.poisson(scene.kiosks))):
+            for _attempt in range(10):
+                length, depth = float(rng.uniform(1.8, 3.6)), float(rng.uniform(1.2, 2.4))
+                kx, ky = float(rng.uniform(-f.H, f.H)), side * float(rng.uniform(lo + depth / 2, max(lo + depth / 2, hi - depth / 2)))
+                poly = box_corners(kx, ky, depth, length, float(rng.normal(0.0, 0.05)))
+                if _fits(pieces, forbidden, poly, 1.6):
+                    pieces.add(_ccw(poly), "kiosk")
+                    break
+        for _ in range(int(rng.poisson(scene.columns))):
+            for _attempt in range(10):
+                radius = float(rng.uniform(0.45, 0.7))
+                cx, cy = float(rng.uniform(-f.H, f.H)), side * float(rng.uniform(lo + radius, max(lo + radius, hi - radius)))
+                poly = regular_polygon(cx, cy, radius, 12, float(rng.uniform(0, np.pi)))
+                if _fits(pieces, forbidden, poly, 1.6):
+                    pieces.add(_ccw(poly), "column")
+                    break
+
+
 def _street_furniture(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: _Pieces) -> None:
     """Poles by the curb, a row of trees, low walls, planters and kiosks on both sidewalks, each
     kept clear of the lanes and a walkable gap from everything already placed."""
@@ -214,12 +277,17 @@ def generate_layout(scene: SceneRecipe, rng: np.random.Generator, ego_length: fl
     """Draw a shared-space street from ``scene``; deterministic given ``rng``'s state.
 
     The steps draw from ``rng`` in this order (the order is part of every data set's fingerprint):
-    the street's frame, the building fronts, the parked cars, the street furniture.
+    the street's frame, the building fronts, the parked cars, the cars along the curbs (only when
+    ``curb_parking > 0``), the kiosks and columns (only when either is asked for), the street furniture.
     """
     f = _street_frame(scene, rng, ego_length)
     pieces = _Pieces()
     _building_fronts(f, rng, pieces)
     _parked_cars(f, scene, rng, pieces, ego_length, ego_width, ego_parked)
+    if scene.curb_parking > 0:
+        _curb_cars(f, scene, rng, pieces)
+    if scene.kiosks > 0 or scene.columns > 0:
+        _kiosks_and_columns(f, scene, rng, pieces)
     _street_furniture(f, scene, rng, pieces)
     street = StreetGeometry(
         half_size=f.H,

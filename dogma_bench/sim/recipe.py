@@ -105,8 +105,20 @@ class AgentClassRecipe:
     speed: Distribution = field(default_factory=lambda: Distribution(1.3, 0.25, 0.5, 2.2))
     stop_probability: float = field(default=0.3, metadata=_bounds("chance of a stop per waypoint", ge=0.0, le=1.0))
     stop_duration: Interval = field(default_factory=lambda: Interval(1.0, 6.0))
+    behind_occluders: float = field(default=0.0, metadata=_bounds(
+        "chance that a free-roaming route crosses behind a parked car, kiosk, column or wall as seen from the ego",
+        ge=0.0, le=1.0))
+    group_probability: float = field(default=0.0, metadata=_bounds(
+        "chance that a new pedestrian walks with companions side by side (pedestrians only)", ge=0.0, le=1.0))
+    group_max: int = field(default=3, metadata=_bounds("most walkers in a group, companions included", ge=2, le=5))
+    group_spacing: Interval = field(default_factory=lambda: Interval(1.0, 1.4))
 
     def check(self, key: str) -> None:
+        if self.group_probability > 0 and not key.endswith("pedestrian"):
+            raise RecipeError(f"recipe key '{key}.group_probability' must be 0: only pedestrians walk in groups")
+        if self.group_spacing.min < 0.8:
+            raise RecipeError(f"recipe key '{key}.group_spacing.min' must be >= 0.8 m (walkers side by side must not touch), "
+                              f"got {self.group_spacing.min}")
         for name in ("width", "length"):
             if getattr(self, name).min <= 0:
                 raise RecipeError(f"recipe key '{key}.{name}.min' must be > 0 m, got {getattr(self, name).min}")
@@ -155,6 +167,9 @@ class SceneRecipe:
     building_setback: Interval = field(default_factory=lambda: Interval(10.0, 15.0))
     structure_density: float = field(default=1.0, metadata=_bounds("multiplies parked cars, poles, trees, walls", ge=0.0, le=5.0))
     cross_street: bool = field(default=True, metadata=_bounds("a side street to the north that cars turn into"))
+    curb_parking: float = field(default=0.0, metadata=_bounds("share of the parking slots along both curbs holding a car", ge=0.0, le=0.95))
+    kiosks: float = field(default=0.0, metadata=_bounds("kiosks and bus shelters per sidewalk (mean)", ge=0.0, le=20.0))
+    columns: float = field(default=0.0, metadata=_bounds("advertising columns per sidewalk (mean)", ge=0.0, le=20.0))
 
     def check(self, key: str) -> None:
         needed = 1.25 + 2 * self.lane_width + 2.0
@@ -162,6 +177,12 @@ class SceneRecipe:
             raise RecipeError(
                 f"recipe key '{key}.building_setback.min' must be >= {needed:.2f} m "
                 "(parking lane + two lanes + a 2 m sidewalk)"
+            )
+        curbside = 1.25 + self.lane_width + 2.5 + 2.0
+        if self.curb_parking > 0 and self.building_setback.min < curbside:
+            raise RecipeError(
+                f"recipe key '{key}.building_setback.min' must be >= {curbside:.2f} m with curb_parking > 0 "
+                "(half the parking lane + a lane + 2.5 m of curbside parking + a 2 m sidewalk)"
             )
         if self.building_setback.max > self.half_size - 2.0:
             raise RecipeError(f"recipe key '{key}.building_setback.max' must be <= half_size - 2 m ({self.half_size - 2.0})")

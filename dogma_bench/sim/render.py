@@ -20,7 +20,8 @@ from dogma_bench.sim.world import SimSequence  # noqa: E402
 __all__ = ["CLASS_COLORS", "draw_scene", "save_scene"]
 
 CLASS_COLORS = {"pedestrian": "#d62728", "cyclist": "#ff7f0e", "car": "#1f77b4"}
-STATIC_COLORS = {"building": "#7f7f7f", "wall": "#a0a0a0", "parked_car": "#9ab0c8", "pole": "#303030", "tree": "#3a8a3a"}
+STATIC_COLORS = {"building": "#7f7f7f", "wall": "#a0a0a0", "parked_car": "#9ab0c8", "pole": "#303030", "tree": "#3a8a3a",
+                 "kiosk": "#b08850", "column": "#806040"}
 SENSOR_COLORS = ["#9467bd", "#17becf", "#bcbd22", "#e377c2", "#8c564b", "#2ca02c", "#7f7f7f"]
 
 
