@@ -89,6 +89,13 @@ def label_quality_cmd(
     typer.echo(("labels: as stored in the data set" if stored else "labels: rise-and-fall cells, tracked rectangles") + "; naive: filter speed > 1 m/s. Boxes: greedy rotated-IoU matching\n"
                f"against truth with visibility >= {MIN_VISIBILITY} inside the grid; errors are label - truth (median = bias) over the pairs matched\n"
                f"at IoU >= {ASSOCIATION_IOU}; cells: a dynamic label within one cell of a road user counts as right")
+    from dogma_bench.labels.census import split_census
+
+    census = split_census(store, split, sequences=sequences or None).totals()
+    q["occlusion_census"] = census
+    typer.echo(f"occlusion census of the truth: {census['hidden']} of {census['box_frames']} in-grid box-frames hidden "
+               f"({census['hidden_share']:.1%}); gaps between visible frames: "
+               + ", ".join(f"{k} frames {v}" for k, v in census["gaps"].items() if k not in ("all", ">=8")))
     if markdown:
         typer.echo(quality_markdown(q))
     if json_out:

@@ -67,11 +67,13 @@ def recipes_cmd() -> None:
 
 @app.command()
 def info(path: str = typer.Argument(..., help="A store built by dogma-bench build.")) -> None:
-    """Sequences, frames, split sizes, objects per class, size on disk and fingerprint of a store."""
+    """Sequences, frames, split sizes, objects per class, size on disk and fingerprint of a store, and
+    (simulated stores) the occlusion census of each split."""
     from dogma_bench.store import open_store
     from dogma_bench.store.check import store_info
 
-    i = store_info(open_store(path))
+    store = open_store(path)
+    i = store_info(store)
     table = Table(title=f"dogma-bench store {path}", show_header=False)
     table.add_column("what", no_wrap=True)
     table.add_column("value", overflow="fold")
@@ -87,7 +89,31 @@ def info(path: str = typer.Argument(..., help="A store built by dogma-bench buil
     table.add_row("size on disk", f"{_human(i.size_bytes)} ({_human(per_frame)} per frame, {ratio:.1f}x smaller than raw)")
     table.add_row("fingerprint", i.fingerprint or "(none: the build has not finished)")
     table.add_row("version", i.version + (f", labels v{i.labels_version}" if i.labels_version else ", labels v1 (or older)"))
-    Console().print(table)
+    console = Console()
+    console.print(table)
+    if store.attrs.get("source", "simulation") == "simulation" and i.complete:
+        console.print(_census_table(store))
+
+
+def _census_table(store) -> Table:
+    """The occlusion census of every split (dogma_bench.labels.census), one row per split."""
+    from dogma_bench.conventions import MIN_VISIBILITY
+    from dogma_bench.labels.census import GAP_BINS, split_census
+
+    table = Table(title=f"occlusion census: in-grid truth boxes, hidden = visibility < {MIN_VISIBILITY}; "
+                        "gaps = hidden runs between visible frames, by length in frames")
+    for col in ("split", "sequences", "box-frames", "hidden", *[f"gaps {label}" for label, _, _ in GAP_BINS],
+                "gaps >=8 / seq (min)", "gaps >=20 / seq (min)", "hidden share min"):
+        table.add_column(col, justify="right")
+    for split in store.splits:
+        t = split_census(store, split).totals()
+        if not t["sequences"]:
+            continue
+        mean, low = t["per_sequence_mean"], t["per_sequence_min"]
+        table.add_row(split, str(t["sequences"]), str(t["box_frames"]), f"{t['hidden']} ({t['hidden_share']:.1%})",
+                      *[str(t["gaps"][label]) for label, _, _ in GAP_BINS],
+                      f"{mean['>=8']:.1f} ({low['>=8']})", f"{mean['>=20']:.1f} ({low['>=20']})", f"{low['hidden_share']:.1%}")
+    return table
 
 
 @app.command()

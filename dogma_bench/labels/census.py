@@ -22,7 +22,7 @@ import pandas as pd
 from dogma_bench.conventions import MIN_VISIBILITY
 from dogma_bench.protocol import PROTOCOL
 
-__all__ = ["CENSUS_COLUMNS", "GAP_BINS", "OcclusionCensus", "occlusion_census", "track_gaps"]
+__all__ = ["CENSUS_COLUMNS", "GAP_BINS", "OcclusionCensus", "occlusion_census", "split_census", "track_gaps"]
 
 #: gap length bins, frames: (label, shortest, longest) with ``None`` for no upper end
 GAP_BINS: tuple[tuple[str, int, int | None], ...] = (("1-2", 1, 2), ("3-7", 3, 7), ("8-19", 8, 19), (">=20", 20, None))
@@ -155,3 +155,16 @@ def occlusion_census(truth: pd.DataFrame, grid_half_extent: float, min_visibilit
                      **_bin_counts(lengths), "longest_gap": max(lengths, default=0)})
     return OcclusionCensus(sequences=pd.DataFrame(rows, columns=CENSUS_COLUMNS), gaps=gap_df)
 
+
+
+def split_census(store, split: str, sequences: int | None = None) -> OcclusionCensus:
+    """The census of a store's ``split`` (its first ``sequences`` sequences if given) from the
+    truth boxes it holds; only complete sequences count."""
+    from dogma_bench.store.format import SEQUENCES
+
+    parent = store.root[SEQUENCES]
+    names = [s for s in store.split(split)[:sequences] if s in parent and parent[s].attrs.get("complete")]
+    tables = [store.truth_boxes(s) for s in names]
+    columns = ["sequence", "frame", "track_id", "x", "y", "visibility"]
+    truth = pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
+    return occlusion_census(truth, store.grid.width / 2, sequences=names)
