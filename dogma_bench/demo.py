@@ -54,9 +54,15 @@ half_size = 40.0
 building_setback = { min = 10.0, max = 15.0 }
 structure_density = 1.0
 cross_street = true
+curb_parking = 0.5
+kiosks = 5.0
+columns = 5.0
 
 [agents.pedestrian]
-count = 12
+count = 24
+stop_probability = 0.15
+behind_occluders = 0.8
+group_probability = 0.3
 
 [agents.cyclist]
 count = 3

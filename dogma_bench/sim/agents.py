@@ -210,11 +210,11 @@ class Crowd:
                 return np.array(a.pose()[:2])
         return self.ego_xy
 
-    def _behind_occluder(self, start: np.ndarray, radius: float) -> list[np.ndarray] | None:
+    def _behind_occluder(self, start: np.ndarray, radius: float, tries: int = 4) -> list[np.ndarray] | None:
         """Two waypoints that cross the shadow of one occluder (:data:`OCCLUDER_KINDS`, standing
         within :data:`OCCLUDER_REACH` of the ego; one of the three nearest ``start``) on its far side
-        as seen from the ego, the one nearer ``start`` first; None when the drawn occluder offers no
-        walkable such crossing."""
+        as seen from the ego, the one nearer ``start`` first; None when ``tries`` draws found no
+        walkable such crossing reachable in a straight line from ``start``."""
         ego = self._ego_position()
         if ego is None or not self.occluders:
             return None
@@ -223,22 +223,28 @@ class Crowd:
             return None
         # one of the three nearest to the walker, so that it gets there within a sequence
         order = np.argsort([np.linalg.norm(p.mean(axis=0) - start) for p in near], kind="stable")
-        poly = near[int(order[int(self.rng.integers(min(3, len(near))))])]
-        c = poly.mean(axis=0)
-        u = (c - ego) / np.linalg.norm(c - ego)
-        v = np.array([-u[1], u[0]])
-        depth = float(((poly - c) @ u).max())
-        half_span = float(np.abs((poly - c) @ v).max())
-        behind = c + u * (depth + radius + float(self.rng.uniform(0.5, 2.5)))
-        reach = half_span + radius + float(self.rng.uniform(1.5, 6.0))
-        a, b = behind - v * reach, behind + v * reach
-        if np.linalg.norm(b - start) < np.linalg.norm(a - start):
-            a, b = b, a
-        if not (self._walkable(a, radius) and self._walkable(b, radius)):
-            return None
-        if not (self._clear(np.stack([start, a]), radius) and self._clear(np.stack([a, b]), radius)):
-            return None
-        return [a, b]
+        for _ in range(tries):
+            poly = near[int(order[int(self.rng.integers(min(3, len(near))))])]
+            c = poly.mean(axis=0)
+            u = (c - ego) / np.linalg.norm(c - ego)
+            v = np.array([-u[1], u[0]])
+            depth = float(((poly - c) @ u).max())
+            half_span = float(np.abs((poly - c) @ v).max())
+            behind = c + u * (depth + radius + float(self.rng.uniform(0.5, 2.5)))
+            reach = half_span + radius + float(self.rng.uniform(1.5, 6.0))
+            # each end pulled in toward the shadow until it stands on walkable ground
+            ends = []
+            for sign in (-1.0, 1.0):
+                q = next((behind + sign * v * reach * f for f in (1.0, 0.7, 0.45) if self._walkable(behind + sign * v * reach * f, radius)), None)
+                ends.append(q)
+            a, b = ends
+            if a is None or b is None:
+                continue
+            if np.linalg.norm(b - start) < np.linalg.norm(a - start):
+                a, b = b, a
+            if self._clear(np.stack([start, a]), radius) and self._clear(np.stack([a, b]), radius):
+                return [a, b]
+        return None
 
     def _free_route(self, start: np.ndarray, cls: str, radius: float, class_recipe: AgentClassRecipe):
         """A walkable route start -> waypoints -> an exit, every leg clear of structure. With the
