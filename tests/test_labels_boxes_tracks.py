@@ -255,3 +255,101 @@ def test_an_l_shaped_car_track_yields_the_full_car_box():
     assert np.median(iou) >= 0.8 and (iou >= 0.6).mean() >= 0.9
     seen_as_i = [d[0, 2] for d, (x, *_) in zip(dets, truth) if abs(x) < length / 2]
     assert max(seen_as_i) < 0.5  # those frames alone give a sliver
+
+
+def _car_in_pieces(grid, yaw_deg=12.0, frames=40, speed=3.0, dt=0.1, y0=4.0, seed=0):
+    """A car (1.8 x 4.4 m) driving at ``yaw_deg`` toward and past a rig at the origin, seen as its
+    near side and front end with the corner between them missing (two regions per frame), and
+    every third frame only the front end (the side flickers): the pieces a car's cells come in."""
+    from dogma_bench.labels.boxes import region_box
+
+    xs, ys = grid.cell_centers()
+    width, length, yaw = 1.8, 4.4, np.deg2rad(yaw_deg)
+    u, v = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    rng = np.random.default_rng(seed)
+    dets, regions, truth = [], [], []
+    for t in range(frames):
+        c = np.array([-14.0, y0]) + u * speed * dt * t + rng.normal(0.0, 0.02, 2)
+        rear_near = c - u * length / 2 - v * width / 2
+        front_near, front_far = c + u * length / 2 - v * width / 2, c + u * length / 2 + v * width / 2
+        side = _face_cells(grid, rear_near, front_near - u * 0.6, xs, ys)  # the corner's cells missing
+        front = _face_cells(grid, front_near + v * 0.1, front_far, xs, ys)
+        pieces = [front] if t % 3 == 2 else [side, front]
+        pts = [np.column_stack([xs[m], ys[m]]) for m in pieces]
+        regions.append(pts)
+        dets.append(np.array([[*region_box(p, grid.resolution), len(p)] for p in pts]))
+        truth.append((*c, width, length, yaw))
+    return dets, regions, truth
+
+
+def test_the_pieces_of_one_car_make_one_track_with_the_car_box():
+    """Tracks that follow pieces of one car (its side and its end, apart by a few cells) are
+    joined into one track; its heading comes from the faces, not from the pieces' jumping centres."""
+    from dogma_bench.metrics import orientation_error, rotated_iou
+
+    grid = GridSpec(200, 200, 0.2)
+    dets, regions, truth = _car_in_pieces(grid)
+    rule = BoxRule()
+    out = label_tracks(dets, 0.1, regions=regions, resolution=grid.resolution, blur=rule.blur, near_blur=rule.near_blur,
+                       far_blur=rule.far_blur)
+    assert out["track_id"].nunique() == 1 and len(out) == len(truth)
+    assert out["width"].iloc[0] == pytest.approx(1.8, abs=0.25) and out["length"].iloc[0] == pytest.approx(4.4, abs=0.35)
+    heading = np.degrees(np.abs(orientation_error(out["yaw"].to_numpy(), np.asarray(truth)[:, 4])))
+    assert np.median(heading) < 2.0 and heading.max() < 6.0
+    iou = np.diag(rotated_iou(out[["x", "y", "width", "length", "yaw"]].to_numpy(), np.asarray(truth)))
+    assert np.median(iou) >= 0.75
+    apart = label_tracks(dets, 0.1, TrackRule(piece_distance=0.1), regions=regions, resolution=grid.resolution,
+                         blur=rule.blur, near_blur=rule.near_blur, far_blur=rule.far_blur)
+    assert apart["track_id"].nunique() == 2  # what the association alone makes of them
+
+
+def test_pedestrians_walking_side_by_side_stay_two_tracks():
+    """Pieces are joined only where one of them spans a car's size: two pedestrians 0.3 m apart
+    walking together are two objects."""
+    grid = GridSpec(200, 200, 0.2)
+    xs, ys = grid.cell_centers()
+    dets, regions = [], []
+    from dogma_bench.labels.boxes import region_box
+
+    for t in range(30):
+        x = -3.0 + 1.4 * 0.1 * t
+        pts = []
+        for y in (1.0, 1.75):  # 0.45 m bodies, a 0.3 m gap
+            m = (np.abs(xs - x) <= 0.2) & (np.abs(ys - y) <= 0.22)
+            pts.append(np.column_stack([xs[m], ys[m]]))
+        regions.append(pts)
+        dets.append(np.array([[*region_box(p, grid.resolution), len(p)] for p in pts]))
+    out = label_tracks(dets, 0.1, regions=regions, resolution=grid.resolution)
+    assert out["track_id"].nunique() == 2
+
+
+def test_a_track_whose_filter_velocity_never_settles_is_dropped():
+    """With the regions' filter velocity variances given (a moving ego), a track whose median
+    exceeds TrackRule.max_velocity_variance is dropped, the others are kept."""
+    dets = _moving_detections()
+    other = _moving_detections(seed=1)
+    both = [np.vstack([a, b + [0.0, 5.0, 0, 0, 0, 0]]) for a, b in zip(dets, other)]
+    regions = [[np.array([[r[0] + dx, r[1] + dy] for dx in (-0.2, 0, 0.2) for dy in (-0.1, 0.1)]) for r in f] for f in both]
+    settled, unsettled = 0.2, TrackRule().max_velocity_variance + 1.0
+    variance = [np.array([settled, unsettled]) for _ in both]
+    kept = label_tracks(both, 0.1, regions=regions, variance=variance)
+    assert kept["track_id"].nunique() == 1 and kept["y"].median() < 2.5
+    assert label_tracks(both, 0.1, regions=regions)["track_id"].nunique() == 2
+
+
+def test_a_cars_heading_turns_onto_the_sides_of_its_l():
+    """An L of faces (a car's side and end) at 12 degrees, started from a heading 15 degrees off:
+    the closeness search lands on the L's sides, where a minimum-area rectangle around a thin L
+    can lie along its diagonal."""
+    from dogma_bench.labels.tracks import _face_heading
+
+    grid = GridSpec(200, 200, 0.2)
+    xs, ys = grid.cell_centers()
+    yaw = np.deg2rad(12.0)
+    u, v = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    corner = np.array([1.0, 2.0])
+    mask = _face_cells(grid, corner, corner + 4.4 * u, xs, ys) | _face_cells(grid, corner, corner + 1.8 * v, xs, ys)
+    pts = np.column_stack([xs[mask], ys[mask]])
+    for start in (-3.0, 27.0):
+        found = np.rad2deg(_face_heading(pts, np.deg2rad(start), TrackRule()))
+        assert abs((found - 12.0 + 45.0) % 90.0 - 45.0) < 1.5

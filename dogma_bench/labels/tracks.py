@@ -4,16 +4,19 @@
    its centre with constant velocity; detections are assigned by the Hungarian algorithm
    (``scipy.optimize.linear_sum_assignment``) on centre distance, gated by what ``max_speed``
    allows over the gap; the rest start new tracks. A track unseen for a few frames (a car behind a
-   parked car) is joined when it reappears where it should be.
+   parked car) is joined when it reappears where it should be. Tracks that follow pieces of one
+   car (its faces come and go) are then joined into one (:func:`_merge_pieces`).
 2. Refinement over the whole track (``docs/labels.md``): one size for all its frames from the
    regions' footprints (second moments pooled over the track for objects seen whole, the
    ``size_percentile`` of the spans for those seen as one or two faces), each box placed so that
    its face toward the sensor lies on the region's edge there, heading from the motion of the
-   placed boxes, velocity from the smoothed centres. Short gaps are filled by interpolation.
+   placed boxes (for large objects over a longer window, turned onto the region's sides:
+   :func:`_snap_heading`), velocity from the smoothed centres. Short gaps are filled by interpolation.
    Without the regions (rectangles only) the rectangles' own extents are used.
 3. Plausibility: tracks shorter than ``min_frames``, faster than ``max_speed``, that never move
    more than ``min_travel`` or whose regions have a median below ``min_cells`` (flicker of
-   static structure) are dropped.
+   static structure) are dropped; with a moving ego also those whose cells' filter velocity
+   variance stays above ``max_velocity_variance`` (structure the driving rig sees flicker).
 """
 
 from __future__ import annotations
@@ -51,7 +54,6 @@ class TrackRule:
     smooth_frames: int = 5  # moving-average window of the centres
     heading_frames: int = 11  # moving-average window of the centres the heading is taken from
     max_velocity_variance: float = 1.0  # m²/s²: median filter velocity variance of a track's cells (moving ego)
-    min_straightness: float = 0.0  # net displacement over path length of the smoothed positions
     large_size_percentile: float = 85.0  # of the spans of large objects (their headings now hold: the spans are tight)
     large_heading_frames: int = 31  # the window for large objects (a car's pieces make its centre jump)
     snap_degrees: float = 20.0  # degrees: a large object's heading turns onto its region's sides within this
@@ -284,13 +286,6 @@ def _snap_heading(yaw: np.ndarray, pts: list[np.ndarray], seen: np.ndarray, rule
     return np.arctan2(v[:, 1], v[:, 0])
 
 
-def _straightness(pos: np.ndarray) -> float:
-    """Net displacement over path length of positions ``[n, 2]`` (m): 1 for a straight run, near
-    0 for a box that wanders back and forth (structure whose visible part slides as the rig passes)."""
-    path = float(np.hypot(*np.diff(pos, axis=0).T).sum())
-    return float(np.hypot(*(pos[-1] - pos[0]))) / path if path > 0 else 0.0
-
-
 def _velocity_variance(track: list[tuple[int, np.ndarray]], variance: list[np.ndarray]) -> float:
     """Median over a track's frames of its regions' median filter velocity variance (m²/s²)."""
     return float(np.median([variance[t][int(b[6])] for t, b in track]))
@@ -342,8 +337,6 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
         out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
         out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
         pos = smooth + out_along[:, None] * u + out_across[:, None] * v
-    if _straightness(pos) < rule.min_straightness:
-        return None
     yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
     return pd.DataFrame({"frame": all_frames, "x": pos[:, 0], "y": pos[:, 1], "width": width, "length": length,
                          "yaw": yaw, "vx": vel[:, 0], "vy": vel[:, 1]})
