@@ -59,7 +59,7 @@ class TrackRule:
     snap_degrees: float = 20.0  # degrees: a large object's heading turns onto its region's sides within this
     piece_distance: float = 0.8  # m: regions of two tracks this close in a frame may be pieces of one object
     piece_share: float = 0.6  # share of their common frames in which they must be that close
-    piece_span: float = 2.0  # m: one of the two must span this much (a car: pedestrians are never merged)
+    piece_span: float = 1.8  # m: one of the two must span this much (a car, if only its end: pedestrians never)
     max_object_length: float = 5.8  # m: the union of the pieces may not be longer than the longest road user
     max_object_width: float = 2.4  # m: nor wider than the widest
 
