@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dogma_bench import detmath
 from dogma_bench.grid import GridSpec
 
 __all__ = [
@@ -33,7 +34,7 @@ def wrap_angle(angle):
 def box_corners(x, y, width, length, yaw) -> np.ndarray:
     """Corners of rotated boxes, counter-clockwise, shape ``[..., 4, 2]`` in metres."""
     x, y, width, length, yaw = np.broadcast_arrays(*map(np.asarray, (x, y, width, length, yaw)))
-    c, s = np.cos(yaw), np.sin(yaw)
+    s, c = detmath.sincos(yaw)
     hl, hw = length / 2.0, width / 2.0
     # local corners (along, across): front-right, front-left, rear-left, rear-right (CCW)
     along = np.stack([hl, hl, -hl, -hl], axis=-1)
@@ -46,7 +47,8 @@ def box_corners(x, y, width, length, yaw) -> np.ndarray:
 def regular_polygon(x: float, y: float, radius: float, sides: int = 8, phase: float = 0.0) -> np.ndarray:
     """A regular polygon (CCW, ``[sides, 2]``) approximating a circle of ``radius`` metres."""
     angles = phase + np.arange(sides) * 2 * np.pi / sides
-    return np.stack([x + radius * np.cos(angles), y + radius * np.sin(angles)], axis=-1)
+    s, c = detmath.sincos(angles)
+    return np.stack([x + radius * c, y + radius * s], axis=-1)
 
 
 def polygon_segments(polygon: np.ndarray) -> np.ndarray:
@@ -94,25 +96,26 @@ def fillet_path(points: np.ndarray, radius: float, arc_step: float = 0.2) -> np.
         p_prev, p, p_next = points[i - 1], points[i], points[i + 1]
         d1 = p - p_prev
         d2 = p_next - p
-        l1, l2 = np.linalg.norm(d1), np.linalg.norm(d2)
+        l1, l2 = np.sqrt(d1[0] * d1[0] + d1[1] * d1[1]), np.sqrt(d2[0] * d2[0] + d2[1] * d2[1])  # no BLAS dot
         if l1 < 1e-9 or l2 < 1e-9:
             continue
         u1, u2 = d1 / l1, d2 / l2
-        turn = np.arctan2(u1[0] * u2[1] - u1[1] * u2[0], u1 @ u2)  # signed turning angle
+        turn = detmath.arctan2(u1[0] * u2[1] - u1[1] * u2[0], u1[0] * u2[0] + u1[1] * u2[1])  # signed turning angle
         if abs(turn) < 1e-6:
             out.append(p)
             continue
-        tangent_len = radius * np.tan(abs(turn) / 2)
+        tangent_len = radius * detmath.tan(abs(turn) / 2)
         limit = 0.5 * min(l1, l2)
-        r = radius if tangent_len <= limit else limit / np.tan(abs(turn) / 2)
-        tangent_len = r * np.tan(abs(turn) / 2)
+        r = radius if tangent_len <= limit else limit / detmath.tan(abs(turn) / 2)
+        tangent_len = r * detmath.tan(abs(turn) / 2)
         start = p - u1 * tangent_len
         normal = np.array([-u1[1], u1[0]]) * np.sign(turn)  # towards the arc centre
         centre = start + normal * r
         n = max(2, int(np.ceil(abs(turn) * r / arc_step)) + 1)
-        phi0 = np.arctan2(start[1] - centre[1], start[0] - centre[0])
+        phi0 = detmath.arctan2(start[1] - centre[1], start[0] - centre[0])
         phis = phi0 + np.linspace(0.0, turn, n)
-        out.extend(np.stack([centre[0] + r * np.cos(phis), centre[1] + r * np.sin(phis)], axis=-1))
+        s, c = detmath.sincos(phis)
+        out.extend(np.stack([centre[0] + r * c, centre[1] + r * s], axis=-1))
     out.append(points[-1])
     return np.asarray(out)
 
@@ -137,7 +140,7 @@ def resample_path(points: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
     xy = np.stack([np.interp(s, cum, points[:, 0]), np.interp(s, cum, points[:, 1])], axis=-1)
     # heading of the segment each sample lies on (the last sample takes the last segment's)
     idx = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
-    heading = np.arctan2(seg[idx, 1], seg[idx, 0])
+    heading = detmath.arctan2(seg[idx, 1], seg[idx, 0])
     return xy, s, heading
 
 
@@ -153,7 +156,8 @@ def rasterize_box(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: f
     rr, cc = np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij")
     cx, cy = grid.cell_center(rr, cc)
     dx, dy = cx - x, cy - y
-    along = dx * np.cos(yaw) + dy * np.sin(yaw)
-    across = -dx * np.sin(yaw) + dy * np.cos(yaw)
+    s, c = detmath.sincos(yaw)
+    along = dx * c + dy * s
+    across = -dx * s + dy * c
     inside = (np.abs(along) <= length / 2) & (np.abs(across) <= width / 2)
     mask[r0 : r1 + 1, c0 : c1 + 1] |= inside

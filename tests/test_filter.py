@@ -181,9 +181,10 @@ def test_bad_parameters_are_named(field, value):
 def test_presets():
     assert params_for_preset("paper").particles == 2_000_000
     assert params_for_preset("paper").birth_particles == 200_000
-    # no data set at the paper scale was published with Box–Muller: it takes the vectorised generator
+    # every preset takes the float32-polynomial generator: the only one whose bits do not depend
+    # on the CPU (libm's logf/cosf behind "box-muller" do, docs/determinism.md)
     assert params_for_preset("paper").normals == "box-muller-simd"
-    assert params_for_preset("small").normals == "box-muller"  # benchmark-small v1/v2 stay as built
+    assert params_for_preset("small").normals == "box-muller-simd"
     assert params_for_preset("small") == FilterParams()
     with pytest.raises(ValueError, match="preset"):
         params_for_preset("huge")

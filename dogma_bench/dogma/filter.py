@@ -28,6 +28,7 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from dogma_bench import detmath
 from dogma_bench.conventions import CHANNELS
 from dogma_bench.dogma import kernels
 from dogma_bench.dogma.params import FilterParams
@@ -76,7 +77,7 @@ def compensate_ego_motion(x, y, vx, vy, free: np.ndarray, grid: GridSpec, ego_mo
     dx, dy, dyaw = (float(v) for v in ego_motion)
     if dx == 0.0 and dy == 0.0 and dyaw == 0.0:
         return free
-    c, s = np.cos(dyaw), np.sin(dyaw)
+    s, c = detmath.sincos(dyaw)
     px = x.astype(np.float64) - dx
     py = y.astype(np.float64) - dy
     x[:] = c * px + s * py
@@ -200,7 +201,7 @@ class DogmaFilter:
         t = self._lap("3 sort by cell", t)
         state = np.empty((len(CHANNELS), n_cells), np.float32)
         # 4, 5: occupancy update and the persistent / new-born split
-        kernels.update_cells(self._offsets, self.particle_weight * p.p_s, self.free, p.free_discount**dt,
+        kernels.update_cells(self._offsets, self.particle_weight * p.p_s, self.free, detmath.power(p.free_discount, dt),
                              meas_occ, meas_free, p.p_b, self._occ, self._free_new, self._rho_b, self._rho_p,
                              state[0], state[1])
         t = self._lap("4-5 update, split", t)

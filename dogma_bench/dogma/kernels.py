@@ -18,6 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dogma_bench import detmath
 from dogma_bench.dogma.params import NORMALS  # the generators' codes are their index here
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -98,7 +99,7 @@ def _quantile32(u32):
     u = np.float64(u32)
     if u < _P_LOW or u > 1.0 - _P_LOW:
         tail = u if u < _P_LOW else 1.0 - u
-        q = np.sqrt(-2.0 * np.log(tail))
+        q = np.sqrt(-2.0 * detmath.nb_log(tail))
         x = (((((_C[0] * q + _C[1]) * q + _C[2]) * q + _C[3]) * q + _C[4]) * q + _C[5]) / \
             ((((_D[0] * q + _D[1]) * q + _D[2]) * q + _D[3]) * q + 1.0)
         return _F32(x if u < _P_LOW else -x)
@@ -115,7 +116,7 @@ def _quantile32(u32):
 # 2**-24, reaches 5.77 sigma) and the angle 2 pi (k + 0.5) / 2**24 (24 bits). Accuracy, checked
 # exhaustively over both lattices (tests): log within 2.1e-7 relative, sine and cosine within
 # 1e-7 absolute, i.e. a float32 rounding or two.
-_LN2_32 = _F32(np.log(2.0))
+_LN2_32 = _F32(0.6931471805599453)  # ln 2 (a literal: NumPy's log is CPU-dependent)
 _SQRT2_32 = _F32(np.sqrt(2.0))
 _QUARTER = _F32(2**22)  # a quarter turn in angle-lattice steps
 _HALF_STEP_ANGLE = _F32(np.pi / 2**23)  # radians per half lattice step

@@ -34,9 +34,11 @@ class FilterParams:
             wide prior cannot keep a long wall still (its along-wall speed is constrained only
             through its ends); the narrow part can, while a mover still converges in ~10 steps.
         normals: the Gaussian generator of the process noise and the birth velocities:
-            ``"box-muller"`` (the default, what every data set so far was built with) or
-            ``"inverse-cdf"`` (a rational approximation of the normal quantile of one uniform;
-            about 3x cheaper, different numbers; docs/dogma.md, "Speed").
+            ``"box-muller-simd"`` (the default: float32 polynomials, the same bits on every CPU,
+            docs/determinism.md), ``"box-muller"`` (libm's log/cos/sin, what benchmark-small v1
+            and v2 were built with; their last bits depend on the CPU) or ``"inverse-cdf"`` (a
+            rational approximation of the normal quantile of one uniform, libm's log in the
+            tails; docs/dogma.md, "Speed").
     """
 
     particles: int = 300_000
@@ -49,7 +51,7 @@ class FilterParams:
     birth_sigma_wide: float = 6.0
     birth_sigma_static: float = 0.1
     birth_static_fraction: float = 0.2
-    normals: str = "box-muller"
+    normals: str = "box-muller-simd"
 
     def __post_init__(self) -> None:
         checks = {
@@ -75,7 +77,8 @@ class FilterParams:
     def birth_prior_variance(self) -> float:
         """Variance (m²/s²) of one velocity component under the birth mixture prior."""
         f = self.birth_static_fraction
-        return f * self.birth_sigma_static**2 + (1 - f) * self.birth_sigma_wide**2
+        # products, not ** (a float power is libm's pow, whose last bit depends on the CPU)
+        return f * (self.birth_sigma_static * self.birth_sigma_static) + (1 - f) * (self.birth_sigma_wide * self.birth_sigma_wide)
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -87,7 +90,7 @@ PRESET_PARAMS: dict[str, FilterParams] = {
     # 192 x 192 cells: the default data set
     "small": FilterParams(),
     # 901 x 901 cells: Nuss et al.'s published scale
-    "paper": FilterParams(particles=2_000_000, birth_particles=200_000, normals="box-muller-simd"),
+    "paper": FilterParams(particles=2_000_000, birth_particles=200_000),
 }
 
 

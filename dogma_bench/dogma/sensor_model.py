@@ -33,6 +33,7 @@ from typing import Sequence
 import numba
 import numpy as np
 
+from dogma_bench import detmath
 from dogma_bench.grid import GridSpec
 from dogma_bench.scan import ScanFrame
 
@@ -109,7 +110,7 @@ def _sensor_evidence(ox, oy, a0, step, full_circle, hits, free_reach, cos_b, sin
                         dist = 0.0
                     z = dist / sigma
                     if z < 6.0:
-                        p_o = p_occ * np.exp(-0.5 * z * z)
+                        p_o = p_occ * detmath.nb_exp(-0.5 * z * z)
                         if p_o > p_o_max:
                             p_o_max = p_o
                 elif t_in < min(max_range, free_reach[idx]):
@@ -240,7 +241,7 @@ def _cell_beam_range(r, c, ox, oy, a0, step, full_circle, half, corner_angle, ma
     cx, cy, rho = _cell_centre(r, c, ox, oy, rows, cols, res)
     if rho - reach > max_range or rho < reach:
         return 0, -1, rho
-    phi_c = np.arctan2(cy, cx)
+    phi_c = detmath.nb_atan2(cy, cx)
     lo = 0.0
     hi = 0.0
     for k in range(4):
@@ -379,7 +380,7 @@ def _apply_coverage(starts, beam, t_in, t_out, beam_offset, range_share, max_ran
                             if dist < cut:  # else dist / sigma >= 6 for sure: skip the division
                                 zz = dist / sigma
                                 if zz < 6.0:
-                                    p_o = p_occ * np.exp(-0.5 * zz * zz)
+                                    p_o = p_occ * detmath.nb_exp(-0.5 * zz * zz)
                                     if p_o > p_o_max:
                                         p_o_max = p_o
                         elif t_in[j] < min(max_range, reach[idx]):
@@ -432,8 +433,9 @@ class CoverageTable:
             step = float(angles[1] - angles[0]) if len(angles) > 1 else s.sensor.azimuth_step
             cx = np.arange(grid.cols + 1) * grid.resolution - grid.width / 2 - self.ox[i]
             cy = np.arange(grid.rows + 1) * grid.resolution - grid.height / 2 - self.oy[i]
-            corner_angle = np.arctan2(cy[:, None], cx[None, :])
-            layouts.append((a0, step, corner_angle, np.cos(angles), np.sin(angles)))
+            corner_angle = detmath.arctan2(cy[:, None], cx[None, :])
+            sin_b, cos_b = detmath.sincos(angles)
+            layouts.append((a0, step, corner_angle, cos_b, sin_b))
             _count_pairs(self.ox[i], self.oy[i], a0, step, bool(s.sensor.full_circle), len(angles), corner_angle,
                          self.max_range[i], grid.rows, grid.cols, grid.resolution, counts[i])
         self.starts = np.zeros((len(scans), n_cells + 1), np.int64 if counts.sum() >= 2**31 else np.int32)
@@ -527,9 +529,10 @@ def measurement_grid_reference(
         # bearing of every cell corner of the lattice, [rows + 1, cols + 1]
         cx = np.arange(grid.cols + 1) * grid.resolution - grid.width / 2 - ox
         cy = np.arange(grid.rows + 1) * grid.resolution - grid.height / 2 - oy
-        corner_angle = np.arctan2(cy[:, None], cx[None, :])
+        corner_angle = detmath.arctan2(cy[:, None], cx[None, :])
+        sin_b, cos_b = detmath.sincos(angles)
         _sensor_evidence(
-            ox, oy, a0, step, bool(sensor.full_circle), nearest_returns(s), beam_free_reach(s), np.cos(angles), np.sin(angles),
+            ox, oy, a0, step, bool(sensor.full_circle), nearest_returns(s), beam_free_reach(s), cos_b, sin_b,
             corner_angle, float(sensor.max_range), max(float(sensor.range_sigma), model.min_sigma),
             model.p_occupied, model.p_free_near, grid.rows, grid.cols, grid.resolution, o, f,
         )

@@ -27,6 +27,7 @@ import numpy as np
 import shapely
 from scipy import ndimage
 
+from dogma_bench import detmath
 from dogma_bench.grid import GridSpec
 
 __all__ = ["BoxRule", "frame_boxes", "frame_regions", "footprint_extent", "footprint_span", "region_box"]
@@ -67,15 +68,15 @@ class BoxRule:
 def _orientation(px: np.ndarray, py: np.ndarray) -> float:
     """Heading of the long side of the minimum-area rectangle around the points (radians)."""
     if len(px) < 3:
-        return float(np.arctan2(py[-1] - py[0], px[-1] - px[0])) if len(px) == 2 else 0.0
+        return float(detmath.arctan2(py[-1] - py[0], px[-1] - px[0])) if len(px) == 2 else 0.0
     rect = shapely.MultiPoint(np.column_stack([px, py])).minimum_rotated_rectangle
     if rect.geom_type != "Polygon":
         coords = np.asarray(rect.coords)
-        return float(np.arctan2(coords[-1, 1] - coords[0, 1], coords[-1, 0] - coords[0, 0]))
+        return float(detmath.arctan2(coords[-1, 1] - coords[0, 1], coords[-1, 0] - coords[0, 0]))
     c = np.asarray(rect.exterior.coords)[:3]
     e1, e2 = c[1] - c[0], c[2] - c[1]
     edge = e1 if np.hypot(*e1) >= np.hypot(*e2) else e2
-    return float(np.arctan2(edge[1], edge[0]))
+    return float(detmath.arctan2(edge[1], edge[0]))
 
 
 CELL_VARIANCE_SHARE = 0.6
@@ -92,7 +93,8 @@ def footprint_extent(proj: np.ndarray, resolution: float) -> float:
     by up to 0.03 m on 2-3 cell sides.
     """
     d = proj - proj.mean()
-    return float(np.sqrt(12.0 * (d @ d) / len(d) + CELL_VARIANCE_SHARE * resolution**2))
+    # np.sum, not a BLAS dot (whose kernel, and so its rounding, differs by CPU); res * res, not libm's pow
+    return float(np.sqrt(12.0 * np.sum(d * d) / len(d) + CELL_VARIANCE_SHARE * (resolution * resolution)))
 
 
 def footprint_span(proj: np.ndarray, yaw_to_grid: float, resolution: float) -> tuple[float, float]:
@@ -100,7 +102,8 @@ def footprint_span(proj: np.ndarray, yaw_to_grid: float, resolution: float) -> t
 
     A square cell of side ``res`` projects to ``res (|cos| + |sin|)`` on such an axis.
     """
-    half = 0.5 * resolution * (abs(np.cos(yaw_to_grid)) + abs(np.sin(yaw_to_grid)))
+    s, c = detmath.sincos(yaw_to_grid)
+    half = 0.5 * resolution * (abs(c) + abs(s))
     return float(proj.min() - half), float(proj.max() + half)
 
 
@@ -143,7 +146,7 @@ def region_box(points: np.ndarray, resolution: float, blur: float = 0.0, yaw: fl
     px, py = points[:, 0], points[:, 1]
     if yaw is None:
         yaw = _orientation(px, py)
-    c, s = np.cos(yaw), np.sin(yaw)
+    s, c = detmath.sincos(yaw)
     along = px * c + py * s
     across = -px * s + py * c
     a_lo, a_hi = footprint_span(along, yaw, resolution)

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
+from dogma_bench import detmath
 from dogma_bench.labels.boxes import footprint_extent, footprint_span
 
 __all__ = ["TrackRule", "label_tracks", "LABEL_COLUMNS"]
@@ -91,7 +92,14 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
     pad = window // 2
     padded = np.pad(values, ((pad, pad), (0, 0)), mode="edge")
     kernel = np.ones(window) / window
-    return np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(values.shape[1])], axis=1)
+    # a sum over sliding windows, not np.convolve: that one runs on BLAS's dot, whose rounding differs by CPU
+    return (np.lib.stride_tricks.sliding_window_view(padded, window, axis=0) * kernel).sum(axis=-1)
+
+
+def _to_axes(pts: np.ndarray, s: float, c: float) -> np.ndarray:
+    """Points ``[n, 2]`` (m) in the frame of the axes ``(c, s)`` (along) and ``(-s, c)`` (across),
+    ``[n, 2]``; written out, not a matrix product (BLAS, whose rounding differs by CPU)."""
+    return np.stack([pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c], axis=1)
 
 
 def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, rule: TrackRule, blur: float,
@@ -109,11 +117,10 @@ def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, r
     moment_sq = np.empty((len(points), 2))  # squared footprint moments, pooled over the track
     filled = np.empty(len(points), bool)
     for i, (pts, h) in enumerate(zip(points, yaw)):
-        c, s = np.cos(h), np.sin(h)
-        proj = pts @ np.array([[c, -s], [s, c]])  # along, across
+        proj = _to_axes(pts, *detmath.sincos(h))  # along, across
         spans = [np.subtract(*footprint_span(proj[:, k], h, resolution)[::-1]) for k in (0, 1)]
-        filled[i] = len(pts) * resolution**2 >= rule.min_fill * spans[0] * spans[1]
-        moment_sq[i] = [footprint_extent(proj[:, k], resolution) ** 2 for k in (0, 1)]
+        filled[i] = len(pts) * (resolution * resolution) >= rule.min_fill * spans[0] * spans[1]
+        moment_sq[i] = [e * e for e in (footprint_extent(proj[:, k], resolution) for k in (0, 1))]
         ext[i] = np.sqrt(moment_sq[i]) - 2 * blur if filled[i] else [spans[0] - span_blur, spans[1] - span_blur]
     # seen whole: the second moments pooled over the frames (the root of a mean, unbiased where a
     # median of per-frame roots is not)
@@ -136,9 +143,9 @@ def _anchored_centres(points: list[np.ndarray], yaw: np.ndarray, sensor: np.ndar
     """
     out = np.empty((len(points), 2))
     for i, (pts, h) in enumerate(zip(points, yaw)):
-        axes = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])  # columns: along, across
-        proj = pts @ axes
-        d = (sensor[i] - pts.mean(axis=0)) @ axes
+        s, c = detmath.sincos(h)  # axes along, across: (c, s), (-s, c)
+        proj = _to_axes(pts, s, c)
+        d = _to_axes((sensor[i] - pts.mean(axis=0))[None], s, c)[0]
         d = d / max(np.hypot(*d), 1e-9)
         pos = np.zeros(2)
         for k, size in ((0, length), (1, width)):
@@ -147,7 +154,7 @@ def _anchored_centres(points: list[np.ndarray], yaw: np.ndarray, sensor: np.ndar
             near = hi - blur if toward > 0 else lo + blur
             anchored = near - np.sign(toward) * size / 2
             pos[k] = abs(toward) * anchored + (1 - abs(toward)) * 0.5 * (lo + hi)
-        out[i] = axes @ pos
+        out[i] = (c * pos[0] - s * pos[1], s * pos[0] + c * pos[1])
     return out
 
 
@@ -158,7 +165,7 @@ def _heading(centre: np.ndarray, moving: np.ndarray, fallback: np.ndarray, dt: f
     if not moving.any() or len(centre) < 2:
         return fallback
     hv = np.gradient(_smooth(centre, rule.heading_frames), dt, axis=0)
-    heading = np.arctan2(hv[:, 1], hv[:, 0])
+    heading = detmath.arctan2(hv[:, 1], hv[:, 0])
     idx = np.flatnonzero(moving)
     nearest = idx[np.abs(np.arange(len(centre))[:, None] - idx[None, :]).argmin(axis=1)]
     return np.where(moving, heading, heading[nearest])
@@ -194,12 +201,13 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
     else:  # rectangles only: their own extents along and across the heading, pushed behind the visible side
         obs_w = np.interp(all_frames, frames, boxes[:, 2])
         obs_l = np.interp(all_frames, frames, boxes[:, 3])
-        swap = np.abs(np.sin(yaw - rect_yaw)) > np.sqrt(0.5)
+        swap = np.abs(detmath.sin(yaw - rect_yaw)) > np.sqrt(0.5)
         obs_w, obs_l = np.where(swap, obs_l, obs_w), np.where(swap, obs_w, obs_l)
         width = float(np.percentile(obs_w[seen], rule.size_percentile))
         length = float(np.percentile(obs_l[seen], rule.size_percentile))
-        u = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-        v = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+        sin_yaw, cos_yaw = detmath.sincos(yaw)
+        u = np.stack([cos_yaw, sin_yaw], axis=1)
+        v = np.stack([-sin_yaw, cos_yaw], axis=1)
         out_along = np.sign(np.einsum("nd,nd->n", centre, u)) * np.maximum(length - obs_l, 0.0) / 2
         out_across = np.sign(np.einsum("nd,nd->n", centre, v)) * np.maximum(width - obs_w, 0.0) / 2
         pos = smooth + out_along[:, None] * u + out_across[:, None] * v

@@ -13,7 +13,6 @@ removed when their route ends, so the population stays near the recipe's counts.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +20,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.prepared import prep
 
+from dogma_bench import detmath
 from dogma_bench.conventions import CLASSES
 from dogma_bench.geometry import box_corners, fillet_path, rects_overlap, resample_path
 from dogma_bench.sim.layout import StaticWorld
@@ -110,12 +110,19 @@ class Agent:
 
     def velocity(self) -> tuple[float, float]:
         _, _, h = self.pose()
-        return self.speed * np.cos(h), self.speed * np.sin(h)
+        s, c = detmath.sincos(h)
+        return self.speed * c, self.speed * s
+
+
+def _distance(p: np.ndarray, q: np.ndarray) -> float:
+    """Euclidean distance of two points ``[2]`` in metres (not ``np.linalg.norm``: BLAS, whose kernels differ by CPU)."""
+    dx, dy = p[0] - q[0], p[1] - q[1]
+    return float(np.sqrt(dx * dx + dy * dy))
 
 
 def _corners(x: float, y: float, width: float, length: float, yaw: float) -> np.ndarray:
     """``box_corners`` for one box, without array broadcasting (the simulator's hot path)."""
-    c, s = math.cos(yaw), math.sin(yaw)
+    s, c = detmath.nb_sincos(yaw)
     hl, hw = length / 2.0, width / 2.0
     ax, ay = hl * c, hl * s  # half length along the heading
     bx, by = -hw * s, hw * c  # half width across it
@@ -202,13 +209,13 @@ class Crowd:
         for _ in range(int(self.rng.integers(1, 4))):
             for _attempt in range(25):
                 q = self._random_walk_point()
-                if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
+                if _distance(q, points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
                     points.append(q)
                     break
         exits = self.rng.permutation(len(self.entries))
         for e in exits:
             q = np.asarray(self.entries[e], dtype=np.float64)
-            if np.linalg.norm(q - points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
+            if _distance(q, points[-1]) > 3.0 and self._clear(np.stack([points[-1], q]), radius):
                 points.append(q)
                 break
         else:
@@ -350,12 +357,13 @@ class Crowd:
                 target = min(target, np.sqrt(2 * dyn.decel * to_stop))
             # brake for whatever is ahead along the route; what is behind the agent's centre is
             # for that one to avoid (else a turning car waits for the cyclist beside its tail)
-            look = agent.speed**2 / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
+            look = agent.speed * agent.speed / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
             others = self._others(agent, reach=look + agent.length + 6.0)
             if len(others):
                 x, y, h = agent.pose()
                 rel = others.mean(axis=1) - (x, y)
-                others = others[rel @ np.array([math.cos(h), math.sin(h)]) > 0.0]
+                sin_h, cos_h = detmath.nb_sincos(h)
+                others = others[rel[:, 0] * cos_h + rel[:, 1] * sin_h > 0.0]  # no BLAS: its kernels differ by CPU
             if len(others):
                 ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
                 ahead = ahead[ahead <= agent.length_of_route]

@@ -18,6 +18,7 @@ import shapely
 from shapely.geometry import Polygon, box
 from shapely.prepared import prep
 
+from dogma_bench import detrandom
 from dogma_bench.geometry import box_corners, regular_polygon
 from dogma_bench.sim.recipe import SceneRecipe
 
@@ -158,8 +159,8 @@ def _parked_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces
         car_w = float(rng.uniform(1.7, 1.9))
         if rng.random() < fill:
             cx = x + slot / 2
-            cy = float(rng.normal(0.0, 0.08))
-            yaw = float(rng.choice([0.0, np.pi]) + rng.normal(0.0, 0.03))
+            cy = detrandom.normal(rng, 0.0, 0.08)
+            yaw = float(rng.choice([0.0, np.pi]) + detrandom.normal(rng, 0.0, 0.03))
             poly = _ccw(box_corners(cx, cy, car_w, car_len, yaw))
             if keep_out_geom is None or not keep_out_geom.intersects(Polygon(poly)):
                 pieces.add(poly, "parked_car")
@@ -189,16 +190,16 @@ def _street_furniture(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, p
 
     density = scene.structure_density
     for side, front in ((1, f.north_front), (-1, f.south_front)):
-        for _ in range(int(rng.poisson(density * 2 * H / 9.0))):  # poles by the curb
+        for _ in range(detrandom.poisson(rng, density * 2 * H / 9.0)):  # poles by the curb
             px = float(rng.uniform(-H, H))
             py = side * (carriage + float(rng.uniform(0.4, 0.7)))
             half = float(rng.uniform(0.06, 0.12))
             try_place(_rect(px - half, py - half, px + half, py + half), "pole", clearance=1.5)
-        for _ in range(int(rng.poisson(density * 2 * H / 12.0))):  # trees in a row
+        for _ in range(detrandom.poisson(rng, density * 2 * H / 12.0)):  # trees in a row
             tx = float(rng.uniform(-H, H))
             ty = side * (carriage + float(rng.uniform(1.2, 2.0)))
             try_place(regular_polygon(tx, ty, float(rng.uniform(0.15, 0.3)), 8, float(rng.uniform(0, np.pi))), "tree", clearance=2.0)
-        for _ in range(int(rng.poisson(density * 3.0))):  # low walls, planters, kiosks
+        for _ in range(detrandom.poisson(rng, density * 3.0)):  # low walls, planters, kiosks
             length = float(rng.uniform(2.0, 6.0))
             thick = float(rng.uniform(0.2, 0.35)) if rng.random() < 0.8 else float(rng.uniform(1.0, 2.0))
             lo, hi = carriage + 2.0, abs(front) - 1.5
@@ -206,7 +207,7 @@ def _street_furniture(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, p
                 continue
             wx = float(rng.uniform(-H, H))
             wy = side * float(rng.uniform(lo, hi))
-            yaw = float(rng.choice([0.0, np.pi / 2]) + rng.normal(0.0, 0.1))
+            yaw = float(rng.choice([0.0, np.pi / 2]) + detrandom.normal(rng, 0.0, 0.1))
             try_place(box_corners(wx, wy, thick, length, yaw), "wall", clearance=1.6)
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dogma_bench import detmath
+
 __all__ = ["cast_rays", "cast_rays_reference"]
 
 _TWO_PI = 2.0 * np.pi
@@ -32,8 +34,8 @@ def _cast_kernel(ox, oy, rel, cos_a, sin_a, a0, segs, seg_owner, ray_owner, out)
         ey = y1 - y0
         if x0 * y1 - y0 * x1 == 0.0:
             continue  # seen edge-on (the origin lies on the segment's line): no ray can hit it
-        p0 = (np.arctan2(y0, x0) - a0) % _TWO_PI
-        p1 = (np.arctan2(y1, x1) - a0) % _TWO_PI
+        p0 = (detmath.nb_atan2(y0, x0) - a0) % _TWO_PI
+        p1 = (detmath.nb_atan2(y1, x1) - a0) % _TWO_PI
         d = p1 - p0
         if d > np.pi:
             d -= _TWO_PI
@@ -119,8 +121,9 @@ def cast_rays(
     else:
         angles_sorted = angles
         out_sorted = out
+    sin_a, cos_a = detmath.sincos(angles_sorted)
     _cast_kernel(
-        float(origin[0]), float(origin[1]), rel, np.cos(angles_sorted), np.sin(angles_sorted), a0,
+        float(origin[0]), float(origin[1]), rel, cos_a, sin_a, a0,
         segments, seg_owner, r_owner, out_sorted,
     )
     if sorted_already:

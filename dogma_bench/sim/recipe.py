@@ -20,6 +20,7 @@ from typing import Any, get_args, get_origin, get_type_hints
 
 import numpy as np
 
+from dogma_bench import detrandom
 from dogma_bench.errors import RecipeError
 from dogma_bench.grid import PRESETS
 from dogma_bench.limits import check_budget
@@ -77,7 +78,7 @@ class Distribution:
             raise RecipeError(f"recipe key '{key}.mean' ({self.mean}) must lie in [min, max] = [{self.min}, {self.max}]")
 
     def sample(self, rng: np.random.Generator, size=None):
-        return np.clip(rng.normal(self.mean, self.std, size), self.min, self.max)
+        return np.clip(detrandom.normal(rng, self.mean, self.std, size), self.min, self.max)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dogma_bench import detmath, detrandom
 from dogma_bench.geometry import box_corners, polygon_segments
 from dogma_bench.scan import ScanFrame, Sensor
 from dogma_bench.sim.raycast import cast_rays
@@ -42,7 +43,7 @@ class Rig:
         """World pose ``(x, y, yaw)`` of ``sensor`` when the ego is at ``ego_pose``."""
         x, y, yaw = ego_pose
         mx, my, myaw = sensor.mount
-        c, s = np.cos(yaw), np.sin(yaw)
+        s, c = detmath.sincos(yaw)
         return np.array([x + c * mx - s * my, y + s * mx + c * my, yaw + myaw])
 
     def blocked_by_body(self, sensor: Sensor) -> bool:
@@ -86,7 +87,7 @@ def scan_frame(
         pose = rig.sensor_pose(sensor, ego_pose)
         truth = true_ranges(rig, sensor, pose, segments, ego_segments)
         shape = (sensor.layers, truth.shape[0])
-        noisy = truth[None, :] + rng.standard_normal(shape) * sensor.range_sigma
+        noisy = truth[None, :] + detrandom.standard_normal(rng, shape) * sensor.range_sigma
         lost = rng.random(shape) < sensor.dropout
         noisy[lost | (noisy > sensor.max_range)] = np.inf
         np.maximum(noisy, 0.0, out=noisy)
@@ -148,7 +149,7 @@ def visibility(
         faces = np.einsum("nd,nd->n", normals, to_sensor) > 0
         facing_any |= faces
         dist = np.linalg.norm(to_sensor, axis=1)
-        bearing = np.arctan2(-to_sensor[:, 1], -to_sensor[:, 0])
+        bearing = detmath.arctan2(-to_sensor[:, 1], -to_sensor[:, 0])
         rel = (bearing - pose[2] + np.pi) % (2 * np.pi) - np.pi
         in_view = (dist < sensor.max_range) & (sensor.full_circle | (np.abs(rel) <= sensor.fov / 2))
         query = faces & in_view & ~seen
