@@ -11,9 +11,9 @@ operations IEEE 754 rounds exactly (``+ − × ÷``, ``sqrt``, ``rint``/``floor`
 Method: argument reduction, then a Taylor series on the reduced interval, long enough that the
 truncation stays far below an ulp; the constants are derived here at import with ``decimal``
 (50 digits). Accuracy against glibc (tests/test_detmath.py): ``sin``, ``cos``, ``exp``, ``log``,
-``arctan2`` within 2 ulp, ``tan`` within 3 ulp. ``sin``/``cos``/``tan`` are meant for
-``|x| < 10⁶`` rad (beyond, the reduction's multiples of π/2 are no longer exact: still
-deterministic, less accurate).
+``arctan2`` within 2 ulp, ``tan`` within 3 ulp. ``sin``/``cos``/``tan`` take ``|x| <= 2**20``
+rad (about 10⁶) and return NaN beyond, where the reduction's multiples of π/2 would no longer be
+exact (a simulator's angles stay within a few turns).
 
 Two forms with the same arithmetic, operation for operation (so they agree bit for bit, tested):
 the NumPy form (``sin(x)`` ... on arrays or scalars, float64 out, shapes as NumPy's ufuncs) and
@@ -81,6 +81,7 @@ with localcontext() as _ctx:
     INV_LN2 = float(Fraction(1 / _LN2))
     # atan(i / 8), i = 0 .. 8, as head and tail: the reference points of the arctangent
     _ATAN_PARTS = [_hi_lo(_decimal_atan(Decimal(i) / 8)) if i else (0.0, 0.0) for i in range(9)]
+TRIG_LIMIT = 2.0**20  # rad: |k| < 2**20 for the exact products k * PIO2_1, k * PIO2_2
 ATAN_HI = np.array([h for h, _ in _ATAN_PARTS])
 ATAN_LO = np.array([t for _, t in _ATAN_PARTS])
 SQRT_HALF = float(Fraction(Decimal("0.5").sqrt()))
@@ -182,7 +183,7 @@ def sincos(x) -> tuple:
         return np.float64(sn), np.float64(cs)
     x = np.asarray(x, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        k, r = _reduce_pio2(x)
+        k, r = _reduce_pio2(np.where(np.abs(x) > TRIG_LIMIT, np.nan, x))
         s, c = _sin_kernel(r), _cos_kernel(r)
         q = _quadrant(k)
     swap = (q == 1.0) | (q == 3.0)
@@ -291,7 +292,7 @@ _atan_unit_nb = _nb(_atan_unit)
 @_nb
 def nb_sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)``: :func:`sincos` for numba kernels, bit for bit."""
-    k, r = _reduce_pio2_nb(x)
+    k, r = _reduce_pio2_nb(np.nan if abs(x) > TRIG_LIMIT else x)
     s = _sin_kernel_nb(r)
     c = _cos_kernel_nb(r)
     q = _quadrant_nb(k)
