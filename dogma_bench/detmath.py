@@ -15,10 +15,12 @@ truncation stays far below an ulp; the constants are derived here at import with
 rad (about 10⁶) and return NaN beyond, where the reduction's multiples of π/2 would no longer be
 exact (a simulator's angles stay within a few turns).
 
-Two forms with the same arithmetic, operation for operation (so they agree bit for bit, tested):
-the NumPy form (``sin(x)`` ... on arrays or scalars, float64 out, shapes as NumPy's ufuncs) and
-the numba scalar form (``nb_sin`` ... for ``@numba.njit`` kernels; numba contracts no
-multiply-add into an FMA without ``fastmath``, so these are exact IEEE sequences too).
+Two forms with the same arithmetic, operation for operation, which agree bit for bit (tested):
+the numba scalar form (``nb_sincos``, ``nb_exp``, ... for ``@numba.njit`` kernels; numba contracts
+no multiply-add into an FMA without ``fastmath``, so these are exact IEEE sequences) and a NumPy
+form on whole arrays (``sincos_np``, ...: the reference). The public functions (``sin(x)``, ...:
+arrays or scalars in, float64 out, shapes as NumPy's ufuncs) run compiled loops over the numba
+form, several times faster than the NumPy form.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ import numba
 import numpy as np
 
 __all__ = ["sin", "cos", "sincos", "tan", "exp", "log", "power", "arctan2", "arctan",
-           "nb_sin", "nb_cos", "nb_sincos", "nb_exp", "nb_log", "nb_atan2"]
+           "nb_sin", "nb_cos", "nb_sincos", "nb_exp", "nb_log", "nb_atan2",
+           "sincos_np", "exp_np", "log_np", "arctan2_np"]
 
 
 # --- constants (derived once, exactly rounded) ------------------------------------------------
@@ -165,22 +168,15 @@ def _atan_unit(t, i, hi, lo):
     return hi + (lo + (u + u * z * p))
 
 
-# --- NumPy form --------------------------------------------------------------------------------
+# --- NumPy form (the reference) ---------------------------------------------------------------
 
 def _out(a: np.ndarray):
     return a[()] if a.ndim == 0 else a
 
 
-def _is_scalar(x) -> bool:
-    """A Python or NumPy float/int: served by the numba scalar form (same bits, 50x faster)."""
-    return isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, (bool, np.bool_))
-
-
-def sincos(x) -> tuple:
-    """``(sin x, cos x)`` of radians ``x`` (array or scalar), float64."""
-    if _is_scalar(x):
-        sn, cs = nb_sincos(float(x))
-        return np.float64(sn), np.float64(cs)
+def sincos_np(x) -> tuple:
+    """:func:`sincos` in NumPy operations on whole arrays: the reference the compiled form is checked
+    against, operation for operation."""
     x = np.asarray(x, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         k, r = _reduce_pio2(np.where(np.abs(x) > TRIG_LIMIT, np.nan, x))
@@ -195,27 +191,8 @@ def sincos(x) -> tuple:
     return _out(sn), _out(cs)
 
 
-def sin(x):
-    """``sin x`` of radians ``x``, float64 (see :func:`sincos`)."""
-    return sincos(x)[0]
-
-
-def cos(x):
-    """``cos x`` of radians ``x``, float64 (see :func:`sincos`)."""
-    return sincos(x)[1]
-
-
-def tan(x):
-    """``tan x = sin x / cos x`` of radians ``x``, float64."""
-    s, c = sincos(x)
-    with np.errstate(divide="ignore"):
-        return s / c
-
-
-def exp(x):
-    """``e**x``, float64 (overflows to inf above 709.78, 0 below −745.13)."""
-    if _is_scalar(x):
-        return np.float64(nb_exp(float(x)))
+def exp_np(x):
+    """:func:`exp` in NumPy operations (the reference)."""
     x = np.asarray(x, dtype=np.float64)
     xc = np.clip(np.where(np.isnan(x), 0.0, x), -746.0, 710.0)
     k, p = _exp_reduced(xc)
@@ -226,10 +203,8 @@ def exp(x):
     return _out(np.where(np.isnan(x), x, y))
 
 
-def log(x):
-    """Natural logarithm, float64 (``-inf`` at 0, NaN below)."""
-    if _is_scalar(x):
-        return np.float64(nb_log(float(x)))
+def log_np(x):
+    """:func:`log` in NumPy operations (the reference)."""
     x = np.asarray(x, dtype=np.float64)
     ok = np.isfinite(x) & (x > 0.0)
     m, e = np.frexp(np.where(ok, x, 1.0))
@@ -240,15 +215,8 @@ def log(x):
     return _out(np.where(np.isnan(x), x, y))
 
 
-def power(x, y):
-    """``x**y = exp(y ln x)`` for ``x >= 0``, float64 (relative error about ``|y ln x|`` ulp)."""
-    return exp(np.multiply(y, log(x)))
-
-
-def arctan2(y, x):
-    """``atan2(y, x)`` in radians, ``[-π, π]``, float64; zeros and infinities as C99 says."""
-    if _is_scalar(y) and _is_scalar(x):
-        return np.float64(nb_atan2(float(y), float(x)))
+def arctan2_np(y, x):
+    """:func:`arctan2` in NumPy operations (the reference)."""
     y, x = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
     ax, ay = np.abs(x), np.abs(y)
     nan = np.isnan(x) | np.isnan(y)
@@ -270,11 +238,6 @@ def arctan2(y, x):
     a = np.copysign(a, y)
     with np.errstate(invalid="ignore"):
         return _out(np.where(nan, x + y, a))
-
-
-def arctan(x):
-    """``atan x`` in radians, ``[-π/2, π/2]``, float64."""
-    return arctan2(x, 1.0)
 
 
 # --- numba scalar form -------------------------------------------------------------------------
@@ -377,3 +340,112 @@ def nb_atan2(y: float, x: float) -> float:
     elif neg:
         a = PI_HI - (a - PI_LO)
     return math.copysign(a, y)
+
+
+# --- the public functions: compiled loops over the numba form ---------------------------------
+
+@numba.njit(cache=True, error_model="numpy")
+def _sincos_loop(x, s, c):
+    for i in range(x.size):
+        s[i], c[i] = nb_sincos(x[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _exp_loop(x, out):
+    for i in range(x.size):
+        out[i] = nb_exp(x[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _log_loop(x, out):
+    for i in range(x.size):
+        out[i] = nb_log(x[i])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _atan2_loop(y, x, out):
+    for i in range(x.size):
+        out[i] = nb_atan2(y[i], x[i])
+
+
+def _is_scalar(x) -> bool:
+    return isinstance(x, (float, int, np.floating, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _flat(x) -> tuple[np.ndarray, tuple]:
+    a = np.asarray(x, dtype=np.float64)
+    return np.ascontiguousarray(a).ravel(), a.shape  # (ascontiguousarray makes a 0-d array 1-d)
+
+
+def _shaped(flat: np.ndarray, shape: tuple):
+    return flat[0] if shape == () else flat.reshape(shape)
+
+
+def sincos(x) -> tuple:
+    """``(sin x, cos x)`` of radians ``x`` (array or scalar), float64; NaN for ``|x| > 2**20``."""
+    if _is_scalar(x):
+        sn, cs = nb_sincos(float(x))
+        return np.float64(sn), np.float64(cs)
+    flat, shape = _flat(x)
+    s, c = np.empty_like(flat), np.empty_like(flat)
+    _sincos_loop(flat, s, c)
+    return _shaped(s, shape), _shaped(c, shape)
+
+
+def sin(x):
+    """``sin x`` of radians ``x``, float64 (see :func:`sincos`)."""
+    return sincos(x)[0]
+
+
+def cos(x):
+    """``cos x`` of radians ``x``, float64 (see :func:`sincos`)."""
+    return sincos(x)[1]
+
+
+def tan(x):
+    """``tan x = sin x / cos x`` of radians ``x``, float64."""
+    s, c = sincos(x)
+    with np.errstate(divide="ignore"):
+        return s / c
+
+
+def exp(x):
+    """``e**x``, float64 (overflows to inf above 709.78, 0 below −745.13)."""
+    if _is_scalar(x):
+        return np.float64(nb_exp(float(x)))
+    flat, shape = _flat(x)
+    out = np.empty_like(flat)
+    _exp_loop(flat, out)
+    return _shaped(out, shape)
+
+
+def log(x):
+    """Natural logarithm, float64 (``-inf`` at 0, NaN below)."""
+    if _is_scalar(x):
+        return np.float64(nb_log(float(x)))
+    flat, shape = _flat(x)
+    out = np.empty_like(flat)
+    _log_loop(flat, out)
+    return _shaped(out, shape)
+
+
+def power(x, y):
+    """``x**y = exp(y ln x)`` for ``x >= 0``, float64 (relative error about ``|y ln x|`` ulp)."""
+    return exp(np.multiply(y, log(x)))
+
+
+def arctan2(y, x):
+    """``atan2(y, x)`` in radians, ``[-π, π]``, float64; zeros and infinities as C99 says."""
+    if _is_scalar(y) and _is_scalar(x):
+        return np.float64(nb_atan2(float(y), float(x)))
+    yb, xb = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
+    fy, shape = _flat(yb)
+    fx, _ = _flat(xb)
+    out = np.empty_like(fx)
+    _atan2_loop(fy, fx, out)
+    return _shaped(out, shape)
+
+
+def arctan(x):
+    """``atan x`` in radians, ``[-π/2, π/2]``, float64."""
+    return arctan2(x, 1.0)

@@ -121,6 +121,11 @@ def _inputs(n: int = 20000):
 
 
 def _numpy_all(a, e, lg, y, x):
+    s, c = detmath.sincos_np(a)
+    return np.stack([s, c, detmath.exp_np(e), detmath.log_np(lg), detmath.arctan2_np(y, x), s - c])
+
+
+def _public_all(a, e, lg, y, x):
     s, c = detmath.sincos(a)
     return np.stack([s, c, detmath.exp(e), detmath.log(lg), detmath.arctan2(y, x), detmath.sin(a) - detmath.cos(a)])
 
@@ -129,8 +134,14 @@ def test_numpy_and_numba_forms_agree_bit_for_bit():
     args = _inputs()
     with np.errstate(all="ignore"):
         want = _numpy_all(*args)
-    got = _numba_all(*args)
-    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(_numba_all(*args), want, equal_nan=True)
+    assert np.array_equal(_public_all(*args), want, equal_nan=True)
+    # shapes and broadcasting as NumPy's ufuncs
+    grid = args[0][:12].reshape(3, 4)
+    assert detmath.sin(grid).shape == (3, 4) and detmath.arctan2(grid, args[4][:4]).shape == (3, 4)
+    assert np.array_equal(detmath.exp(grid[:, :1]), detmath.exp_np(grid[:, :1]), equal_nan=True)
+    assert detmath.cos(np.float32(0.5)) == detmath.cos(0.5) == detmath.cos(np.array(0.5))
+    assert np.shape(detmath.cos(np.array(0.5))) == () and np.shape(detmath.arctan2(np.array(1.0), 2.0)) == ()
     # and the scalar calls from Python (served by the numba form)
     for i in range(0, 20000, 997):
         assert detmath.sincos(float(args[0][i])) == (want[0, i], want[1, i]) or np.isnan(want[0, i])
@@ -175,11 +186,11 @@ def test_poisson_rejects_a_bad_mean():
 _CHILD = """
 import hashlib
 import numpy as np
-from tests.test_detmath import _inputs, _numba_all, _numpy_all
+from tests.test_detmath import _inputs, _numba_all, _numpy_all, _public_all
 from dogma_bench import detrandom
 from dogma_bench.dogma import kernels
 with np.errstate(all="ignore"):
-    parts = [_numpy_all(*_inputs()), _numba_all(*_inputs()), detrandom.standard_normal(np.random.default_rng(5), 5000),
+    parts = [_numpy_all(*_inputs()), _numba_all(*_inputs()), _public_all(*_inputs()), detrandom.standard_normal(np.random.default_rng(5), 5000),
              kernels.normal_pairs_simd(np.uint64(12345), 100000)]  # the filter's float32 normals, vectorised or not
 report["digest"] = hashlib.sha256(b"".join(np.ascontiguousarray(p).tobytes() for p in parts)).hexdigest()
 """
