@@ -215,10 +215,11 @@ def test_freshly_seen_static_structure_shows_transient_false_velocities(simulate
     assert fast[1] > 10 * np.mean(fast[20:])
 
 
-def test_uncovered_structure_moves_under_the_papers_single_wide_prior(simulated_dogma):
+def test_uncovered_structure_moves_under_the_papers_single_wide_prior():
     # with Nuss et al.'s single wide birth prior (no static part), static structure that is
     # uncovered in mid-sequence shows false velocities, which the paper's labels see through
-    seq, _ = simulated_dogma
+    # seed 4: a scene that uncovers enough structure in mid-sequence to count
+    seq = simulate(load_recipe(DATASETS / "small.toml"), seed=4, frames=40)
     out = run_sequence(seq, params=params_for_preset("small", birth_static_fraction=0.0), progress=False)
     static = static_cells(seq)
     occupied = out[:, 0] > 0.6
@@ -303,7 +304,7 @@ def test_simd_normals_are_standard_normal_and_independent():
     assert 4.5 < np.abs(z).max() < 5.8  # the tails are there, and bounded by the lattice (5.77 sigma)
 
 
-@pytest.mark.parametrize("normals", ["inverse-cdf", "box-muller-simd"])
+@pytest.mark.parametrize("normals", ["inverse-cdf", "box-muller"])  # the default is "box-muller-simd"
 def test_other_normals_track_the_block_and_keep_the_wall_still_and_are_thread_independent(normals):
     params = FilterParams(particles=150_000, birth_particles=15_000, normals=normals)
     threads = numba.get_num_threads()
