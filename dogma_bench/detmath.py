@@ -84,6 +84,9 @@ with localcontext() as _ctx:
     INV_LN2 = float(Fraction(1 / _LN2))
     # atan(i / 8), i = 0 .. 8, as head and tail: the reference points of the arctangent
     _ATAN_PARTS = [_hi_lo(_decimal_atan(Decimal(i) / 8)) if i else (0.0, 0.0) for i in range(9)]
+# 2**j for j in [-538, 512], exact: the two scalings of exp's result (a look-up, not a libm call)
+POW2_MIN = -538
+POW2 = np.ldexp(1.0, np.arange(POW2_MIN, 513))
 TRIG_LIMIT = 2.0**20  # rad: |k| < 2**20 for the exact products k * PIO2_1, k * PIO2_2
 ATAN_HI = np.array([h for h, _ in _ATAN_PARTS])
 ATAN_LO = np.array([t for _, t in _ATAN_PARTS])
@@ -199,7 +202,7 @@ def exp_np(x):
     k1 = np.floor(k * 0.5)
     # two exact scalings: p 2**k1 stays normal, so the only rounding (into subnormals) is the last
     with np.errstate(over="ignore"):
-        y = p * np.ldexp(1.0, k1.astype(np.int64)) * np.ldexp(1.0, (k - k1).astype(np.int64))
+        y = p * POW2[k1.astype(np.int64) - POW2_MIN] * POW2[(k - k1).astype(np.int64) - POW2_MIN]
     return _out(np.where(np.isnan(x), x, y))
 
 
@@ -292,7 +295,7 @@ def nb_exp(x: float) -> float:
     xc = min(max(x, -746.0), 710.0)
     k, p = _exp_reduced_nb(xc)
     k1 = np.floor(k * 0.5)
-    return p * math.ldexp(1.0, int(k1)) * math.ldexp(1.0, int(k - k1))
+    return p * POW2[int(k1) - POW2_MIN] * POW2[int(k - k1) - POW2_MIN]
 
 
 @_nb
@@ -357,9 +360,20 @@ def _exp_loop(x, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _log_loop(x, out):
+def _log_loop(x, m, e, out):
+    """:func:`nb_log` over ``x`` given its ``frexp`` (NumPy's, exact like ``math.frexp``, and
+    vectorised where the scalar one is a library call)."""
     for i in range(x.size):
-        out[i] = nb_log(x[i])
+        v = x[i]
+        if v != v or v <= 0.0 or v == np.inf:
+            out[i] = nb_log(v)
+        else:
+            mi = m[i]
+            ef = float(e[i])
+            if mi < SQRT_HALF:
+                mi = mi * 2.0
+                ef = ef - 1.0
+            out[i] = _log_parts_nb(mi, ef)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -425,7 +439,8 @@ def log(x):
         return np.float64(nb_log(float(x)))
     flat, shape = _flat(x)
     out = np.empty_like(flat)
-    _log_loop(flat, out)
+    m, e = np.frexp(flat)
+    _log_loop(flat, m, e, out)
     return _shaped(out, shape)
 
 
