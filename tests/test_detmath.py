@@ -20,8 +20,10 @@ PI_50 = Decimal("3.14159265358979323846264338327950288419716939937510")
 _RNG = np.random.default_rng(20261217)
 ANGLES = np.concatenate([_RNG.uniform(-7, 7, 20000), _RNG.uniform(-2000, 2000, 5000), _RNG.uniform(-1e-6, 1e-6, 500),
                          np.arange(-64, 65) * (np.pi / 4)])  # multiples of pi/4: the reduction's edges
-EXP_ARGS = np.concatenate([_RNG.uniform(-745, 709.7, 10000), _RNG.uniform(-20, 1, 10000), _RNG.uniform(-1e-8, 1e-8, 500)])
-LOG_ARGS = np.concatenate([np.exp(_RNG.uniform(-740, 709, 10000)), _RNG.uniform(0.6, 1.5, 10000), [5e-324, 1e-310, 1.0]])
+EXP_ARGS = np.concatenate([_RNG.uniform(-745, 709.7, 10000), _RNG.uniform(-20, 1, 10000),
+                           _RNG.uniform(-1e-8, 1e-8, 500)])
+LOG_ARGS = np.concatenate([np.exp(_RNG.uniform(-740, 709, 10000)), _RNG.uniform(0.6, 1.5, 10000),
+                           [5e-324, 1e-310, 1.0]])
 ATAN_Y = np.concatenate([_RNG.uniform(-10, 10, 20000), _RNG.uniform(-1e-3, 1e-3, 2000)])
 ATAN_X = np.concatenate([_RNG.uniform(-10, 10, 20000), _RNG.uniform(-10, 10, 2000)])
 
@@ -60,7 +62,8 @@ def test_constants_are_pi_and_ln2_to_the_last_bit():
     assert abs(sum(pieces) - exact_half_pi) < Fraction(1, 2**115)
     for piece in pieces[:2]:  # 33 significant bits: k * piece is exact for |k| < 2**20
         assert (piece * 2 ** (32 - math.floor(math.log2(piece)))).denominator == 1
-    assert detmath.PI_HI == math.pi and Fraction(detmath.PI_HI) + Fraction(detmath.PI_LO) - Fraction(PI_50) < Fraction(1, 2**105)
+    assert detmath.PI_HI == math.pi
+    assert abs(Fraction(detmath.PI_HI) + Fraction(detmath.PI_LO) - Fraction(PI_50)) < Fraction(1, 2**105)
     with localcontext() as ctx:
         ctx.prec = 50
         ln2 = Fraction(Decimal(2).ln())
@@ -190,7 +193,8 @@ from tests.test_detmath import _inputs, _numba_all, _numpy_all, _public_all
 from dogma_bench import detrandom
 from dogma_bench.dogma import kernels
 with np.errstate(all="ignore"):
-    parts = [_numpy_all(*_inputs()), _numba_all(*_inputs()), _public_all(*_inputs()), detrandom.standard_normal(np.random.default_rng(5), 5000),
+    parts = [_numpy_all(*_inputs()), _numba_all(*_inputs()), _public_all(*_inputs()),
+             detrandom.standard_normal(np.random.default_rng(5), 5000),
              kernels.normal_pairs_simd(np.uint64(12345), 100000)]  # the filter's float32 normals, vectorised or not
 report["digest"] = hashlib.sha256(b"".join(np.ascontiguousarray(p).tobytes() for p in parts)).hexdigest()
 """

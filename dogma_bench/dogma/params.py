@@ -78,7 +78,8 @@ class FilterParams:
         """Variance (m²/s²) of one velocity component under the birth mixture prior."""
         f = self.birth_static_fraction
         # products, not ** (a float power is libm's pow, whose last bit depends on the CPU)
-        return f * (self.birth_sigma_static * self.birth_sigma_static) + (1 - f) * (self.birth_sigma_wide * self.birth_sigma_wide)
+        static, wide = self.birth_sigma_static, self.birth_sigma_wide
+        return f * (static * static) + (1 - f) * (wide * wide)
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

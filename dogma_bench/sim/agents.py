@@ -115,7 +115,8 @@ class Agent:
 
 
 def _distance(p: np.ndarray, q: np.ndarray) -> float:
-    """Euclidean distance of two points ``[2]`` in metres (not ``np.linalg.norm``: BLAS, whose kernels differ by CPU)."""
+    """Euclidean distance of two points ``[2]`` in metres (not ``np.linalg.norm``: a BLAS dot, whose
+    kernels differ by CPU)."""
     dx, dy = p[0] - q[0], p[1] - q[1]
     return float(np.sqrt(dx * dx + dy * dy))
 
