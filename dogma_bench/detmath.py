@@ -246,6 +246,9 @@ def arctan2_np(y, x):
 # --- numba scalar form -------------------------------------------------------------------------
 
 _nb = numba.njit(inline="always", error_model="numpy")
+# the public scalar functions are also called from Python (one value at a time): cached, so that a
+# fresh worker process loads them instead of compiling them
+_nb_public = numba.njit(inline="always", error_model="numpy", cache=True)
 _reduce_pio2_nb = _nb(_reduce_pio2)
 _sin_kernel_nb = _nb(_sin_kernel)
 _cos_kernel_nb = _nb(_cos_kernel)
@@ -255,7 +258,7 @@ _log_parts_nb = _nb(_log_parts)
 _atan_unit_nb = _nb(_atan_unit)
 
 
-@_nb
+@_nb_public
 def nb_sincos(x: float) -> tuple[float, float]:
     """``(sin x, cos x)``: :func:`sincos` for numba kernels, bit for bit."""
     k, r = _reduce_pio2_nb(np.nan if abs(x) > TRIG_LIMIT else x)
@@ -275,19 +278,19 @@ def nb_sincos(x: float) -> tuple[float, float]:
     return sn, cs
 
 
-@_nb
+@_nb_public
 def nb_sin(x: float) -> float:
     """:func:`sin` for numba kernels."""
     return nb_sincos(x)[0]
 
 
-@_nb
+@_nb_public
 def nb_cos(x: float) -> float:
     """:func:`cos` for numba kernels."""
     return nb_sincos(x)[1]
 
 
-@_nb
+@_nb_public
 def nb_exp(x: float) -> float:
     """:func:`exp` for numba kernels, bit for bit."""
     if x != x:
@@ -298,7 +301,7 @@ def nb_exp(x: float) -> float:
     return p * POW2[int(k1) - POW2_MIN] * POW2[int(k - k1) - POW2_MIN]
 
 
-@_nb
+@_nb_public
 def nb_log(x: float) -> float:
     """:func:`log` for numba kernels, bit for bit."""
     if x != x:
@@ -317,7 +320,7 @@ def nb_log(x: float) -> float:
     return _log_parts_nb(m, ef)
 
 
-@_nb
+@_nb_public
 def nb_atan2(y: float, x: float) -> float:
     """:func:`arctan2` for numba kernels, bit for bit."""
     if x != x or y != y:
