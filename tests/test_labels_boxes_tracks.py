@@ -89,7 +89,7 @@ def test_generate_labels_on_a_synthetic_sequence():
     assert cells.dtype == np.uint8 and cells.shape == (T, GRID.rows, GRID.cols)
     assert (cells[:, 80:82, 10:60] == 1).all()
     assert boxes["track_id"].nunique() == 1
-    assert list(boxes.columns) == ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
+    assert list(boxes.columns) == ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy", "occluded"]
     assert boxes["vx"].median() == pytest.approx(2.0, abs=0.3)
     with pytest.raises(ValueError, match="ego_poses must be"):
         generate_labels(dogma, GRID, 0.1, ego_poses=np.zeros((T - 1, 3)))

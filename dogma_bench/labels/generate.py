@@ -8,6 +8,7 @@ import numpy as np
 
 from dogma_bench.grid import GridSpec
 from dogma_bench.labels.boxes import BoxRule, frame_regions, region_box
+from dogma_bench.labels.bridge import BridgeRule
 from dogma_bench.labels.cells import CellRule, label_cells, occupancy_probability
 from dogma_bench.labels.tracks import TrackRule, label_tracks
 
@@ -21,15 +22,16 @@ class LabelParams:
     cells: CellRule = field(default_factory=CellRule)
     boxes: BoxRule = field(default_factory=BoxRule)
     tracks: TrackRule = field(default_factory=TrackRule)
+    bridge: BridgeRule = field(default_factory=BridgeRule)
 
 
 def generate_labels(dogma: np.ndarray, grid: GridSpec, dt: float, ego_poses=None, params: LabelParams | None = None):
     """Labels of one sequence from its whole DOGMa ``[T, 7, rows, cols]``.
 
     Returns ``(cells uint8 [T, rows, cols], boxes DataFrame)``: cells 0 free/unknown, 1 static,
-    2 dynamic; boxes with ``frame, track_id, x, y, width, length, yaw, vx, vy`` (grid frame;
-    velocities over ground). ``ego_poses`` ``[T, 3]`` world poses ``(x, y, yaw)``: with a moving
-    ego the sequence is labelled in a world frame and mapped back (:func:`labels_from_occupancy`).
+    2 dynamic; boxes with ``frame, track_id, x, y, width, length, yaw, vx, vy, occluded`` (grid
+    frame; velocities over ground; ``occluded``: carried through a gap, unseen in that frame).
+    ``ego_poses`` ``[T, 3]`` world poses ``(x, y, yaw)``: with a moving ego the sequence is labelled in a world frame and mapped back (:func:`labels_from_occupancy`).
     """
     params = params or LabelParams()
     dogma = np.asarray(dogma)
@@ -92,7 +94,8 @@ def labels_from_occupancy(p_occ: np.ndarray, grid: GridSpec, dt: float, params: 
     dets = [np.asarray([(*region_box(pts, res, blur), len(pts)) for pts in frame], dtype=np.float64).reshape(-1, 6)
             for frame in regions]
     boxes = label_tracks(dets, dt, params.tracks, regions=regions, sensor=offset, resolution=res, blur=blur,
-                         near_blur=params.boxes.near_blur, far_blur=params.boxes.far_blur)
+                         near_blur=params.boxes.near_blur, far_blur=params.boxes.far_blur, bridge=params.bridge,
+                         p_occ=p_occ)
     if moving and len(boxes):
         f = boxes["frame"].to_numpy()
         boxes["x"] -= offset[f, 0]

@@ -11,7 +11,9 @@
    its face toward the sensor lies on the region's edge there, heading from the motion of the
    placed boxes, velocity from the smoothed centres. Short gaps are filled by interpolation.
    Without the regions (rectangles only) the rectangles' own extents are used.
-3. Plausibility: tracks shorter than ``min_frames``, faster than ``max_speed``, that never move
+3. Bridging (``bridge.py``): fragments whose motion agrees from both sides of a longer gap are
+   joined before refinement; the hidden frames are filled along a spline and marked ``occluded``.
+4. Plausibility: tracks shorter than ``min_frames``, faster than ``max_speed``, that never move
    more than ``min_travel`` or whose regions have a median below ``min_cells`` (flicker of
    static structure) are dropped.
 """
@@ -25,10 +27,11 @@ import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 from dogma_bench.labels.boxes import footprint_extent, footprint_span
+from dogma_bench.labels.bridge import BridgeRule, bridge_fragments, fill_gaps
 
 __all__ = ["TrackRule", "label_tracks", "LABEL_COLUMNS"]
 
-LABEL_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy"]
+LABEL_COLUMNS = ["frame", "track_id", "x", "y", "width", "length", "yaw", "vx", "vy", "occluded"]
 
 
 @dataclass(frozen=True)
@@ -210,7 +213,8 @@ def _refine(track: list[tuple[int, np.ndarray]], dt: float, rule: TrackRule, reg
 
 def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = None, regions: list[list[np.ndarray]] | None = None,
                  sensor: np.ndarray | None = None, resolution: float = 0.2, blur: float = 0.0,
-                 near_blur: float = 0.0, far_blur: float = 0.0) -> pd.DataFrame:
+                 near_blur: float = 0.0, far_blur: float = 0.0, bridge: BridgeRule | None = None,
+                 p_occ: np.ndarray | None = None) -> pd.DataFrame:
     """Label boxes of a sequence from its per-frame rectangles (``frame_boxes`` of each frame).
 
     ``regions`` (optional): per frame, the cell centres ``[n, 2]`` of each rectangle's region
@@ -218,9 +222,14 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
     (``resolution`` m per cell, ``blur``, ``near_blur``, ``far_blur`` m: ``BoxRule``) and ``sensor`` ``[T, 2]`` (m, default the
     grid centre) decides which side of each object faces the rig. Without them, from the
     rectangles' own extents.
-    Returns a DataFrame with ``frame, track_id, x, y, width, length, yaw, vx, vy``.
+    ``bridge`` (default :class:`BridgeRule`): how tracks are carried through longer gaps;
+    ``p_occ`` ``[T, rows, cols]`` (optional, the grid around ``sensor``): lets the bridge refuse
+    paths over ground seen free.
+    Returns a DataFrame with ``frame, track_id, x, y, width, length, yaw, vx, vy, occluded``
+    (``occluded``: a frame of a bridged gap, the object unseen).
     """
     rule = rule or TrackRule()
+    bridge = bridge or BridgeRule()
     lookup = None
     if regions is not None:
         if len(regions) != len(dets) or any(len(r) != len(d) for r, d in zip(regions, dets)):
@@ -232,11 +241,16 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
         if sensor.shape != (len(dets), 2):
             raise ValueError(f"sensor must be [T, 2] = [{len(dets)}, 2], got {sensor.shape}")
     parts = []
-    for track in _associate(dets, dt, rule):
+    origin = None if sensor is None else np.asarray(sensor, dtype=np.float64)
+    joined = bridge_fragments(_associate(dets, dt, rule), dt, bridge, rule.min_frames, rule.min_cells, rule.max_speed,
+                              p_occ=p_occ, origin=origin, resolution=resolution)
+    for track, gaps in joined:
         refined = _refine(track, dt, rule, lookup, sensor, resolution, blur, near_blur, far_blur)
         if refined is not None:
+            refined = fill_gaps(refined, gaps, dt, bridge, rule.min_heading_speed)
             parts.append(refined.assign(track_id=len(parts)))
     if not parts:
-        return pd.DataFrame({c: pd.Series(dtype="float64") for c in LABEL_COLUMNS}).astype({"frame": "int32", "track_id": "int64"})
+        empty = pd.DataFrame({c: pd.Series(dtype="float64") for c in LABEL_COLUMNS})
+        return empty.astype({"frame": "int32", "track_id": "int64", "occluded": "bool"})
     out = pd.concat(parts, ignore_index=True)[LABEL_COLUMNS]
-    return out.astype({"frame": "int32", "track_id": "int64"}).sort_values(["frame", "track_id"], kind="stable").reset_index(drop=True)
+    return out.astype({"frame": "int32", "track_id": "int64", "occluded": "bool"}).sort_values(["frame", "track_id"], kind="stable").reset_index(drop=True)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dogma_bench.store.fingerprint import fingerprint_header, sequence_digest, store_fingerprint, stored_array_digest
-from dogma_bench.store.format import CLASS_NAMES, LABEL_BOX_COLUMNS, SEQUENCES, TRUTH_BOX_COLUMNS
+from dogma_bench.store.format import CLASS_NAMES, LABEL_BOX_COLUMNS, LABEL_BOX_DEFAULTS, SEQUENCES, TRUTH_BOX_COLUMNS
 from dogma_bench.store.read import Store
 from dogma_bench.store.versions import version_label
 
@@ -133,7 +133,10 @@ def _check_sequence(store: Store, seq: str) -> tuple[list[str], dict]:
                 lengths.add(array.shape[0])
                 entries[path] = (dtype, tuple(array.shape), stored_array_digest(array))
             except KeyError:
-                problems.append(f"{where}/{path}: missing")
+                # a column added to the format later: absent (and not in the table's list) in older stores
+                listed = group[table].attrs.get("columns", []) if table in group else []
+                if not (table == "labels/boxes" and col in LABEL_BOX_DEFAULTS and col not in listed):
+                    problems.append(f"{where}/{path}: missing")
             except Exception as err:  # noqa: BLE001
                 problems.append(f"{where}/{path}: unreadable ({type(err).__name__}: {err})")
         if len(lengths) > 1:

@@ -30,6 +30,7 @@ __all__ = [
     "SEQUENCES",
     "TRUTH_BOX_COLUMNS",
     "LABEL_BOX_COLUMNS",
+    "LABEL_BOX_DEFAULTS",
     "CLASS_NAMES",
     "LABEL_VALUES",
     "LABELS_GENERATED",
@@ -56,8 +57,10 @@ TRUTH_BOX_COLUMNS = {
 }
 LABEL_BOX_COLUMNS = {
     "frame": "int32", "track_id": "int64", "x": "float64", "y": "float64", "width": "float64",
-    "length": "float64", "yaw": "float64", "vx": "float64", "vy": "float64",
+    "length": "float64", "yaw": "float64", "vx": "float64", "vy": "float64", "occluded": "bool",
 }
+# label-box columns a store written before they existed may lack, with the value they read as
+LABEL_BOX_DEFAULTS = {"occluded": False}
 
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
 

@@ -22,7 +22,8 @@ from dogma_bench.confined import check_confined
 from dogma_bench.grid import GridSpec
 from dogma_bench.limits import check_budget
 from dogma_bench.store.attrs import MAX_FRAMES, check_root_attrs
-from dogma_bench.store.format import FORMAT_NAME, FORMAT_VERSION, LABELS_GENERATED, SEQUENCES, StoreError, check_sequence_id
+from dogma_bench.store.format import (FORMAT_NAME, FORMAT_VERSION, LABEL_BOX_COLUMNS, LABEL_BOX_DEFAULTS, LABELS_GENERATED,
+                                      SEQUENCES, StoreError, check_sequence_id)
 from dogma_bench.store.tables import read_table
 
 __all__ = ["Store", "open_store", "is_store", "root_attrs"]
@@ -209,7 +210,12 @@ class Store:
         return df
 
     def label_boxes(self, seq: str) -> pd.DataFrame:
+        """The label boxes of ``seq`` (``LABEL_BOX_COLUMNS``; a column an older store lacks reads
+        as its ``LABEL_BOX_DEFAULTS`` value: ``occluded`` False)."""
         df = read_table(self.array(seq, "labels/boxes"), self._blame())
+        for col, value in LABEL_BOX_DEFAULTS.items():
+            if col not in df.columns:
+                df[col] = np.full(len(df), value, dtype=LABEL_BOX_COLUMNS[col])
         df.insert(0, "sequence", seq)
         return df
 

@@ -1,0 +1,217 @@
+"""Bridging occlusions: label tracks carried through gaps the frame-by-frame association broke.
+
+The association (``tracks._associate``) continues a track unseen for up to ``TrackRule.max_gap``
+frames; a road user hidden longer (a pedestrian behind a parked car for seconds) comes back as a
+new track. The label generator sees the whole sequence, so it can look at both sides of a gap:
+
+1. Every track *fragment* long and solid enough to be kept on its own (``min_frames``
+   detections, median region of ``min_cells``) gets an end state and a start state: position and
+   velocity from a straight-line fit to its last / first ``end_frames`` detections.
+2. A pair (earlier fragment ``A``, later fragment ``B``, ``B`` starting after ``A`` ends, the gap
+   at most ``max_seconds``) is a candidate when the constant-velocity prediction forward from
+   ``A`` lands near ``B``'s start *and* the one backward from ``B`` lands near ``A``'s end
+   (both within ``gate + gate_rate * gap``), the speed across the gap is possible and the two
+   fragments have the same size. The path through the gap (a cubic Hermite spline through the two
+   end states) must not run over ground the filter saw free: at most ``max_free_share`` of the
+   cells under it may have ``P_O < free_below`` (a hidden object sits on unknown cells; one on
+   cells seen free would have been seen).
+3. The Hungarian algorithm (``scipy.optimize.linear_sum_assignment``) picks the pairs on the
+   mean prediction error over the gate, each fragment with at most one successor and one
+   predecessor, so chains never overlap in time.
+
+:func:`bridge_fragments` returns the joined detection lists with the gaps they bridged; after
+the track is refined :func:`fill_gaps` replaces the straight interpolation in those gaps with the
+spline through the refined end states and :func:`label_tracks` marks those boxes ``occluded``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy.interpolate import CubicHermiteSpline
+from scipy.optimize import linear_sum_assignment
+
+__all__ = ["BridgeRule", "bridge_fragments", "fill_gaps", "EndState"]
+
+Track = list[tuple[int, np.ndarray]]  # (frame, detection row ``x, y, width, length, yaw, cells, ...``)
+
+
+@dataclass(frozen=True)
+class BridgeRule:
+    """Gap-bridging parameters (metres, seconds, frames); ``max_seconds = 0`` turns it off."""
+
+    max_seconds: float = 4.0  # s: the longest gap bridged
+    end_frames: int = 10  # detections at each end of a fragment its end state is fitted to
+    gate: float = 0.6  # m: how far each side's prediction may miss the other side, at no gap
+    gate_rate: float = 0.4  # m per s of gap added to the gate (a walker changes pace and course)
+    size_margin: float = 0.3  # m the fragments' shorter and longer sides may differ by ...
+    size_tolerance: float = 0.35  # ... or this share of the larger, whichever is more
+    max_free_share: float = 0.25  # of the cells under the path through the gap seen free
+    free_below: float = 0.35  # P_O below which a cell counts as seen free (CellRule's free)
+    fill: str = "hermite"  # the hidden frames: "hermite" (spline through the end states) or "linear"
+
+    def __post_init__(self) -> None:
+        if self.fill not in ("hermite", "linear"):
+            raise ValueError(f"fill must be 'hermite' or 'linear', got {self.fill!r}")
+
+
+@dataclass(frozen=True)
+class EndState:
+    """Where a fragment starts and ends: frames, fitted positions ``[2]`` (m), velocities ``[2]`` (m/s)."""
+
+    first: int
+    last: int
+    start: np.ndarray
+    v_start: np.ndarray
+    end: np.ndarray
+    v_end: np.ndarray
+    sides: np.ndarray  # median (shorter, longer) side of its rectangles, m
+
+
+def _line_fit(frames: np.ndarray, pos: np.ndarray, at: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position at frame ``at`` and velocity (m/s) of the least-squares line through ``pos`` ``[n, 2]``."""
+    if len(frames) < 2:
+        return pos[-1].astype(np.float64), np.zeros(2)
+    t = (frames - at) * dt
+    slope, intercept = np.polyfit(t, pos, 1)
+    return intercept, slope
+
+
+def end_state(track: Track, dt: float, end_frames: int) -> EndState:
+    frames = np.array([t for t, _ in track])
+    boxes = np.stack([b for _, b in track])
+    k = max(2, end_frames)
+    start, v_start = _line_fit(frames[:k], boxes[:k, :2], int(frames[0]), dt)
+    end, v_end = _line_fit(frames[-k:], boxes[-k:, :2], int(frames[-1]), dt)
+    sides = np.median(np.sort(boxes[:, 2:4], axis=1), axis=0)
+    return EndState(int(frames[0]), int(frames[-1]), start, v_start, end, v_end, sides)
+
+
+def hermite_path(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, f0: int, f1: int,
+                 frames: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``[n, 2]`` (m) and velocities ``[n, 2]`` (m/s) at ``frames`` of the cubic Hermite
+    spline from ``p0`` with velocity ``v0`` at frame ``f0`` to ``p1``, ``v1`` at ``f1``."""
+    spline = CubicHermiteSpline([f0 * dt, f1 * dt], np.stack([p0, p1]), np.stack([v0, v1]), axis=0)
+    t = np.asarray(frames, dtype=np.float64) * dt
+    return spline(t), spline(t, 1)
+
+
+def _free_share(path: np.ndarray, frames: np.ndarray, half_side: float, p_occ: np.ndarray, origin: np.ndarray,
+                resolution: float, free_below: float) -> float:
+    """Share of the grid cells within ``half_side`` (m, a square) of ``path`` ``[n, 2]`` (world m) at
+    ``frames`` whose ``P_O`` is below ``free_below``; ``origin`` ``[T, 2]``: each frame's grid
+    centre in the world. 0 where the path leaves the grid."""
+    rows, cols = p_occ.shape[1:]
+    reach = int(np.floor(half_side / resolution))
+    offs = np.arange(-reach, reach + 1)
+    free = total = 0
+    for f, p in zip(frames, path):
+        x, y = p - origin[f]
+        c = np.floor((x + cols * resolution / 2) / resolution).astype(np.int64) + offs
+        r = np.floor((y + rows * resolution / 2) / resolution).astype(np.int64) + offs
+        r, c = r[(r >= 0) & (r < rows)], c[(c >= 0) & (c < cols)]
+        if len(r) and len(c):
+            cells = p_occ[f][np.ix_(r, c)]
+            free += int((cells < free_below).sum())
+            total += cells.size
+    return free / total if total else 0.0
+
+
+def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frames: int, min_cells: float,
+                     max_speed: float, p_occ: np.ndarray | None = None, origin: np.ndarray | None = None,
+                     resolution: float = 0.2) -> list[tuple[Track, list[tuple[int, int]]]]:
+    """Join the fragments of ``tracks`` across gaps (module docs); returns every track (joined or
+    as it was) with the gaps it bridges, ``(last frame seen before, first frame seen after)``.
+
+    ``p_occ`` ``[T, rows, cols]`` (optional): the occupancy probabilities the free-ground check
+    reads, ``origin`` ``[T, 2]`` (m) each frame's grid centre in the tracks' frame (the ego's
+    displacement; zeros for a parked ego), ``resolution`` m per cell.
+    """
+    if rule.max_seconds <= 0 or len(tracks) < 2:
+        return [(t, []) for t in tracks]
+    eligible = [k for k, t in enumerate(tracks)
+                if len(t) >= min_frames and np.median([b[5] for _, b in t]) >= min_cells]
+    states = {k: end_state(tracks[k], dt, rule.end_frames) for k in eligible}
+    max_gap = int(round(rule.max_seconds / dt))
+    big = 1e6
+    n = len(eligible)
+    cost = np.full((n, n), big)
+    if origin is None and p_occ is not None:
+        origin = np.zeros((p_occ.shape[0], 2))
+    for i, a in enumerate(eligible):
+        sa = states[a]
+        for j, b in enumerate(eligible):
+            sb = states[b]
+            gap = sb.first - sa.last
+            if gap < 1 or gap > max_gap:
+                continue
+            span = gap * dt
+            if np.hypot(*(sb.start - sa.end)) > max_speed * span:
+                continue
+            tol = np.maximum(rule.size_margin, rule.size_tolerance * np.maximum(sa.sides, sb.sides))
+            if (np.abs(sa.sides - sb.sides) > tol).any():
+                continue
+            gate = rule.gate + rule.gate_rate * span
+            err_fwd = np.hypot(*(sa.end + sa.v_end * span - sb.start))
+            err_bwd = np.hypot(*(sb.start - sb.v_start * span - sa.end))
+            if max(err_fwd, err_bwd) > gate:
+                continue
+            if p_occ is not None and gap > 1:
+                hidden = np.arange(sa.last + 1, sb.first)
+                path, _ = hermite_path(sa.end, sa.v_end, sb.start, sb.v_start, sa.last, sb.first, hidden, dt)
+                half = 0.5 * min(sa.sides[0], sb.sides[0])
+                if _free_share(path, hidden, half, p_occ, origin, resolution, rule.free_below) > rule.max_free_share:
+                    continue
+            cost[i, j] = 0.5 * (err_fwd + err_bwd) / gate
+    succ: dict[int, int] = {}
+    if n:
+        rows, cols = linear_sum_assignment(cost)
+        succ = {eligible[r]: eligible[c] for r, c in zip(rows, cols) if cost[r, c] < big}
+    has_pred = set(succ.values())
+    out = []
+    for k in range(len(tracks)):
+        if k in has_pred:
+            continue
+        joined, gaps = list(tracks[k]), []
+        while k in succ:
+            nxt = succ[k]
+            gaps.append((tracks[k][-1][0], tracks[nxt][0][0]))
+            joined += tracks[nxt]
+            k = nxt
+        out.append((joined, gaps))
+    return out
+
+
+def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int]], dt: float, rule: BridgeRule,
+              min_heading_speed: float) -> pd.DataFrame:
+    """Mark the hidden frames of a refined track's bridged ``gaps`` ``occluded`` and, with
+    ``rule.fill == "hermite"``, place them on the spline through the refined states on both
+    sides (positions from the refined boxes, velocities fitted to ``end_frames`` of them), with
+    velocity and heading from the spline (the refined heading where it is slower than
+    ``min_heading_speed``). ``boxes``: one track, a row per frame from first to last."""
+    boxes = boxes.copy()
+    boxes["occluded"] = False
+    frames = boxes["frame"].to_numpy()
+    pos = boxes[["x", "y"]].to_numpy()
+    k = max(2, rule.end_frames)
+    for f0, f1 in gaps:
+        inside = (frames > f0) & (frames < f1)
+        if not inside.any():
+            continue
+        boxes.loc[inside, "occluded"] = True
+        if rule.fill != "hermite":
+            continue
+        before = (frames <= f0) & (frames > f0 - k)
+        after = (frames >= f1) & (frames < f1 + k)
+        p0, v0 = _line_fit(frames[before], pos[before], f0, dt)
+        p1, v1 = _line_fit(frames[after], pos[after], f1, dt)
+        p0, p1 = pos[frames == f0][0], pos[frames == f1][0]
+        path, vel = hermite_path(p0, v0, p1, v1, f0, f1, frames[inside], dt)
+        boxes.loc[inside, "x"], boxes.loc[inside, "y"] = path[:, 0], path[:, 1]
+        boxes.loc[inside, "vx"], boxes.loc[inside, "vy"] = vel[:, 0], vel[:, 1]
+        moving = np.hypot(vel[:, 0], vel[:, 1]) > min_heading_speed
+        yaw = boxes.loc[inside, "yaw"].to_numpy()
+        boxes.loc[inside, "yaw"] = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), yaw)
+    return boxes
