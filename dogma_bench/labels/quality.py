@@ -9,7 +9,7 @@ from scipy import ndimage
 from dogma_bench.conventions import BOX_COLUMNS, CLASSES, MIN_VISIBILITY
 from dogma_bench.metrics import match, orientation_error, rotated_iou
 
-__all__ = ["ASSOCIATION_IOU", "QUALITY_IOUS", "FALSE_CAUSES", "box_quality", "cell_scores",
+__all__ = ["ASSOCIATION_IOU", "QUALITY_IOUS", "FALSE_CAUSES", "box_quality", "bridged_quality", "cell_scores",
            "false_box_causes", "label_quality", "track_scores"]
 
 
@@ -213,6 +213,92 @@ def box_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: floa
             "false": {"boxes": int(false.sum()), **{k: int((causes == k).sum()) for k in FALSE_CAUSES}}}
 
 
+def _occluded_runs(frames: np.ndarray, occluded: np.ndarray) -> list[tuple[int, int]]:
+    """``(first, last)`` frames of each run of consecutive occluded frames of one track."""
+    f = frames[occluded]
+    if len(f) == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(f) != 1)
+    starts, ends = np.r_[0, breaks + 1], np.r_[breaks, len(f) - 1]
+    return [(int(f[a]), int(f[b])) for a, b in zip(starts, ends)]
+
+
+def _end_truth(box: pd.DataFrame, truth: pd.DataFrame) -> int:
+    """The truth ``track_id`` a one-row label box overlaps most in its frame (-1: none)."""
+    if len(box) == 0 or len(truth) == 0:
+        return -1
+    iou = rotated_iou(box[list(BOX_COLUMNS)].to_numpy(np.float64), truth[list(BOX_COLUMNS)].to_numpy(np.float64))[0]
+    return int(truth["track_id"].to_numpy()[iou.argmax()]) if iou.max() > 0 else -1
+
+
+def bridged_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float,
+                    min_visibility: float = MIN_VISIBILITY) -> dict:
+    """The ``occluded`` label boxes (carried through a gap, ``dogma_bench/labels/bridge.py``)
+    against the hidden truth: truth boxes inside the grid with ``visibility < min_visibility``.
+
+    Per bridge (a run of occluded frames of one label track) the truth track it bridges is the one
+    the label boxes on both sides of the gap overlap most; the bridge is *wrong* where the two
+    sides name different truth tracks (or none). The hidden truth a right bridge *spans* is that
+    track's hidden boxes in the bridge's frames; ``spanned_recall@IoU`` is the share of them the
+    bridge's box of that frame overlaps at IoU >= the threshold (the target's figure). Centre
+    error (m, median / RMSE) over the bridged boxes of right bridges matched to that truth at IoU
+    >= :data:`ASSOCIATION_IOU`. ``false_boxes``: bridged boxes that overlap no truth box at all in
+    their frame. ``hidden_recall@IoU``: greedy matching (:func:`dogma_bench.metrics.match`) of
+    every hidden truth box against all label boxes (``after``), the label boxes without the
+    bridged ones (``before``: what the labels hold without the bridge) and the bridged ones alone.
+
+    ``boxes``: ``sequence, frame, track_id, occluded`` and the box columns; ``truth`` also
+    ``track_id`` and ``visibility``.
+    """
+    truth_all = truth.reset_index(drop=True)
+    inside = ((truth_all["x"].abs() <= grid_half_extent) & (truth_all["y"].abs() <= grid_half_extent)).to_numpy()
+    hidden_mask = inside & (truth_all["visibility"].to_numpy() < min_visibility)
+    hidden = truth_all[hidden_mask]
+    occluded = boxes["occluded"].to_numpy(bool) if "occluded" in boxes.columns else np.zeros(len(boxes), bool)
+    pred = boxes.assign(score=1.0).reset_index(drop=True)
+    bridged = pred[occluded].reset_index(drop=True)
+    out: dict = {"hidden_truth": int(hidden_mask.sum()), "bridged_boxes": int(len(bridged))}
+    for name, sel in (("before", pred[~occluded]), ("after", pred), ("bridged", bridged)):
+        for thr in QUALITY_IOUS:
+            n = int((match(sel, hidden, thr)["truth_index"].to_numpy() >= 0).sum()) if len(hidden) and len(sel) else 0
+            out.setdefault(f"hidden_recall@{thr}", {})[name] = n / len(hidden) if len(hidden) else None
+    best, _ = _best_overlap(bridged, truth_all) if len(bridged) else (np.zeros(0), None)
+    out["false_boxes"] = int((best <= 0).sum())
+    t_by_frame = {k: g for k, g in truth_all.groupby(["sequence", "frame"], sort=False)}
+    bridges = wrong = 0
+    spanned_iou: list[float] = []
+    centre: list[float] = []
+    for (seq, tid), track in pred.groupby(["sequence", "track_id"], sort=False):
+        track = track.sort_values("frame")
+        frames, occ = track["frame"].to_numpy(), track["occluded"].to_numpy(bool)
+        for f0, f1 in _occluded_runs(frames, occ):
+            bridges += 1
+            ends = [_end_truth(track[track["frame"] == f], t_by_frame.get((seq, f), truth_all.iloc[:0])) for f in (f0 - 1, f1 + 1)]
+            if ends[0] < 0 or ends[0] != ends[1]:
+                wrong += 1
+                continue
+            for f in range(f0, f1 + 1):
+                tf = t_by_frame.get((seq, f))
+                if tf is None:
+                    continue
+                tb = tf[(tf["track_id"] == ends[0]).to_numpy()]
+                if len(tb) == 0:
+                    continue
+                lb = track[track["frame"] == f]
+                iou = float(rotated_iou(lb[list(BOX_COLUMNS)].to_numpy(np.float64), tb[list(BOX_COLUMNS)].to_numpy(np.float64))[0, 0])
+                if hidden_mask[tb.index[0]]:
+                    spanned_iou.append(iou)
+                if iou >= ASSOCIATION_IOU:
+                    centre.append(float(np.hypot(lb["x"].iloc[0] - tb["x"].iloc[0], lb["y"].iloc[0] - tb["y"].iloc[0])))
+    spanned = np.asarray(spanned_iou)
+    out.update({"bridges": bridges, "wrong_bridges": wrong, "spanned_hidden_truth": int(len(spanned))})
+    for thr in QUALITY_IOUS:
+        out[f"spanned_recall@{thr}"] = float((spanned >= thr).mean()) if len(spanned) else None
+    out["centre"] = _error_stats(np.asarray(centre))
+    out["centre"]["pairs"] = len(centre)
+    return out
+
+
 def track_scores(boxes, truth, grid_half_extent: float, min_visibility: float = MIN_VISIBILITY, iou_threshold: float = 0.5) -> dict:
     """How the label tracks follow the truth tracks: CLEAR-MOT counts computed by py-motmetrics.
 
@@ -280,4 +366,6 @@ def label_quality(store, split: str = "test", params=None, progress=None, sequen
                      "boxes": box_quality(b, truth_df, grid.width / 2)}
         if "track_id" in b.columns:
             out[name]["tracks"] = track_scores(b, truth_df, grid.width / 2)
+        if "occluded" in b.columns:
+            out[name]["bridged"] = bridged_quality(b, truth_df, grid.width / 2)
     return out

@@ -1,0 +1,135 @@
+import numpy as np
+import pytest
+import zarr
+
+from dogma_bench.grid import GridSpec
+from dogma_bench.labels import generate_labels, label_tracks
+from dogma_bench.labels.bridge import BridgeRule
+from dogma_bench.geometry import rasterize_box
+
+DT = 0.1
+
+
+def _walker(start, velocity, frames, hidden=(), size=(0.5, 0.4)):
+    """Per frame one detection row ``x, y, width, length, yaw, cells`` of an object moving at
+    ``velocity`` (m/s) from ``start``; no detection in the ``hidden`` frames."""
+    out = []
+    for t in range(frames):
+        x, y = np.asarray(start) + np.asarray(velocity) * t * DT
+        out.append(np.zeros((0, 6)) if t in hidden else np.array([[x, y, size[0], size[1], 0.0, 6.0]]))
+    return out
+
+
+def _merge(*seqs):
+    return [np.concatenate(rows) for rows in zip(*seqs)]
+
+
+def test_a_walker_hidden_for_2_5_s_is_carried_through_the_gap():
+    hidden = range(20, 45)
+    boxes = label_tracks(_walker((-5.0, 1.0), (1.4, 0.2), 70, hidden), DT)
+    assert boxes["track_id"].nunique() == 1 and set(boxes["frame"]) == set(range(70))
+    occ = boxes[boxes["occluded"]]
+    assert set(occ["frame"]) == set(hidden) and not boxes[~boxes["occluded"]]["frame"].isin(hidden).any()
+    t = occ["frame"].to_numpy()
+    err = np.hypot(occ["x"] - (-5.0 + 1.4 * t * DT), occ["y"] - (1.0 + 0.2 * t * DT))
+    assert err.max() < 0.1
+    assert occ["vx"].to_numpy() == pytest.approx(1.4, abs=0.1)
+
+
+def test_short_gaps_stay_unflagged_and_bridging_can_be_turned_off():
+    short = label_tracks(_walker((-5.0, 1.0), (1.4, 0.0), 60, range(20, 24)), DT)
+    assert short["track_id"].nunique() == 1 and not short["occluded"].any()  # the association joins it
+    off = label_tracks(_walker((-5.0, 1.0), (1.4, 0.0), 70, range(20, 45)), DT, bridge=BridgeRule(max_seconds=0))
+    assert off["track_id"].nunique() == 2 and not off["occluded"].any()
+
+
+def test_two_different_objects_are_not_joined():
+    leaving = _walker((-5.0, 1.0), (1.4, 0.0), 70, range(20, 70))
+    arriving = _walker((0.0, -6.0), (0.0, 1.4), 70, range(0, 45))  # elsewhere, another direction
+    boxes = label_tracks(_merge(leaving, arriving), DT)
+    assert boxes["track_id"].nunique() == 2 and not boxes["occluded"].any()
+
+
+def test_motion_that_does_not_agree_from_both_sides_is_not_joined():
+    # the second fragment starts where the first would be, but walks back: its backward prediction misses
+    leaving = _walker((-5.0, 1.0), (1.4, 0.0), 70, range(20, 70))
+    back = [np.zeros((0, 6))] * 45 + _walker((-5.0 + 1.4 * 4.5 + 1.4 * 4.5, 1.0), (-1.4, 0.0), 70)[45:]
+    boxes = label_tracks(_merge(leaving, back), DT)
+    assert boxes["track_id"].nunique() == 2 and not boxes["occluded"].any()
+
+
+def test_a_different_size_or_a_gap_too_long_is_not_joined():
+    car_after = [np.zeros((0, 6))] * 45 + _walker((-5.0, 1.0), (1.4, 0.0), 70, size=(1.8, 4.2))[45:]
+    ped_before = _walker((-5.0, 1.0), (1.4, 0.0), 70, range(20, 70))
+    assert label_tracks(_merge(ped_before, car_after), DT)["track_id"].nunique() == 2
+    long_gap = label_tracks(_walker((-5.0, 1.0), (1.0, 0.0), 100, range(20, 65)), DT, bridge=BridgeRule(max_seconds=4.0))
+    assert long_gap["track_id"].nunique() == 2 and not long_gap["occluded"].any()
+    assert label_tracks(_walker((-5.0, 1.0), (1.0, 0.0), 100, range(20, 65)), DT,
+                        bridge=BridgeRule(max_seconds=5.0))["track_id"].nunique() == 1
+
+
+def test_the_path_must_cross_unknown_ground_not_ground_seen_free():
+    grid = GridSpec(96, 96, 0.2)
+    dets = _walker((-5.0, 1.0), (1.4, 0.2), 70, range(20, 45))
+    unknown = np.full((70, *grid.shape), 0.5, np.float32)
+    free = np.full((70, *grid.shape), 0.1, np.float32)
+    assert label_tracks(dets, DT, p_occ=unknown, resolution=0.2)["track_id"].nunique() == 1
+    assert label_tracks(dets, DT, p_occ=free, resolution=0.2)["track_id"].nunique() == 2
+
+
+def _occluded_scene(T: int = 100):
+    """A DOGMa (masses) of a walker passing behind an occluder: free ground around, the shadow
+    of a parked object unknown (no mass), the walker occupied wherever it is outside the shadow."""
+    grid = GridSpec(96, 96, 0.2)
+    dogma = np.zeros((T, 7, *grid.shape), np.float32)
+    dogma[:, 1] = 0.8
+    xs, _ = grid.cell_centers()
+    shadow = (xs > -1.0) & (xs < 2.0)  # a band of unknown cells the walker crosses, 3 m wide
+    dogma[:, 1][:, shadow] = 0.0
+    for t in range(T):
+        mask = np.zeros(grid.shape, bool)
+        rasterize_box(mask, grid, -6.0 + 0.12 * t, 1.0, 0.6, 0.6, 0.0)
+        mask &= ~shadow
+        dogma[t, 0][mask] = 0.95
+        dogma[t, 1][mask] = 0.0
+    return dogma, grid
+
+
+def test_generate_labels_bridges_a_walker_behind_an_occluder():
+    dogma, grid = _occluded_scene()
+    _, boxes = generate_labels(dogma, grid, DT)
+    assert boxes["track_id"].nunique() == 1
+    occ = boxes[boxes["occluded"]]
+    assert len(occ) >= 15  # about 3.6 m / 1.2 m/s hidden, less the frames partly seen
+    x_true = -6.0 + 0.12 * occ["frame"].to_numpy()
+    assert np.abs(occ["x"].to_numpy() - x_true).max() < 0.3 and np.abs(occ["y"] - 1.0).max() < 0.3
+
+
+def test_occluded_round_trips_through_a_store_and_older_stores_read_it_as_false(tmp_path):
+    from tests.conftest import DATASETS
+
+    from dogma_bench.pipeline import build_store
+    from dogma_bench.store import open_store
+    from dogma_bench.store.check import check_store
+    from dogma_bench.store.fingerprint import finalize_store, restamp_digest
+
+    out = tmp_path / "s.zarr"
+    build_store(DATASETS / "tiny.toml", out, sequences=1, workers=1, progress=False)
+    store = open_store(out)
+    boxes = store.label_boxes("seq-00000")
+    assert boxes["occluded"].dtype == bool and "occluded" in store.group("seq-00000")["labels/boxes"].attrs["columns"]
+    # a store written before the column existed: no array, not in the table's column list
+    root = zarr.open_group(str(out), mode="r+")
+    group = root["sequences/seq-00000"]
+    table = group["labels/boxes"]
+    del table["occluded"]
+    table.attrs["columns"] = [c for c in table.attrs["columns"] if c != "occluded"]
+    restamp_digest(group)
+    finalize_store(root, ["seq-00000"])
+    old = open_store(out)
+    assert check_store(old) == []
+    read = old.label_boxes("seq-00000")
+    assert read["occluded"].dtype == bool and not read["occluded"].any() and len(read) == len(boxes)
+    # but a column listed and then lost is damage
+    table.attrs["columns"] = [*table.attrs["columns"], "occluded"]
+    assert any("occluded: missing" in p for p in check_store(open_store(out)))
