@@ -51,6 +51,7 @@ class BridgeRule:
     max_free_share: float = 0.25  # of the cells under the path through the gap seen free
     free_below: float = 0.35  # P_O below which a cell counts as seen free (CellRule's free)
     fill: str = "hermite"  # the hidden frames: "hermite" (spline through the end states) or "linear"
+    whole_share: float = 0.6  # a region below this share of its fragment's median cells is partly hidden
 
     def __post_init__(self) -> None:
         if self.fill not in ("hermite", "linear"):
@@ -59,10 +60,17 @@ class BridgeRule:
 
 @dataclass(frozen=True)
 class EndState:
-    """Where a fragment starts and ends: frames, fitted positions ``[2]`` (m), velocities ``[2]`` (m/s)."""
+    """Where a fragment starts and ends: frames, fitted positions ``[2]`` (m), velocities ``[2]`` (m/s).
+
+    ``first`` / ``last``: its first and last detection; ``whole_first`` / ``whole_last``: the
+    first and last of those seen whole (not partly hidden: an object going behind an occluder
+    shrinks to the part still seen, whose middle lags behind it), which the states are fitted at.
+    """
 
     first: int
     last: int
+    whole_first: int
+    whole_last: int
     start: np.ndarray
     v_start: np.ndarray
     end: np.ndarray
@@ -79,14 +87,20 @@ def _line_fit(frames: np.ndarray, pos: np.ndarray, at: int, dt: float) -> tuple[
     return intercept, slope
 
 
-def end_state(track: Track, dt: float, end_frames: int) -> EndState:
+def end_state(track: Track, dt: float, end_frames: int, whole_share: float) -> EndState:
+    """The :class:`EndState` of a fragment; detections whose region has fewer than ``whole_share``
+    of the fragment's median cells at either end (at most ``end_frames`` of them) are partly hidden."""
     frames = np.array([t for t, _ in track])
     boxes = np.stack([b for _, b in track])
     k = max(2, end_frames)
-    start, v_start = _line_fit(frames[:k], boxes[:k, :2], int(frames[0]), dt)
-    end, v_end = _line_fit(frames[-k:], boxes[-k:, :2], int(frames[-1]), dt)
-    sides = np.median(np.sort(boxes[:, 2:4], axis=1), axis=0)
-    return EndState(int(frames[0]), int(frames[-1]), start, v_start, end, v_end, sides)
+    whole = boxes[:, 5] >= whole_share * np.median(boxes[:, 5])
+    lo = int(np.argmax(whole[:k])) if whole[:k].any() else 0
+    hi = len(frames) - 1 - (int(np.argmax(whole[::-1][:k])) if whole[::-1][:k].any() else 0)
+    lo, hi = (lo, hi) if hi - lo >= 1 else (0, len(frames) - 1)
+    start, v_start = _line_fit(frames[lo:lo + k], boxes[lo:lo + k, :2], int(frames[lo]), dt)
+    end, v_end = _line_fit(frames[max(lo, hi - k + 1):hi + 1], boxes[max(lo, hi - k + 1):hi + 1, :2], int(frames[hi]), dt)
+    sides = np.median(np.sort(boxes[whole, 2:4], axis=1), axis=0)
+    return EndState(int(frames[0]), int(frames[-1]), int(frames[lo]), int(frames[hi]), start, v_start, end, v_end, sides)
 
 
 def hermite_path(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, f0: int, f1: int,
@@ -123,7 +137,8 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
                      max_speed: float, p_occ: np.ndarray | None = None, origin: np.ndarray | None = None,
                      resolution: float = 0.2) -> list[tuple[Track, list[tuple[int, int]]]]:
     """Join the fragments of ``tracks`` across gaps (module docs); returns every track (joined or
-    as it was) with the gaps it bridges, ``(last frame seen before, first frame seen after)``.
+    as it was) with the gaps it bridges, ``(last frame seen before, first frame seen after, last
+    frame seen whole before, first seen whole after)``.
 
     ``p_occ`` ``[T, rows, cols]`` (optional): the occupancy probabilities the free-ground check
     reads, ``origin`` ``[T, 2]`` (m) each frame's grid centre in the tracks' frame (the ego's
@@ -131,9 +146,10 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
     """
     if rule.max_seconds <= 0 or len(tracks) < 2:
         return [(t, []) for t in tracks]
+    # each gap: (last frame seen, first frame seen again, last seen whole, first seen whole again)
     eligible = [k for k, t in enumerate(tracks)
                 if len(t) >= min_frames and np.median([b[5] for _, b in t]) >= min_cells]
-    states = {k: end_state(tracks[k], dt, rule.end_frames) for k in eligible}
+    states = {k: end_state(tracks[k], dt, rule.end_frames, rule.whole_share) for k in eligible}
     max_gap = int(round(rule.max_seconds / dt))
     big = 1e6
     n = len(eligible)
@@ -147,7 +163,7 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
             gap = sb.first - sa.last
             if gap < 1 or gap > max_gap:
                 continue
-            span = gap * dt
+            span = (sb.whole_first - sa.whole_last) * dt  # between the states' frames
             if np.hypot(*(sb.start - sa.end)) > max_speed * span:
                 continue
             tol = np.maximum(rule.size_margin, rule.size_tolerance * np.maximum(sa.sides, sb.sides))
@@ -160,7 +176,7 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
                 continue
             if p_occ is not None and gap > 1:
                 hidden = np.arange(sa.last + 1, sb.first)
-                path, _ = hermite_path(sa.end, sa.v_end, sb.start, sb.v_start, sa.last, sb.first, hidden, dt)
+                path, _ = hermite_path(sa.end, sa.v_end, sb.start, sb.v_start, sa.whole_last, sb.whole_first, hidden, dt)
                 half = 0.5 * min(sa.sides[0], sb.sides[0])
                 if _free_share(path, hidden, half, p_occ, origin, resolution, rule.free_below) > rule.max_free_share:
                     continue
@@ -177,38 +193,36 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
         joined, gaps = list(tracks[k]), []
         while k in succ:
             nxt = succ[k]
-            gaps.append((tracks[k][-1][0], tracks[nxt][0][0]))
+            gaps.append((states[k].last, states[nxt].first, states[k].whole_last, states[nxt].whole_first))
             joined += tracks[nxt]
             k = nxt
         out.append((joined, gaps))
     return out
 
 
-def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int]], dt: float, rule: BridgeRule,
+def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int, int, int]], dt: float, rule: BridgeRule,
               min_heading_speed: float) -> pd.DataFrame:
-    """Mark the hidden frames of a refined track's bridged ``gaps`` ``occluded`` and, with
-    ``rule.fill == "hermite"``, place them on the spline through the refined states on both
-    sides (positions from the refined boxes, velocities fitted to ``end_frames`` of them), with
-    velocity and heading from the spline (the refined heading where it is slower than
+    """Mark the hidden frames of a refined track's bridged ``gaps`` (:func:`bridge_fragments`)
+    ``occluded`` and, with ``rule.fill == "hermite"``, place them and the partly hidden frames
+    around them on the spline through the refined states where the object was last and again
+    seen whole (positions from the refined boxes, velocities fitted to ``end_frames`` of them),
+    with velocity and heading from the spline (the refined heading where it is slower than
     ``min_heading_speed``). ``boxes``: one track, a row per frame from first to last."""
     boxes = boxes.copy()
     boxes["occluded"] = False
     frames = boxes["frame"].to_numpy()
     pos = boxes[["x", "y"]].to_numpy()
     k = max(2, rule.end_frames)
-    for f0, f1 in gaps:
-        inside = (frames > f0) & (frames < f1)
-        if not inside.any():
+    for f0, f1, w0, w1 in gaps:
+        boxes.loc[(frames > f0) & (frames < f1), "occluded"] = True
+        inside = (frames > w0) & (frames < w1)
+        if rule.fill != "hermite" or not inside.any():
             continue
-        boxes.loc[inside, "occluded"] = True
-        if rule.fill != "hermite":
-            continue
-        before = (frames <= f0) & (frames > f0 - k)
-        after = (frames >= f1) & (frames < f1 + k)
-        p0, v0 = _line_fit(frames[before], pos[before], f0, dt)
-        p1, v1 = _line_fit(frames[after], pos[after], f1, dt)
-        p0, p1 = pos[frames == f0][0], pos[frames == f1][0]
-        path, vel = hermite_path(p0, v0, p1, v1, f0, f1, frames[inside], dt)
+        before = (frames <= w0) & (frames > w0 - k)
+        after = (frames >= w1) & (frames < w1 + k)
+        _, v0 = _line_fit(frames[before], pos[before], w0, dt)
+        _, v1 = _line_fit(frames[after], pos[after], w1, dt)
+        path, vel = hermite_path(pos[frames == w0][0], v0, pos[frames == w1][0], v1, w0, w1, frames[inside], dt)
         boxes.loc[inside, "x"], boxes.loc[inside, "y"] = path[:, 0], path[:, 1]
         boxes.loc[inside, "vx"], boxes.loc[inside, "vy"] = vel[:, 0], vel[:, 1]
         moving = np.hypot(vel[:, 0], vel[:, 1]) > min_heading_speed
