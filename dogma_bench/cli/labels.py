@@ -42,6 +42,24 @@ def quality_markdown(q: dict) -> str:
     return "\n".join(lines)
 
 
+def bridged_text(br: dict) -> str:
+    """The bridged section of ``label_quality`` (:func:`dogma_bench.labels.quality.bridged_quality`) as text."""
+    from dogma_bench.numbers import format_number
+
+    def f(v, d=2):
+        return format_number(v, d)
+
+    hr = {thr: br[f"hidden_recall@{thr}"] for thr in (0.3, 0.5)}
+    return (f"bridged: {br['bridged_boxes']} occluded label boxes in {br['bridges']} bridges ({br['wrong_bridges']} joining "
+            f"different truth tracks or none), {br['false_boxes']} overlapping no truth; of the {br['spanned_hidden_truth']} "
+            f"hidden truth boxes the right bridges span, recall@0.3 {f(br['spanned_recall@0.3'])}, @0.5 "
+            f"{f(br['spanned_recall@0.5'])}; centre error median / RMSE {f(br['centre']['median'])} / {f(br['centre']['rmse'])} m "
+            f"({br['centre']['pairs']} boxes at IoU >= 0.1)\n"
+            f"hidden truth (visibility < 0.3 inside the grid, {br['hidden_truth']} boxes): recall@0.3 "
+            f"{f(hr[0.3]['before'])} -> {f(hr[0.3]['after'])}, @0.5 {f(hr[0.5]['before'])} -> {f(hr[0.5]['after'])} "
+            "(label boxes without the bridged ones -> all)")
+
+
 @app.command("label-quality")
 def label_quality_cmd(
     path: str = typer.Argument(..., help="A store built by dogma-bench build (simulated, so it has truth)."),
@@ -50,6 +68,7 @@ def label_quality_cmd(
     json_out: str = typer.Option("", "--json", help="Also write every figure to this JSON file."),
     markdown: bool = typer.Option(False, "--markdown", help="Print the per-class table as Markdown too."),
     stored: bool = typer.Option(False, "--stored", help="Score the labels stored in the data set instead of making them anew."),
+    no_bridge: bool = typer.Option(False, "--no-bridge", help="Make the labels without carrying tracks through occlusions (to compare)."),
 ) -> None:
     """Labels (made from the store's DOGMa) against truth, per class, beside the naive speed-threshold alternative."""
     import json
@@ -62,7 +81,15 @@ def label_quality_cmd(
     store = open_store(path)
     if store.attrs.get("source", "simulation") != "simulation":
         raise DogmaBenchError(f"{path!r} holds recorded data without truth; label quality needs a simulated store")
-    q = label_quality(store, split, sequences=sequences or None, stored=stored)
+    if stored and no_bridge:
+        raise DogmaBenchError("--no-bridge makes the labels anew; it cannot be combined with --stored")
+    params = None
+    if no_bridge:
+        from dogma_bench.labels import LabelParams
+        from dogma_bench.labels.bridge import BridgeRule
+
+        params = LabelParams(bridge=BridgeRule(max_seconds=0))
+    q = label_quality(store, split, sequences=sequences or None, stored=stored, params=params)
     console = Console()
     speed = "stored labels" if stored else f"{q['label_frames_per_s']:.0f} frames/s"
     cells = Table(title=f"label quality on the {split} split of {path} ({q['frames']} frames, {speed})")
@@ -86,6 +113,9 @@ def label_quality_cmd(
     if tr:
         typer.echo(f"label tracks against {tr['truth_tracks']} visible truth tracks ({tr['library']}): {tr['id_switches']} id switches, "
                    f"{tr['fragmentations']} fragmentations, {tr['mostly_tracked']:.0%} mostly tracked (>= 80 % of visible frames)")
+    br = q["labels"].get("bridged")
+    if br:
+        typer.echo(bridged_text(br))
     typer.echo(("labels: as stored in the data set" if stored else "labels: rise-and-fall cells, tracked rectangles") + "; naive: filter speed > 1 m/s. Boxes: greedy rotated-IoU matching\n"
                f"against truth with visibility >= {MIN_VISIBILITY} inside the grid; errors are label - truth (median = bias) over the pairs matched\n"
                f"at IoU >= {ASSOCIATION_IOU}; cells: a dynamic label within one cell of a road user counts as right")

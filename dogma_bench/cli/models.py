@@ -59,6 +59,7 @@ def train_cmd(
     checkpoint_every: int = typer.Option(200, "--checkpoint-every", help="Steps between checkpoints."),
     loss: str = typer.Option("balanced", "--loss", help="'balanced' (learns at small scale) or 'paper' (the paper's loss and network)."),
     supervision: str = typer.Option("labels", "--supervision", help="Targets from the automatic 'labels' (the paper's protocol) or the simulator's 'truth'."),
+    occluded_labels: str = typer.Option("ignore", "--occluded-labels", help="Label boxes carried through occlusions: 'ignore' them (as hidden truth) or train on them as 'positive'."),
     lr_schedule: str = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Steps of linear learning-rate warm-up."),
     val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve, and best.pt: the weights at the best; 0: none)."),
@@ -80,7 +81,7 @@ def train_cmd(
         config = TrainConfig(model=model, preset=preset, channels=channels, window=window, stride=stride, crop=crop,
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
                              dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss,
-                             supervision=supervision, lr_schedule=lr_schedule, warmup_steps=warmup_steps,
+                             supervision=supervision, occluded_labels=occluded_labels, lr_schedule=lr_schedule, warmup_steps=warmup_steps,
                              val_ap_every=val_ap_every, init_from=init_from,
                              balanced_loss={"score_form": score_form})
     except ValueError as err:

@@ -52,9 +52,18 @@ def resolve_against(store: Store, split: str, against: str) -> str:
 
 
 def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
-    """The boxes to score against: truth (with class, visibility, track) or the label boxes."""
+    """The boxes to score against: truth (with class, visibility, track) or the label boxes.
+
+    Label boxes the labels carried through an occlusion (``occluded``) are scored as hidden truth
+    is: where the split has any, the label boxes get a ``visibility`` of 0 there and 1 elsewhere,
+    so that they are ignored in AP and box errors and their recall is the occluded recall."""
     frames = [store.truth_boxes(s) if against == "truth" else store.label_boxes(s) for s in store.split(split)]
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    if against == "labels" and "occluded" in table.columns:
+        occluded = table["occluded"].to_numpy(bool)
+        if occluded.any():
+            table["visibility"] = np.where(occluded, 0.0, 1.0)
+    return table
 
 
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,

@@ -20,7 +20,10 @@ from dogma_bench.store.attrs import frame_bytes
 from dogma_bench.store.format import StoreError
 from dogma_bench.store.read import Store, open_store
 
-__all__ = ["DogmaWindows", "collate_windows", "CHANNEL_SETS"]
+__all__ = ["DogmaWindows", "collate_windows", "CHANNEL_SETS", "OCCLUDED_LABELS"]
+
+#: what label boxes marked ``occluded`` (carried through a gap, unseen) become in a window
+OCCLUDED_LABELS = ("ignore", "positive")
 
 CHANNEL_SETS = {
     "all": ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en"),
@@ -38,12 +41,20 @@ class DogmaWindows(Dataset):
     ``boxes="truth"``: ``boxes`` are the simulator's truth boxes visible enough to be scored
     (visibility ≥ 0.3, docs/scoring-protocol.md) and ``ignored`` ``[J, 6]`` the others, which
     scoring ignores; ``truth_cells`` adds ``truth_cells`` bool ``[T, rows, cols]``.
+
+    ``occluded`` (label boxes): the boxes the labels carried through an occlusion go to
+    ``ignored`` (``"ignore"``, as hidden truth is) or to ``boxes`` (``"positive"``: a model with
+    memory is asked to keep hidden objects).
     """
 
     def __init__(self, path: str, split: str = "train", window: int = 8, stride: int | None = None,
-                 channels: str | Sequence[str] = "all", truth_cells: bool = False, boxes: str = "labels"):
+                 channels: str | Sequence[str] = "all", truth_cells: bool = False, boxes: str = "labels",
+                 occluded: str = "ignore"):
         if boxes not in ("labels", "truth"):
             raise ValueError(f"boxes must be 'labels' or 'truth', got {boxes!r}")
+        if occluded not in OCCLUDED_LABELS:
+            raise ValueError(f"occluded must be one of {', '.join(OCCLUDED_LABELS)}, got {occluded!r}")
+        self.occluded = occluded
         store = open_store(path)
         if isinstance(window, bool) or not isinstance(window, int) or window < 1:
             raise ValueError(f"window must be a positive number of frames, got {window!r}")
@@ -123,6 +134,10 @@ class DogmaWindows(Dataset):
             visible = in_window["visibility"].to_numpy() >= MIN_VISIBILITY
             item["ignored"] = _box_table(in_window[~visible], start)
             in_window = in_window[visible]
+        elif self.occluded == "ignore":
+            hidden = in_window["occluded"].to_numpy(bool)
+            item["ignored"] = _box_table(in_window[hidden], start)
+            in_window = in_window[~hidden]
         item["boxes"] = _box_table(in_window, start)
         if self.truth_cells:
             item["truth_cells"] = torch.from_numpy(self.store.truth_cells(seq, (frames, rows, cols)))

@@ -52,7 +52,7 @@ from dogma_bench.models.registry import accepts, check_model_config, create_mode
 from dogma_bench.outputs import check_target
 from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
 from dogma_bench.store import open_store
-from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
+from dogma_bench.store.torch_dataset import CHANNEL_SETS, OCCLUDED_LABELS, DogmaWindows
 from dogma_bench.train import distributed
 from dogma_bench.train.curve import read_history
 from dogma_bench.train.validate import validation_ap
@@ -93,6 +93,7 @@ class TrainConfig:
     workers: int = 0                    # DataLoader worker processes
     loss: str = "balanced"              # "balanced" or "paper" (the paper's loss exactly)
     supervision: str = "labels"         # targets from "labels" (the paper's protocol) or "truth"
+    occluded_labels: str = "ignore"     # label boxes carried through occlusions: "ignore" or "positive"
     paper_loss: LossWeights = field(default_factory=LossWeights)
     balanced_loss: BalancedLoss = field(default_factory=BalancedLoss)
     centre_offsets: bool | None = None  # the optional centre head (None: on with the balanced loss)
@@ -117,6 +118,8 @@ class TrainConfig:
             raise TrainError(f"loss must be one of {', '.join(LOSSES)}, got {self.loss!r}")
         if self.supervision not in SUPERVISIONS:
             raise TrainError(f"supervision must be one of {', '.join(SUPERVISIONS)}, got {self.supervision!r}")
+        if self.occluded_labels not in OCCLUDED_LABELS:
+            raise TrainError(f"occluded_labels must be one of {', '.join(OCCLUDED_LABELS)}, got {self.occluded_labels!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise TrainError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         beyond_paper = self.loss == "balanced"
@@ -309,7 +312,7 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
 
     def windows_of(split: str, stride: int) -> DogmaWindows:
         return DogmaWindows(data, split, window=config.window, stride=stride, channels=channels, truth_cells=truth,
-                            boxes="truth" if truth else "labels")
+                            boxes="truth" if truth else "labels", occluded=config.occluded_labels)
 
     try:
         windows = windows_of("train", config.stride)

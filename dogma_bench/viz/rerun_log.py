@@ -38,6 +38,7 @@ NAIVE_SPEED = 1.0  # without labels, arrows where speed > this (m/s) and m_occ >
 
 CLASS_COLORS = {"pedestrian": (214, 39, 40), "cyclist": (255, 127, 14), "car": (31, 119, 180)}
 LABEL_COLOR = (44, 160, 44)
+OCCLUDED_LABEL_COLOR = (44, 160, 44, 110)  # label boxes carried through an occlusion: faded (Rerun draws no dashes)
 PREDICTION_COLOR = (227, 119, 194)
 EGO_COLOR = (230, 230, 230)
 SENSOR_COLORS = [(148, 103, 189), (23, 190, 207), (188, 189, 34), (227, 119, 194), (140, 86, 75), (44, 160, 44), (127, 127, 127)]
@@ -310,11 +311,15 @@ def log_truth(log: _Log, rows: pd.DataFrame, grid: GridSpec) -> None:
 
 
 def log_labels(log: _Log, rows: pd.DataFrame, grid: GridSpec, matched: int | None) -> None:
-    """The label boxes of a frame with their track ids; their count and how many match the truth."""
+    """The label boxes of a frame with their track ids (those carried through an occlusion faded,
+    thinner and named ``hidden``); their count and how many match the truth."""
     import rerun as rr
 
-    log("grid/labels", rr.LineStrips2D(_strips(rows, grid), colors=[LABEL_COLOR], labels=[f"L{i}" for i in rows["track_id"]],
-                                       radii=rr.Radius.ui_points(1.5), draw_order=6.0))
+    hidden = rows["occluded"].to_numpy(bool) if "occluded" in rows.columns else np.zeros(len(rows), bool)
+    colors = [OCCLUDED_LABEL_COLOR if h else (*LABEL_COLOR, 255) for h in hidden]
+    radii = [rr.Radius.ui_points(0.75 if h else 1.5) for h in hidden]
+    names = [f"L{i} hidden" if h else f"L{i}" for i, h in zip(rows["track_id"], hidden)]
+    log("grid/labels", rr.LineStrips2D(_strips(rows, grid), colors=colors, labels=names, radii=radii, draw_order=6.0))
     log("stats/boxes/labels", rr.Scalars(float(len(rows))))
     if matched is not None:
         log("stats/matched/labels_iou50", rr.Scalars(float(matched)))
