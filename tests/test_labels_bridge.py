@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 import zarr
 
@@ -107,31 +108,120 @@ def test_generate_labels_bridges_a_walker_behind_an_occluder():
     assert np.median(err) < 0.3 and err.max() < 0.5 and np.abs(occ["y"] - 1.0).max() < 0.3
 
 
-def test_occluded_round_trips_through_a_store_and_older_stores_read_it_as_false(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
     from tests.conftest import DATASETS
 
     from dogma_bench.pipeline import build_store
+
+    out = tmp_path_factory.mktemp("bridge") / "s.zarr"
+    build_store(DATASETS / "tiny.toml", out, sequences=1, workers=1, progress=False)
+    return out
+
+
+def _with_occluded_labels(src, dst):
+    """A copy of ``src`` whose label boxes have every other row of seq-00000 marked occluded."""
+    import shutil
+
+    from dogma_bench.store import open_store
+    from dogma_bench.store.fingerprint import finalize_store, restamp_digest
+    from dogma_bench.store.format import LABEL_BOX_COLUMNS
+    from dogma_bench.store.tables import write_table
+
+    shutil.copytree(src, dst)
+    boxes = open_store(dst).label_boxes("seq-00000").drop(columns="sequence")
+    boxes["occluded"] = np.arange(len(boxes)) % 2 == 1
+    root = zarr.open_group(str(dst), mode="r+")
+    group = root["sequences/seq-00000"]
+    write_table(group, "labels/boxes", boxes, LABEL_BOX_COLUMNS)
+    restamp_digest(group)
+    finalize_store(root, ["seq-00000"])
+    return boxes
+
+
+def test_occluded_round_trips_through_a_store_and_older_stores_read_it_as_false(tiny_store, tmp_path):
+    import shutil
+
     from dogma_bench.store import open_store
     from dogma_bench.store.check import check_store
     from dogma_bench.store.fingerprint import finalize_store, restamp_digest
 
     out = tmp_path / "s.zarr"
-    build_store(DATASETS / "tiny.toml", out, sequences=1, workers=1, progress=False)
+    written = _with_occluded_labels(tiny_store, out)
     store = open_store(out)
     boxes = store.label_boxes("seq-00000")
-    assert boxes["occluded"].dtype == bool and "occluded" in store.group("seq-00000")["labels/boxes"].attrs["columns"]
+    assert boxes["occluded"].dtype == bool and check_store(store) == []
+    assert np.array_equal(boxes["occluded"].to_numpy(), written["occluded"].to_numpy()) and boxes["occluded"].any()
     # a store written before the column existed: no array, not in the table's column list
-    root = zarr.open_group(str(out), mode="r+")
+    old_path = tmp_path / "old.zarr"
+    shutil.copytree(tiny_store, old_path)
+    root = zarr.open_group(str(old_path), mode="r+")
     group = root["sequences/seq-00000"]
     table = group["labels/boxes"]
     del table["occluded"]
     table.attrs["columns"] = [c for c in table.attrs["columns"] if c != "occluded"]
     restamp_digest(group)
     finalize_store(root, ["seq-00000"])
-    old = open_store(out)
+    old = open_store(old_path)
     assert check_store(old) == []
     read = old.label_boxes("seq-00000")
     assert read["occluded"].dtype == bool and not read["occluded"].any() and len(read) == len(boxes)
     # but a column listed and then lost is damage
     table.attrs["columns"] = [*table.attrs["columns"], "occluded"]
-    assert any("occluded: missing" in p for p in check_store(open_store(out)))
+    assert any("occluded: missing" in p for p in check_store(open_store(old_path)))
+
+
+def test_training_windows_ignore_occluded_labels_or_take_them_as_positives(tiny_store, tmp_path):
+    from dogma_bench.store import open_store
+    from dogma_bench.store.torch_dataset import DogmaWindows
+
+    out = tmp_path / "s.zarr"
+    boxes = _with_occluded_labels(tiny_store, out)
+    frames = boxes["frame"].to_numpy()
+    window = 10
+    split = next(s for s, ids in open_store(out).splits.items() if "seq-00000" in ids)
+    ignore = DogmaWindows(str(out), split, window=window, occluded="ignore")
+    positive = DogmaWindows(str(out), split, window=window, occluded="positive")
+    i = next(k for k, (_, start) in enumerate(ignore.items)
+             if boxes["occluded"][(frames >= start) & (frames < start + window)].any())
+    start = ignore.items[i][1]
+    in_window = boxes[(frames >= start) & (frames < start + window)]
+    a, b = ignore[i], positive[i]
+    assert len(a["boxes"]) == int((~in_window["occluded"]).sum()) and len(a["ignored"]) == int(in_window["occluded"].sum())
+    assert len(b["boxes"]) == len(in_window) and "ignored" not in b
+    with pytest.raises(ValueError, match="occluded must be one of"):
+        DogmaWindows(str(out), split, window=window, occluded="keep")
+
+
+def test_against_labels_occluded_label_boxes_score_as_hidden_truth(tiny_store, tmp_path):
+    from dogma_bench.evaluate.run import reference_tables
+    from dogma_bench.store import open_store
+
+    out = tmp_path / "s.zarr"
+    boxes = _with_occluded_labels(tiny_store, out)
+    store = open_store(out)
+    split = next(s for s, ids in store.splits.items() if "seq-00000" in ids)
+    ref = reference_tables(store, split, "labels")
+    assert np.array_equal(ref["visibility"].to_numpy() < 0.3, boxes["occluded"].to_numpy())
+    assert "visibility" not in reference_tables(open_store(tiny_store), split, "labels").columns
+
+
+def test_bridged_quality_counts_spanned_hidden_truth_wrong_and_false_bridges():
+    from dogma_bench.labels.quality import bridged_quality
+
+    frames = np.arange(30)
+    vis = np.where((frames >= 10) & (frames < 20), 0.0, 1.0)
+    truth = pd.DataFrame({"sequence": "s", "frame": frames, "track_id": 7, "x": 0.1 * frames, "y": 1.0, "width": 0.5,
+                          "length": 0.5, "yaw": 0.0, "visibility": vis, "cls": "pedestrian"})
+    right = truth.assign(track_id=0, occluded=vis < 0.3)
+    right.loc[right["frame"] == 15, "x"] += 0.2  # one box off by 0.2 m: IoU 0.43
+    q = bridged_quality(right, truth, 20.0)
+    assert q["bridges"] == 1 and q["wrong_bridges"] == 0 and q["spanned_hidden_truth"] == 10
+    assert q["spanned_recall@0.3"] == 1.0 and q["spanned_recall@0.5"] == pytest.approx(0.9)
+    assert q["hidden_recall@0.3"] == {"before": 0.0, "after": 1.0, "bridged": 1.0} and q["false_boxes"] == 0
+    assert q["centre"]["pairs"] == 10 and q["centre"]["median"] == pytest.approx(0.0)
+    # a bridge from this walker to another one, its hidden boxes on nothing
+    other = truth.assign(track_id=8, y=5.0, visibility=1.0)
+    wrong = pd.concat([right[right["frame"] < 10], right[right["frame"] >= 10].assign(y=5.0)], ignore_index=True)
+    q = bridged_quality(wrong, pd.concat([truth, other[other["frame"] >= 20]], ignore_index=True), 20.0)
+    assert q["bridges"] == 1 and q["wrong_bridges"] == 1 and q["false_boxes"] == 10 and q["spanned_hidden_truth"] == 0
