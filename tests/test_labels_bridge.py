@@ -219,6 +219,7 @@ def test_bridged_quality_counts_spanned_hidden_truth_wrong_and_false_bridges():
     assert q["bridges"] == 1 and q["wrong_bridges"] == 0 and q["spanned_hidden_truth"] == 10
     assert q["spanned_recall@0.3"] == 1.0 and q["spanned_recall@0.5"] == pytest.approx(0.9)
     assert q["hidden_recall@0.3"] == {"before": 0.0, "after": 1.0, "bridged": 1.0} and q["false_boxes"] == 0
+    assert q["hidden_between_visible"] == 10 and q["between_recall@0.3"]["after"] == 1.0
     assert q["centre"]["pairs"] == 10 and q["centre"]["median"] == pytest.approx(0.0)
     # a bridge from this walker to another one, its hidden boxes on nothing
     other = truth.assign(track_id=8, y=5.0, visibility=1.0)

@@ -56,7 +56,10 @@ def bridged_text(br: dict) -> str:
             f"{f(br['spanned_recall@0.5'])}; centre error median / RMSE {f(br['centre']['median'])} / {f(br['centre']['rmse'])} m "
             f"({br['centre']['pairs']} boxes at IoU >= 0.1)\n"
             f"hidden truth (visibility < 0.3 inside the grid, {br['hidden_truth']} boxes): recall@0.3 "
-            f"{f(hr[0.3]['before'])} -> {f(hr[0.3]['after'])}, @0.5 {f(hr[0.5]['before'])} -> {f(hr[0.5]['after'])} "
+            f"{f(hr[0.3]['before'])} -> {f(hr[0.3]['after'])}, @0.5 {f(hr[0.5]['before'])} -> {f(hr[0.5]['after'])}; "
+            f"of the {br['hidden_between_visible']} between two visible frames of their track, recall@0.3 "
+            f"{f(br['between_recall@0.3']['before'])} -> {f(br['between_recall@0.3']['after'])}, @0.5 "
+            f"{f(br['between_recall@0.5']['before'])} -> {f(br['between_recall@0.5']['after'])} "
             "(label boxes without the bridged ones -> all)")
 
 

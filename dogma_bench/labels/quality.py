@@ -231,6 +231,28 @@ def _end_truth(box: pd.DataFrame, truth: pd.DataFrame) -> int:
     return int(truth["track_id"].to_numpy()[iou.argmax()]) if iou.max() > 0 else -1
 
 
+def _between_visible(truth: pd.DataFrame, inside: np.ndarray, hidden: np.ndarray) -> np.ndarray:
+    """Per truth row: hidden, in a run of consecutive hidden frames of its track (inside the grid)
+    with a visible frame right before and right after it: what a bridge can span."""
+    out = np.zeros(len(truth), bool)
+    rows = truth[inside]
+    for _, g in rows.groupby(["sequence", "track_id"], sort=False):
+        g = g.sort_values("frame")
+        idx, f, h = g.index.to_numpy(), g["frame"].to_numpy(), hidden[g.index.to_numpy()]
+        i = 0
+        while i < len(f):
+            if not h[i]:
+                i += 1
+                continue
+            j = i
+            while j + 1 < len(f) and h[j + 1] and f[j + 1] == f[j] + 1:
+                j += 1
+            if i > 0 and j < len(f) - 1 and f[i - 1] == f[i] - 1 and f[j + 1] == f[j] + 1:
+                out[idx[i:j + 1]] = True
+            i = j + 1
+    return out
+
+
 def bridged_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: float,
                     min_visibility: float = MIN_VISIBILITY) -> dict:
     """The ``occluded`` label boxes (carried through a gap, ``dogma_bench/labels/bridge.py``)
@@ -245,7 +267,9 @@ def bridged_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     >= :data:`ASSOCIATION_IOU`. ``false_boxes``: bridged boxes that overlap no truth box at all in
     their frame. ``hidden_recall@IoU``: greedy matching (:func:`dogma_bench.metrics.match`) of
     every hidden truth box against all label boxes (``after``), the label boxes without the
-    bridged ones (``before``: what the labels hold without the bridge) and the bridged ones alone.
+    bridged ones (``before``: what the labels hold without the bridge) and the bridged ones alone;
+    ``between_recall@IoU`` the same over the hidden truth between two visible frames of its track
+    (``hidden_between_visible``: what a bridge can span; the rest enters or leaves hidden).
 
     ``boxes``: ``sequence, frame, track_id, occluded`` and the box columns; ``truth`` also
     ``track_id`` and ``visibility``.
@@ -257,11 +281,17 @@ def bridged_quality(boxes: pd.DataFrame, truth: pd.DataFrame, grid_half_extent: 
     occluded = boxes["occluded"].to_numpy(bool) if "occluded" in boxes.columns else np.zeros(len(boxes), bool)
     pred = boxes.assign(score=1.0).reset_index(drop=True)
     bridged = pred[occluded].reset_index(drop=True)
-    out: dict = {"hidden_truth": int(hidden_mask.sum()), "bridged_boxes": int(len(bridged))}
+    between = _between_visible(truth_all, inside, hidden_mask)
+    out: dict = {"hidden_truth": int(hidden_mask.sum()), "hidden_between_visible": int(between.sum()),
+                 "bridged_boxes": int(len(bridged))}
     for name, sel in (("before", pred[~occluded]), ("after", pred), ("bridged", bridged)):
         for thr in QUALITY_IOUS:
-            n = int((match(sel, hidden, thr)["truth_index"].to_numpy() >= 0).sum()) if len(hidden) and len(sel) else 0
-            out.setdefault(f"hidden_recall@{thr}", {})[name] = n / len(hidden) if len(hidden) else None
+            found = np.zeros(len(truth_all), bool)
+            if len(hidden) and len(sel):
+                ti = match(sel, hidden, thr)["truth_index"].to_numpy()
+                found[ti[ti >= 0]] = True
+            out.setdefault(f"hidden_recall@{thr}", {})[name] = float(found[hidden_mask].mean()) if len(hidden) else None
+            out.setdefault(f"between_recall@{thr}", {})[name] = float(found[between].mean()) if between.any() else None
     best, _ = _best_overlap(bridged, truth_all) if len(bridged) else (np.zeros(0), None)
     out["false_boxes"] = int((best <= 0).sum())
     t_by_frame = {k: g for k, g in truth_all.groupby(["sequence", "frame"], sort=False)}
