@@ -44,6 +44,20 @@ def test_short_gaps_stay_unflagged_and_bridging_can_be_turned_off():
     assert off["track_id"].nunique() == 2 and not off["occluded"].any()
 
 
+def test_a_walker_who_turns_while_hidden_is_carried_through():
+    # east at 1.4 m/s, then 45 degrees left from frame 37 (hidden 20-39): the backward prediction
+    # from after the turn misses by 1.9 m, the forward one by 0.3 m
+    heading = np.where(np.arange(70) < 37, 0.0, np.pi / 4)
+    steps = 1.4 * DT * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+    pos = np.array([-5.0, 1.0]) + np.vstack([np.zeros(2), np.cumsum(steps, axis=0)[:-1]])
+    dets = [np.zeros((0, 6)) if 20 <= t < 40 else np.array([[*pos[t], 0.5, 0.4, 0.0, 6.0]]) for t in range(70)]
+    boxes = label_tracks(dets, DT)
+    assert boxes["track_id"].nunique() == 1 and boxes["occluded"].sum() == 20
+    occ = boxes[boxes["occluded"]]
+    err = np.hypot(occ["x"] - pos[occ["frame"], 0], occ["y"] - pos[occ["frame"], 1])
+    assert err.max() < 0.5
+
+
 def test_two_different_objects_are_not_joined():
     leaving = _walker((-5.0, 1.0), (1.4, 0.0), 70, range(20, 70))
     arriving = _walker((0.0, -6.0), (0.0, 1.4), 70, range(0, 45))  # elsewhere, another direction

@@ -4,14 +4,15 @@ The association (``tracks._associate``) continues a track unseen for up to ``Tra
 frames; a road user hidden longer (a pedestrian behind a parked car for seconds) comes back as a
 new track. The label generator sees the whole sequence, so it can look at both sides of a gap:
 
-1. Every track *fragment* long and solid enough to be kept on its own (``min_frames``
+1. Every track *fragment* long and solid enough to be kept on its own (``min_detections``
    detections, median region of ``min_cells``) gets an end state and a start state: position and
-   velocity from a straight-line fit to its last / first ``end_frames`` detections.
+   velocity from a straight-line fit to its last / first ``end_frames`` detections seen whole.
 2. A pair (earlier fragment ``A``, later fragment ``B``, ``B`` starting after ``A`` ends, the gap
    at most ``max_seconds``) is a candidate when the constant-velocity prediction forward from
-   ``A`` lands near ``B``'s start *and* the one backward from ``B`` lands near ``A``'s end
-   (both within ``gate + gate_rate * gap``), the speed across the gap is possible and the two
-   fragments have the same size. The path through the gap (a cubic Hermite spline through the two
+   ``A`` lands near ``B``'s start and the one backward from ``B`` lands near ``A``'s end: their
+   mean miss within ``gate + gate_rate * gap``, the worse within ``worse_side`` times that (an
+   object that turns behind the occluder near one end is predicted well from that end only); the
+   speed across the gap is possible and the two fragments have the same size. The path through the gap (a cubic Hermite spline through the two
    end states) must not run over ground the filter saw free: at most ``max_free_share`` of the
    cells under it may have ``P_O < free_below`` (a hidden object sits on unknown cells; one on
    cells seen free would have been seen).
@@ -46,9 +47,11 @@ class BridgeRule:
     end_frames: int = 10  # detections at each end of a fragment its end state is fitted to
     gate: float = 0.6  # m: how far each side's prediction may miss the other side, at no gap
     gate_rate: float = 0.4  # m per s of gap added to the gate (a walker changes pace and course)
+    worse_side: float = 2.0  # the worse of the two predictions may miss by this many gates (a turn near one end)
+    min_detections: int = 5  # a fragment needs this many detections to be bridged
     size_margin: float = 0.3  # m the fragments' shorter and longer sides may differ by ...
     size_tolerance: float = 0.35  # ... or this share of the larger, whichever is more
-    max_free_share: float = 0.25  # of the cells under the path through the gap seen free
+    max_free_share: float = 0.5  # of the cells under the path through the gap seen free
     free_below: float = 0.35  # P_O below which a cell counts as seen free (CellRule's free)
     fill: str = "hermite"  # the hidden frames: "hermite" (spline through the end states) or "linear"
     whole_share: float = 0.6  # a region below this share of its fragment's median cells is partly hidden
@@ -133,7 +136,7 @@ def _free_share(path: np.ndarray, frames: np.ndarray, half_side: float, p_occ: n
     return free / total if total else 0.0
 
 
-def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frames: int, min_cells: float,
+def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_cells: float,
                      max_speed: float, p_occ: np.ndarray | None = None, origin: np.ndarray | None = None,
                      resolution: float = 0.2) -> list[tuple[Track, list[tuple[int, int]]]]:
     """Join the fragments of ``tracks`` across gaps (module docs); returns every track (joined or
@@ -148,7 +151,7 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
         return [(t, []) for t in tracks]
     # each gap: (last frame seen, first frame seen again, last seen whole, first seen whole again)
     eligible = [k for k, t in enumerate(tracks)
-                if len(t) >= min_frames and np.median([b[5] for _, b in t]) >= min_cells]
+                if len(t) >= rule.min_detections and np.median([b[5] for _, b in t]) >= min_cells]
     states = {k: end_state(tracks[k], dt, rule.end_frames, rule.whole_share) for k in eligible}
     max_gap = int(round(rule.max_seconds / dt))
     big = 1e6
@@ -172,7 +175,7 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_frame
             gate = rule.gate + rule.gate_rate * span
             err_fwd = np.hypot(*(sa.end + sa.v_end * span - sb.start))
             err_bwd = np.hypot(*(sb.start - sb.v_start * span - sa.end))
-            if max(err_fwd, err_bwd) > gate:
+            if 0.5 * (err_fwd + err_bwd) > gate or max(err_fwd, err_bwd) > rule.worse_side * gate:
                 continue
             if p_occ is not None and gap > 1:
                 hidden = np.arange(sa.last + 1, sb.first)

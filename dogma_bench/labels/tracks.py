@@ -242,7 +242,7 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
             raise ValueError(f"sensor must be [T, 2] = [{len(dets)}, 2], got {sensor.shape}")
     parts = []
     origin = None if sensor is None else np.asarray(sensor, dtype=np.float64)
-    joined = bridge_fragments(_associate(dets, dt, rule), dt, bridge, rule.min_frames, rule.min_cells, rule.max_speed,
+    joined = bridge_fragments(_associate(dets, dt, rule), dt, bridge, rule.min_cells, rule.max_speed,
                               p_occ=p_occ, origin=origin, resolution=resolution)
     for track, gaps in joined:
         refined = _refine(track, dt, rule, lookup, sensor, resolution, blur, near_blur, far_blur)
