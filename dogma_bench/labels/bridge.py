@@ -223,9 +223,9 @@ def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int, int, int]], dt: fl
             continue
         before = (frames <= w0) & (frames > w0 - k)
         after = (frames >= w1) & (frames < w1 + k)
-        _, v0 = _line_fit(frames[before], pos[before], w0, dt)
-        _, v1 = _line_fit(frames[after], pos[after], w1, dt)
-        path, vel = hermite_path(pos[frames == w0][0], v0, pos[frames == w1][0], v1, w0, w1, frames[inside], dt)
+        p0, v0 = _line_fit(frames[before], pos[before], w0, dt)
+        p1, v1 = _line_fit(frames[after], pos[after], w1, dt)
+        path, vel = hermite_path(p0, v0, p1, v1, w0, w1, frames[inside], dt)
         boxes.loc[inside, "x"], boxes.loc[inside, "y"] = path[:, 0], path[:, 1]
         boxes.loc[inside, "vx"], boxes.loc[inside, "vy"] = vel[:, 0], vel[:, 1]
         moving = np.hypot(vel[:, 0], vel[:, 1]) > min_heading_speed
