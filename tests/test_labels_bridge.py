@@ -240,3 +240,24 @@ def test_bridged_quality_counts_spanned_hidden_truth_wrong_and_false_bridges():
     wrong = pd.concat([right[right["frame"] < 10], right[right["frame"] >= 10].assign(y=5.0)], ignore_index=True)
     q = bridged_quality(wrong, pd.concat([truth, other[other["frame"] >= 20]], ignore_index=True), 20.0)
     assert q["bridges"] == 1 and q["wrong_bridges"] == 1 and q["false_boxes"] == 10 and q["spanned_hidden_truth"] == 0
+
+
+def test_viewer_draws_occluded_label_boxes_faded_and_named_hidden():
+    from dogma_bench.viz.rerun_log import log_labels
+
+    logged = {}
+    rows = pd.DataFrame({"track_id": [1, 2], "x": [0.0, 1.0], "y": [0.0, 0.0], "width": 0.5, "length": 0.4, "yaw": 0.0,
+                         "occluded": [False, True]})
+    log_labels(lambda path, archetype: logged.__setitem__(path, archetype), rows, GridSpec(64, 64, 0.2), None)
+    strips = logged["grid/labels"]
+    assert strips.labels.as_arrow_array().to_pylist() == ["L1", "L2 hidden"]
+    alpha = [c & 0xFF for c in strips.colors.as_arrow_array().to_pylist()]  # packed RGBA
+    assert alpha[0] == 255 and alpha[1] < 255
+    assert log_labels(lambda path, archetype: None, rows.drop(columns="occluded"), GridSpec(64, 64, 0.2), None) is None
+
+
+def test_label_quality_refuses_no_bridge_with_stored(tiny_store, capsys):
+    from dogma_bench.cli import main
+
+    assert main(["label-quality", str(tiny_store), "--stored", "--no-bridge"]) == 2
+    assert "error: --no-bridge makes the labels anew" in capsys.readouterr().err
