@@ -54,21 +54,22 @@ half_size = 40.0
 building_setback = { min = 10.0, max = 15.0 }
 structure_density = 1.0
 cross_street = true
-curb_parking = 0.5
-kiosks = 5.0
-columns = 5.0
+curb_parking = 0.45
+kiosks = 3.0
+columns = 3.0
 
 [agents.pedestrian]
-count = 24
-stop_probability = 0.15
-behind_occluders = 0.8
-group_probability = 0.3
+count = 36
+stop_probability = 0.1
+behind_occluders = 0.9
+group_probability = 0.5
+group_max = 4
 
 [agents.cyclist]
 count = 3
 
 [agents.car]
-count = 3
+count = 9
 
 [rig]
 preset = "paper"

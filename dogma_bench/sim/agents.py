@@ -228,10 +228,17 @@ class Crowd:
             c = poly.mean(axis=0)
             u = (c - ego) / np.linalg.norm(c - ego)
             v = np.array([-u[1], u[0]])
+            # along the occluder's long side unless that points at the ego: walkers pass behind a
+            # row of parked cars along the row
+            edges = np.roll(poly, -1, axis=0) - poly
+            longest = edges[int(np.argmax(np.linalg.norm(edges, axis=1)))]
+            longest = longest / np.linalg.norm(longest)
+            if abs(longest @ u) < 0.7:
+                v = longest
             depth = float(((poly - c) @ u).max())
             half_span = float(np.abs((poly - c) @ v).max())
             behind = c + u * (depth + radius + float(self.rng.uniform(0.5, 2.5)))
-            reach = half_span + radius + float(self.rng.uniform(1.5, 6.0))
+            reach = half_span + radius + float(self.rng.uniform(1.0, 3.5))
             # each end pulled in toward the shadow until it stands on walkable ground
             ends = []
             for sign in (-1.0, 1.0):
@@ -341,7 +348,9 @@ class Crowd:
     def _add_group(self, leader: Agent) -> int:
         """With the class's ``group_probability``, companions walking beside ``leader`` on routes
         offset sideways by ``group_spacing`` (alternating sides), with its stops and about its speed.
-        A companion whose offset route or first pose is not free is left out. Returns how many joined."""
+        Where an offset route meets structure the companion parts from the group there and plans a
+        route of its own to an exit. A companion that cannot walk at least 3 m beside the leader, or
+        whose first pose is not free, is left out. Returns how many joined."""
         rec: AgentClassRecipe = getattr(self.recipe, leader.cls)
         if rec.group_probability <= 0 or self.rng.random() >= rec.group_probability:
             return 0
@@ -354,22 +363,17 @@ class Crowd:
             length = float(rec.length.sample(self.rng))
             cruise = leader.cruise_speed * float(np.clip(self.rng.normal(1.0, 0.03), 0.9, 1.1))
             offset = (1 if k % 2 == 0 else -1) * (k // 2 + 1) * spacing
-            if line.length < 2 * PATH_STEP:
+            if line.length < 3.0:
                 break
             curve = line.offset_curve(offset)
             if curve.is_empty or curve.geom_type != "LineString" or len(curve.coords) < 2:
                 continue
-            points = np.asarray(curve.coords)
             radius = 0.5 * np.hypot(width, length) + CONTACT_MARGIN
-            if not self._clear(points, radius):
+            path, heading, stops = self._beside(leader, np.asarray(curve.coords), radius, rec)
+            if path is None:
                 continue
-            path, heading = route_arrays(points)
-            stops = []
-            for s_stop, seconds in leader.stops:
-                p = leader.path[min(int(round(s_stop / PATH_STEP)), len(leader.path) - 1)]
-                stops.append((float(np.argmin(np.linalg.norm(path - p, axis=1))) * PATH_STEP, seconds))
             mate = Agent(track_id=-1, cls=leader.cls, width=width, length=length, cruise_speed=cruise,
-                         path=path, heading=heading, free_roaming=True, stops=sorted(stops), speed=leader.speed)
+                         path=path, heading=heading, free_roaming=True, stops=stops, speed=leader.speed)
             if not self._pose_is_free(mate, 0.0, margin=0.3):
                 continue
             mate.track_id = self.next_id
@@ -377,6 +381,40 @@ class Crowd:
             self.agents.append(mate)
             added += 1
         return added
+
+    def _beside(self, leader: Agent, points: np.ndarray, radius: float, rec: AgentClassRecipe):
+        """A companion's route: the clear part of the offset polyline ``points`` from its start,
+        then (if it was cut short) a route of its own to an exit; its stops where the leader's are.
+        ``(None, None, None)`` when less than 3 m of it is clear."""
+        path, _ = route_arrays(points)
+        blocked = self._obstacles(radius)
+        step = 5  # test every half metre
+        cut = len(path)
+        for i in range(0, len(path), step):
+            if blocked.intersects(shapely.Point(path[i])):
+                cut = max(i - step, 0)
+                break
+        if cut * PATH_STEP < 3.0:
+            return None, None, None
+        own = []
+        if cut < len(path):
+            planned = self._free_route(path[cut], leader.cls, radius, rec)
+            if planned is None:
+                return None, None, None
+            tail, _, tail_stops = planned
+            own = [(cut * PATH_STEP + s_stop, seconds) for s_stop, seconds in tail_stops]
+            path, heading = route_arrays(np.concatenate([path[:cut], tail]))
+        else:
+            path, heading = route_arrays(path)
+        if not self._clear(path[::step], radius):
+            return None, None, None
+        stops = []
+        for s_stop, seconds in leader.stops:
+            p = leader.path[min(int(round(s_stop / PATH_STEP)), len(leader.path) - 1)]
+            i = int(np.argmin(np.linalg.norm(path - p, axis=1)))
+            if i < cut:
+                stops.append((i * PATH_STEP, seconds))
+        return path, heading, sorted(stops + own)
 
     def populate(self) -> None:
         """Place the recipe's counts of agents anywhere along their routes (frame 0); a group

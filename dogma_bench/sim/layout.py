@@ -190,7 +190,7 @@ def _curb_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: 
     for side in (1, -1):
         x = -f.H - 3.0
         while x < f.H + 3.0:
-            slot = float(rng.uniform(5.4, 7.0))
+            slot = float(rng.uniform(6.5, 8.5))
             car_len = float(rng.uniform(3.9, 4.9))
             car_w = float(rng.uniform(1.7, 1.9))
             if rng.random() < scene.curb_parking:
@@ -213,7 +213,7 @@ def _kiosks_and_columns(f: _Frame, scene: SceneRecipe, rng: np.random.Generator,
             continue
         for _ in range(int(rng.poisson(scene.kiosks))):
             for _attempt in range(10):
-                length, depth = float(rng.uniform(1.8, 3.6)), float(rng.uniform(1.2, 2.4))
+                length, depth = float(rng.uniform(2.0, 4.0)), float(rng.uniform(1.2, 2.4))
                 kx, ky = float(rng.uniform(-f.H, f.H)), side * float(rng.uniform(lo + depth / 2, max(lo + depth / 2, hi - depth / 2)))
                 poly = box_corners(kx, ky, depth, length, float(rng.normal(0.0, 0.05)))
                 if _fits(pieces, forbidden, poly, 1.6):
