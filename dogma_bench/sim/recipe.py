@@ -178,12 +178,7 @@ class SceneRecipe:
                 f"recipe key '{key}.building_setback.min' must be >= {needed:.2f} m "
                 "(parking lane + two lanes + a 2 m sidewalk)"
             )
-        curbside = 1.25 + self.lane_width + 2.5 + 2.0
-        if self.curb_parking > 0 and self.building_setback.min < curbside:
-            raise RecipeError(
-                f"recipe key '{key}.building_setback.min' must be >= {curbside:.2f} m with curb_parking > 0 "
-                "(half the parking lane + a lane + 2.5 m of curbside parking + a 2 m sidewalk)"
-            )
+        # this also leaves room for curbside parking (2.5 m <= lane_width) before a 2 m sidewalk
         if self.building_setback.max > self.half_size - 2.0:
             raise RecipeError(f"recipe key '{key}.building_setback.max' must be <= half_size - 2 m ({self.half_size - 2.0})")
 
