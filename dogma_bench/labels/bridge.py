@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.interpolate import CubicHermiteSpline
 from scipy.optimize import linear_sum_assignment
 
 __all__ = ["BridgeRule", "bridge_fragments", "fill_gaps", "EndState"]
@@ -82,12 +81,23 @@ class EndState:
 
 
 def _line_fit(frames: np.ndarray, pos: np.ndarray, at: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Position at frame ``at`` and velocity (m/s) of the least-squares line through ``pos`` ``[n, 2]``."""
+    """Position at frame ``at`` and velocity (m/s) of the least-squares line through ``pos`` ``[n, 2]``.
+
+    Written out (means and sums) rather than ``np.polyfit``: its LAPACK solver rounds differently
+    per CPU, and the labels must be the same bits everywhere (docs/determinism.md)."""
     if len(frames) < 2:
         return pos[-1].astype(np.float64), np.zeros(2)
     t = (frames - at) * dt
-    slope, intercept = np.polyfit(t, pos, 1)
-    return intercept, slope
+    tm = t.mean()
+    dtm = t - tm
+    pm = pos.mean(axis=0)
+    slope = (dtm[:, None] * (pos - pm)).sum(axis=0) / (dtm * dtm).sum()
+    return pm - slope * tm, slope
+
+
+def _norm(v: np.ndarray) -> float:
+    """Length of a 2-vector from exact operations (``np.hypot`` and ``np.linalg.norm`` are not)."""
+    return float(np.sqrt(v[0] * v[0] + v[1] * v[1]))
 
 
 def end_state(track: Track, dt: float, end_frames: int, whole_share: float) -> EndState:
@@ -109,10 +119,19 @@ def end_state(track: Track, dt: float, end_frames: int, whole_share: float) -> E
 def hermite_path(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, f0: int, f1: int,
                  frames: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Positions ``[n, 2]`` (m) and velocities ``[n, 2]`` (m/s) at ``frames`` of the cubic Hermite
-    spline from ``p0`` with velocity ``v0`` at frame ``f0`` to ``p1``, ``v1`` at ``f1``."""
-    spline = CubicHermiteSpline([f0 * dt, f1 * dt], np.stack([p0, p1]), np.stack([v0, v1]), axis=0)
-    t = np.asarray(frames, dtype=np.float64) * dt
-    return spline(t), spline(t, 1)
+    spline from ``p0`` with velocity ``v0`` at frame ``f0`` to ``p1``, ``v1`` at ``f1``.
+
+    The four basis polynomials written out rather than ``scipy.interpolate.CubicHermiteSpline``:
+    plain products and sums give the same bits on every CPU (docs/determinism.md)."""
+    span = (f1 - f0) * dt
+    s = ((np.asarray(frames, dtype=np.float64) - f0) / (f1 - f0))[:, None]
+    s2 = s * s
+    s3 = s2 * s
+    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    pos = h00 * p0 + h10 * span * v0 + h01 * p1 + h11 * span * v1
+    d00, d10, d01, d11 = 6 * s2 - 6 * s, 3 * s2 - 4 * s + 1, -6 * s2 + 6 * s, 3 * s2 - 2 * s
+    vel = (d00 * p0 + d01 * p1) / span + d10 * v0 + d11 * v1
+    return pos, vel
 
 
 def _free_share(path: np.ndarray, frames: np.ndarray, half_side: float, p_occ: np.ndarray, origin: np.ndarray,
@@ -167,14 +186,14 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_cells
             if gap < 1 or gap > max_gap:
                 continue
             span = (sb.whole_first - sa.whole_last) * dt  # between the states' frames
-            if np.hypot(*(sb.start - sa.end)) > max_speed * span:
+            if _norm(sb.start - sa.end) > max_speed * span:
                 continue
             tol = np.maximum(rule.size_margin, rule.size_tolerance * np.maximum(sa.sides, sb.sides))
             if (np.abs(sa.sides - sb.sides) > tol).any():
                 continue
             gate = rule.gate + rule.gate_rate * span
-            err_fwd = np.hypot(*(sa.end + sa.v_end * span - sb.start))
-            err_bwd = np.hypot(*(sb.start - sb.v_start * span - sa.end))
+            err_fwd = _norm(sa.end + sa.v_end * span - sb.start)
+            err_bwd = _norm(sb.start - sb.v_start * span - sa.end)
             if 0.5 * (err_fwd + err_bwd) > gate or max(err_fwd, err_bwd) > rule.worse_side * gate:
                 continue
             if p_occ is not None and gap > 1:
@@ -203,14 +222,13 @@ def bridge_fragments(tracks: list[Track], dt: float, rule: BridgeRule, min_cells
     return out
 
 
-def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int, int, int]], dt: float, rule: BridgeRule,
-              min_heading_speed: float) -> pd.DataFrame:
+def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int, int, int]], dt: float, rule: BridgeRule) -> pd.DataFrame:
     """Mark the hidden frames of a refined track's bridged ``gaps`` (:func:`bridge_fragments`)
     ``occluded`` and, with ``rule.fill == "hermite"``, place them and the partly hidden frames
     around them on the spline through the refined states where the object was last and again
-    seen whole (positions from the refined boxes, velocities fitted to ``end_frames`` of them),
-    with velocity and heading from the spline (the refined heading where it is slower than
-    ``min_heading_speed``). ``boxes``: one track, a row per frame from first to last."""
+    seen whole (positions and velocities from lines fitted to ``end_frames`` refined boxes on
+    each side), velocity from the spline; the heading stays the refined one (from the motion
+    across the gap). ``boxes``: one track, a row per frame from first to last."""
     boxes = boxes.copy()
     boxes["occluded"] = False
     frames = boxes["frame"].to_numpy()
@@ -228,7 +246,4 @@ def fill_gaps(boxes: pd.DataFrame, gaps: list[tuple[int, int, int, int]], dt: fl
         path, vel = hermite_path(p0, v0, p1, v1, w0, w1, frames[inside], dt)
         boxes.loc[inside, "x"], boxes.loc[inside, "y"] = path[:, 0], path[:, 1]
         boxes.loc[inside, "vx"], boxes.loc[inside, "vy"] = vel[:, 0], vel[:, 1]
-        moving = np.hypot(vel[:, 0], vel[:, 1]) > min_heading_speed
-        yaw = boxes.loc[inside, "yaw"].to_numpy()
-        boxes.loc[inside, "yaw"] = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), yaw)
     return boxes

@@ -247,7 +247,7 @@ def label_tracks(dets: list[np.ndarray], dt: float, rule: TrackRule | None = Non
     for track, gaps in joined:
         refined = _refine(track, dt, rule, lookup, sensor, resolution, blur, near_blur, far_blur)
         if refined is not None:
-            refined = fill_gaps(refined, gaps, dt, bridge, rule.min_heading_speed)
+            refined = fill_gaps(refined, gaps, dt, bridge)
             parts.append(refined.assign(track_id=len(parts)))
     if not parts:
         empty = pd.DataFrame({c: pd.Series(dtype="float64") for c in LABEL_COLUMNS})
