@@ -307,7 +307,8 @@ def test_learning_rate_schedule_and_old_configs():
                                                           "weight_decay": 1e-7}})
     assert old.loss == "paper" and old.centre_offsets is False and old.log_sizes is False
     for bad, match in ((dict(loss="focal"), "loss must be one of"), (dict(supervision="oracle"), "supervision must be one of"),
-                       (dict(lr_schedule="step"), "lr_schedule must be one of")):
+                       (dict(lr_schedule="step"), "lr_schedule must be one of"),
+                       (dict(occluded_labels="keep"), "occluded_labels must be one of")):
         with pytest.raises(TrainError, match=match):
             TrainConfig(**bad)
 
