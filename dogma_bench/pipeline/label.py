@@ -42,7 +42,11 @@ def label_sequence(group: zarr.Group, grid, dt: float, params: LabelParams, mass
     poses = group["ego_pose"][...]
     if masses is None:
         masses = group["dogma"][:, :2]  # m_occ and m_free are all the rule reads
-    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses)
+    variance = None
+    if np.abs(poses[:, :2] - poses[:1, :2]).max() > 0.1 * grid.resolution:  # a moving ego also checks the filter's velocity variance
+        variance = group["dogma"][:, 4:6].astype(np.float32).sum(axis=1)
+    cells, boxes = labels_from_occupancy(occupancy_probability(masses), grid, dt, params, ego_poses=poses,
+                                         velocity_variance=variance)
     arr = labels["cells"]
     cells = np.asarray(cells, dtype=arr.dtype)
     arr[...] = cells  # one call: the store encodes the frames' chunks together
