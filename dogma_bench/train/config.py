@@ -28,7 +28,7 @@ import torch
 
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
-from dogma_bench.store.torch_dataset import CHANNEL_SETS
+from dogma_bench.store.torch_dataset import CHANNEL_SETS, OCCLUDED_LABELS
 from dogma_bench.train.data import SUPERVISIONS
 
 __all__ = ["BPTT_MODES", "LOSSES", "LR_SCHEDULES", "WITHHOLD_REGIONS", "TrainConfig", "TrainError", "preset_for_grid"]
@@ -71,6 +71,7 @@ class TrainConfig:
     workers: int = 0                    # DataLoader worker processes
     loss: str = "balanced"              # "balanced" or "paper" (the paper's loss exactly)
     supervision: str = "labels"         # targets from "labels" (the paper's protocol) or "truth"
+    occluded_labels: str = "ignore"     # label boxes carried through occlusions: "ignore" or "positive"
     paper_loss: LossWeights = field(default_factory=LossWeights)
     balanced_loss: BalancedLoss = field(default_factory=BalancedLoss)
     centre_offsets: bool | None = None  # the optional centre head (None: on with the balanced loss)
@@ -101,7 +102,8 @@ class TrainConfig:
         except (TypeError, ValueError) as err:
             raise TrainError(f"loss: {err}") from None
         for key, allowed in (("loss", LOSSES), ("supervision", SUPERVISIONS), ("lr_schedule", LR_SCHEDULES),
-                             ("bptt", BPTT_MODES), ("withhold_region", WITHHOLD_REGIONS)):
+                             ("bptt", BPTT_MODES), ("withhold_region", WITHHOLD_REGIONS),
+                             ("occluded_labels", OCCLUDED_LABELS)):
             if getattr(self, key) not in allowed:
                 raise TrainError(f"{key} must be one of {', '.join(allowed)}, got {getattr(self, key)!r}")
         beyond_paper = self.loss == "balanced"

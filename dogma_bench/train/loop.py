@@ -128,7 +128,8 @@ def _datasets(config: TrainConfig, store, data, channels: list[str]):
 
     def windows_of(split: str, window: int, stride: int) -> DogmaWindows:
         return DogmaWindows(data, split, window=window, stride=stride, channels=channels, truth_cells=truth,
-                            boxes="truth" if truth else "labels", hidden_horizon=config.truth_horizon)
+                            boxes="truth" if truth else "labels", hidden_horizon=config.truth_horizon,
+                            occluded=config.occluded_labels)
 
     # stateful runs read windows anywhere in a sequence: the dataset's window is only the budget's
     window = config.window if config.bptt == "windows" else config.longest_window + config.burn_in
