@@ -20,7 +20,7 @@ import shapely
 from shapely.geometry import LineString, Polygon
 from shapely.prepared import prep
 
-from dogma_bench import detmath
+from dogma_bench import detmath, detrandom
 from dogma_bench.conventions import CLASSES
 from dogma_bench.geometry import box_corners, fillet_path, rects_overlap, resample_path
 from dogma_bench.sim.layout import StaticWorld
@@ -129,6 +129,12 @@ def _distance(p: np.ndarray, q: np.ndarray) -> float:
     return float(np.sqrt(dx * dx + dy * dy))
 
 
+def _dot2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products of the 2-vectors ``a`` (``[..., 2]``) with ``b`` (``[2]`` or ``[..., 2]``),
+    written out (``@`` is a BLAS call whose kernels differ by CPU)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
 def _corners(x: float, y: float, width: float, length: float, yaw: float) -> np.ndarray:
     """``box_corners`` for one box, without array broadcasting (the simulator's hot path)."""
     s, c = detmath.nb_sincos(yaw)
@@ -232,25 +238,25 @@ class Crowd:
         ego = self._ego_position()
         if ego is None or not self.occluders:
             return None
-        near = [p for p in self.occluders if OCCLUDER_REACH[0] <= np.linalg.norm(p.mean(axis=0) - ego) <= OCCLUDER_REACH[1]]
+        near = [p for p in self.occluders if OCCLUDER_REACH[0] <= _distance(p.mean(axis=0), ego) <= OCCLUDER_REACH[1]]
         if not near:
             return None
         # one of the three nearest to the walker, so that it gets there within a sequence
-        order = np.argsort([np.linalg.norm(p.mean(axis=0) - start) for p in near], kind="stable")
+        order = np.argsort([_distance(p.mean(axis=0), start) for p in near], kind="stable")
         for _ in range(tries):
             poly = near[int(order[int(self.rng.integers(min(3, len(near))))])]
             c = poly.mean(axis=0)
-            u = (c - ego) / np.linalg.norm(c - ego)
+            u = (c - ego) / _distance(c, ego)
             v = np.array([-u[1], u[0]])
             # along the occluder's long side unless that points at the ego: walkers pass behind a
             # row of parked cars along the row
             edges = np.roll(poly, -1, axis=0) - poly
-            longest = edges[int(np.argmax(np.linalg.norm(edges, axis=1)))]
-            longest = longest / np.linalg.norm(longest)
-            if abs(longest @ u) < 0.7:
+            longest = edges[int(np.argmax(_dot2(edges, edges)))]
+            longest = longest / float(np.sqrt(_dot2(longest, longest)))
+            if abs(_dot2(longest, u)) < 0.7:
                 v = longest
-            depth = float(((poly - c) @ u).max())
-            half_span = float(np.abs((poly - c) @ v).max())
+            depth = float(_dot2(poly - c, u).max())
+            half_span = float(np.abs(_dot2(poly - c, v)).max())
             behind = c + u * (depth + radius + float(self.rng.uniform(0.5, 2.5)))
             reach = half_span + radius + float(self.rng.uniform(1.0, 3.5))
             # each end pulled in toward the shadow until it stands on walkable ground
@@ -261,7 +267,7 @@ class Crowd:
             a, b = ends
             if a is None or b is None:
                 continue
-            if np.linalg.norm(b - start) < np.linalg.norm(a - start):
+            if _distance(b, start) < _distance(a, start):
                 a, b = b, a
             if self._clear(np.stack([start, a]), radius) and self._clear(np.stack([a, b]), radius):
                 return [a, b]
@@ -375,7 +381,7 @@ class Crowd:
         for k in range(companions):
             width = float(rec.width.sample(self.rng))
             length = float(rec.length.sample(self.rng))
-            cruise = leader.cruise_speed * float(np.clip(self.rng.normal(1.0, 0.03), 0.9, 1.1))
+            cruise = leader.cruise_speed * float(np.clip(detrandom.normal(self.rng, 1.0, 0.03), 0.9, 1.1))
             offset = (1 if k % 2 == 0 else -1) * (k // 2 + 1) * spacing
             if line.length < 3.0:
                 break

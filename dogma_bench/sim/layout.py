@@ -197,7 +197,7 @@ def _curb_cars(f: _Frame, scene: SceneRecipe, rng: np.random.Generator, pieces: 
             if rng.random() < scene.curb_parking:
                 cx = x + slot / 2 + float(rng.uniform(-0.3, 0.3))
                 cy = side * (f.carriage + CURB_GAP + car_w / 2 + float(rng.uniform(0.0, 0.15)))
-                yaw = float(rng.normal(0.0, 0.02)) + (0.0 if side == -1 else np.pi)
+                yaw = float(detrandom.normal(rng, 0.0, 0.02)) + (0.0 if side == -1 else np.pi)
                 poly = _ccw(box_corners(cx, cy, car_w, car_len, yaw))
                 if _fits(pieces, forbidden, poly, 0.4):
                     pieces.add(poly, "parked_car")
@@ -212,15 +212,15 @@ def _kiosks_and_columns(f: _Frame, scene: SceneRecipe, rng: np.random.Generator,
         lo, hi = f.carriage + 1.0, abs(front) - 2.0
         if hi <= lo:
             continue
-        for _ in range(int(rng.poisson(scene.kiosks))):
+        for _ in range(detrandom.poisson(rng, scene.kiosks)):
             for _attempt in range(10):
                 length, depth = float(rng.uniform(2.0, 4.0)), float(rng.uniform(1.2, 2.4))
                 kx, ky = float(rng.uniform(-f.H, f.H)), side * float(rng.uniform(lo + depth / 2, max(lo + depth / 2, hi - depth / 2)))
-                poly = box_corners(kx, ky, depth, length, float(rng.normal(0.0, 0.05)))
+                poly = box_corners(kx, ky, depth, length, float(detrandom.normal(rng, 0.0, 0.05)))
                 if _fits(pieces, forbidden, poly, 1.6):
                     pieces.add(_ccw(poly), "kiosk")
                     break
-        for _ in range(int(rng.poisson(scene.columns))):
+        for _ in range(detrandom.poisson(rng, scene.columns)):
             for _attempt in range(10):
                 radius = float(rng.uniform(0.45, 0.7))
                 cx, cy = float(rng.uniform(-f.H, f.H)), side * float(rng.uniform(lo + radius, max(lo + radius, hi - radius)))
