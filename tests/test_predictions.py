@@ -10,7 +10,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dogma_bench.naive import naive_predict
-from dogma_bench.evaluate.predictions import PredictionError, read_predictions, validate_predictions, write_predictions
+from dogma_bench.evaluate.predictions import (
+    DYNAMIC_CHUNK_FRAMES,
+    PredictionError,
+    block_frames,
+    read_predictions,
+    validate_predictions,
+    write_predictions,
+)
 from dogma_bench.pipeline import build_store
 from dogma_bench.store import open_store
 from tests.conftest import DATASETS
@@ -68,6 +75,9 @@ def _write(tmp_path, store, boxes, dynamic, name="p.zarr", **meta):
     (lambda b, d, s: (b, {k: v[:-12] for k, v in d.items()}), "12 frames of sequence"),
     (lambda b, d, s: (b, {k: v[:, :10] for k, v in d.items()}), "grid"),
     (lambda b, d, s: (b, {k: np.where(v > 0.9, np.nan, v) for k, v in d.items()}), "NaN or inf cells"),
+    (lambda b, d, s: (b, {k: np.where(v > 0.9, -0.25, v) for k, v in d.items()}), "scores outside [0, 1]"),
+    (lambda b, d, s: (b, {k: np.where(v > 0.9, 1.5, v) for k, v in d.items()}), "scores outside [0, 1]"),
+    (lambda b, d, s: (b, {k: np.where(v > 0.9, np.inf, v) for k, v in d.items()}), "NaN or inf cells"),
     (lambda b, d, s: (b.assign(score=b["score"] + 2.0), d), "scores outside [0, 1]"),
     (lambda b, d, s: (b.assign(width=-b["width"]), d), "negative width or length"),
     (lambda b, d, s: (pd.concat([b, b.iloc[:3]]), d), "3 boxes are duplicates"),
@@ -149,3 +159,65 @@ def test_fuzzed_reader_only_ever_refuses_cleanly(good, store_path, tmp_path_fact
         validate_predictions(pred, open_store(store_path), "test")
     except PredictionError:
         pass
+
+
+def _one_frame_per_chunk(path) -> None:
+    """Store every ``dynamic`` array of the set at ``path`` again with one frame per chunk (the
+    layout of sets written before several frames shared a chunk)."""
+    dynamic = zarr.open_group(path, mode="r+")["dynamic"]
+    for seq in list(dynamic.keys()):
+        values = dynamic[seq][...]
+        dynamic.create_array(seq, data=values, chunks=(1, *values.shape[1:]), overwrite=True,
+                             dimension_names=["frame", "row", "col"])
+
+
+def test_sets_with_one_frame_per_chunk_score_as_the_written_layout(store_path, good, tmp_path):
+    from dogma_bench.evaluate import evaluate
+
+    store = open_store(store_path)
+    seq = store.split("test")[0]
+    written = zarr.open_group(good, mode="r")["dynamic"][seq]
+    assert written.chunks == (DYNAMIC_CHUNK_FRAMES, *store.grid.shape) and written.shape[0] > DYNAMIC_CHUNK_FRAMES
+    legacy = tmp_path / "legacy.zarr"
+    shutil.copytree(good, legacy)
+    _one_frame_per_chunk(legacy)
+    assert zarr.open_group(legacy, mode="r")["dynamic"][seq].chunks == (1, *store.grid.shape)
+    pred = read_predictions(legacy)
+    validate_predictions(pred, store, "test")
+    assert np.array_equal(pred.dynamic(seq), read_predictions(good).dynamic(seq))
+    new, _ = evaluate([good], store_path)
+    old, _ = evaluate([legacy], store_path)
+    assert list(new.values()) == list(old.values())
+
+
+def test_scores_at_the_unit_interval_edges_are_accepted(store_path, naive, tmp_path):
+    """0, -0, the least subnormal and 1 are scores in [0, 1]; the next float16 above 1 is not."""
+    store = open_store(store_path)
+    boxes, dynamic = naive
+    edges = np.array([0.0, -0.0, np.float16(2.0 ** -24), 1.0], np.float16)
+    tiled = {k: np.resize(edges, v.shape).astype(np.float16) for k, v in dynamic.items()}
+    pred = _write(tmp_path, store, boxes, tiled, name="edges.zarr")
+    validate_predictions(pred, store, "test", keep_dynamic=True)
+    seq = store.split("test")[0]
+    assert np.array_equal(pred.dynamic(seq), tiled[seq].astype(np.float32))
+    above = {k: np.where(v == 1.0, np.nextafter(np.float16(1), np.float16(2)), v) for k, v in tiled.items()}
+    pred = _write(tmp_path, store, boxes, above, name="above.zarr")
+    with pytest.raises(PredictionError, match=r"scores outside \[0, 1\]"):
+        validate_predictions(pred, store, "test")
+
+
+def test_dynamic_cells_are_the_blocks_values_there(good, store_path):
+    store = open_store(store_path)
+    seq = store.split("test")[0]
+    pred = read_predictions(good)
+    validate_predictions(pred, store, "test", keep_dynamic=True)
+    block = slice(0, block_frames(store.grid.rows * store.grid.cols))
+    assert (seq, block.start, block.stop) in pred._kept
+    full = read_predictions(good).dynamic(seq, block).ravel()
+    rng = np.random.default_rng(3)
+    positions = [np.sort(rng.choice(full.size, 500, replace=False)).astype(np.int32), np.zeros(0, np.int64)]
+    cells = pred.dynamic_cells(seq, block, positions)  # the block validation kept
+    assert [c.dtype for c in cells] == [np.float32, np.float32]
+    assert np.array_equal(cells[0], full[positions[0]]) and len(cells[1]) == 0
+    assert (seq, block.start, block.stop) not in pred._kept
+    assert np.array_equal(pred.dynamic_cells(seq, block, positions[:1])[0], full[positions[0]])  # read again

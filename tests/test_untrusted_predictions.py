@@ -101,7 +101,7 @@ def test_chunk_linked_to_dev_zero_and_a_fifo_are_refused(clean, tmp_path, capsys
     os.symlink("/dev/zero", chunk)
     _refused(capsys, ["evaluate", bad, "--data", store_path, "--out", tmp_path / "r"], "/dev/zero", "outside the folder")
     fifo = _copy(pred, tmp_path / "fifo.zarr")
-    chunk = fifo / "dynamic" / seq / "c" / "1" / "0" / "0"
+    chunk = fifo / "dynamic" / seq / "c" / "0" / "0" / "0"
     chunk.unlink()
     os.mkfifo(chunk)  # a read would block forever
     _refused(capsys, ["evaluate", fifo, "--data", store_path, "--out", tmp_path / "r"], "not a regular file")
@@ -112,6 +112,9 @@ def test_chunk_linked_to_dev_zero_and_a_fifo_are_refused(clean, tmp_path, capsys
 def test_link_inside_the_set_is_read(clean, tmp_path):
     work, store_path, pred, seq = clean
     inside = _copy(pred, tmp_path / "inside.zarr")
+    dynamic = zarr.open_group(inside, mode="r+")["dynamic"]
+    values = dynamic[seq][...]  # stored again one frame per chunk, so that frame 1 has a chunk of its own to link
+    dynamic.create_array(seq, data=values, chunks=(1, *values.shape[1:]), overwrite=True, dimension_names=["frame", "row", "col"])
     chunks = inside / "dynamic" / seq / "c"
     (chunks / "1" / "0" / "0").unlink()
     os.symlink(chunks / "0" / "0" / "0", chunks / "1" / "0" / "0")

@@ -44,7 +44,7 @@ from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
 __all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "DEFAULT_TRACK_MIN_SCORE", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
-           "read_predictions", "validate_predictions", "block_frames"]
+           "read_predictions", "validate_predictions", "block_frames", "DYNAMIC_CHUNK_FRAMES"]
 
 FORMAT_NAME = "dogma-bench-predictions"
 FORMAT_VERSION = 1
@@ -75,15 +75,19 @@ BOX_ROW_BYTES = 512
 MAX_METADATA_BYTES = 64 << 20
 #: ``data_fingerprint`` of predictions on a store whose build has not finished (no fingerprint yet)
 NO_FINGERPRINT = "0" * 64
+#: frames per chunk of the ``dynamic`` arrays :func:`write_predictions` stores (sets chunked
+#: otherwise, e.g. one frame per chunk, are read all the same): zarr's own cost per chunk read
+#: (~0.5 ms) was most of the time spent reading a set stored one frame per chunk
+DYNAMIC_CHUNK_FRAMES = 25
 #: frames per block of the dynamic scores read at once: at least this many...
-MIN_BLOCK_FRAMES = 25
+MIN_BLOCK_FRAMES = DYNAMIC_CHUNK_FRAMES
 #: ...and as many as fit this budget at :data:`BLOCK_BYTES_PER_CELL` (every call to zarr costs
 #: milliseconds of its async machinery, so a few large reads beat many small ones)
 BLOCK_BYTES = 64 << 20
 #: bytes per cell and frame held while a block is scored: the predicted score as float16 and
 #: float32, the DOGMa's m_occ as float32, truth and label cells, masks and positions
 BLOCK_BYTES_PER_CELL = 16
-#: bytes of a set's dynamic scores (as float32) that validation keeps for the scoring pass
+#: bytes of a set's dynamic scores (as stored) that validation keeps for the scoring pass
 #: to use instead of reading them again; beyond this, scoring reads them a second time
 KEEP_DYNAMIC_BYTES = 512 << 20
 _SHA = re.compile(r"^[0-9a-f]{64}$")
@@ -92,17 +96,35 @@ _SHA = re.compile(r"^[0-9a-f]{64}$")
 def block_frames(cells_per_frame: int) -> int:
     """Frames per block of the streamed reads (validation and segmentation share it, so that the
     blocks validation keeps are the ones scoring asks for): :data:`BLOCK_BYTES` at
-    :data:`BLOCK_BYTES_PER_CELL`, at least :data:`MIN_BLOCK_FRAMES`. For 192 × 192 cells 113."""
-    return max(MIN_BLOCK_FRAMES, BLOCK_BYTES // max(1, BLOCK_BYTES_PER_CELL * cells_per_frame))
+    :data:`BLOCK_BYTES_PER_CELL`, at least :data:`MIN_BLOCK_FRAMES`, in whole chunks of
+    :data:`DYNAMIC_CHUNK_FRAMES` (no chunk read twice). For 192 × 192 cells 100."""
+    fit = BLOCK_BYTES // max(1, BLOCK_BYTES_PER_CELL * cells_per_frame)
+    return max(MIN_BLOCK_FRAMES, fit // DYNAMIC_CHUNK_FRAMES * DYNAMIC_CHUNK_FRAMES)
 _ZSTD = ZstdCodec(level=3)
 #: every float16 bit pattern's float32 value (numpy's own conversion): a table look-up converts ~2x faster than astype
 _FLOAT16_TO_32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np.float32)
+
+
+#: float16 bit patterns of 1.0 and of -0.0: the scores in [0, 1] are the patterns up to the first, and the second
+_FLOAT16_ONE, _FLOAT16_NEGATIVE_ZERO = 0x3C00, 0x8000
 
 
 def _as_float32(values: np.ndarray) -> np.ndarray:
     if values.dtype == np.float16:
         return np.take(_FLOAT16_TO_32, values.view(np.uint16))
     return values.astype(np.float32, copy=False)
+
+
+def _in_unit_interval(values: np.ndarray) -> bool:
+    """Every value is a number in [0, 1] (no NaN or inf). float16 is tested on its bit patterns
+    (an integer maximum, without converting the block: converting was most of validation's time)."""
+    if values.dtype == np.float16:
+        bits = values.view(np.uint16)
+        if values.size == 0 or bits.max() <= _FLOAT16_ONE:
+            return True
+        return bool(np.all((bits <= _FLOAT16_ONE) | (bits == _FLOAT16_NEGATIVE_ZERO)))
+    low, high = values.min(initial=0.0), values.max(initial=0.0)  # NaN propagates and fails the test
+    return bool(0 <= low and high <= 1)
 
 
 class PredictionError(DogmaBenchError, ValueError):
@@ -120,7 +142,7 @@ class PredictionSet:
     group: zarr.Group
     #: nodes opened so far by :meth:`array` (opening one parses its ``zarr.json``; a set is not written while scored)
     _nodes: dict = field(default_factory=dict, repr=False, compare=False)
-    #: ``(sequence, start, stop) -> block`` of dynamic scores as float32, read (and checked) by
+    #: ``(sequence, start, stop) -> block`` of dynamic scores as stored, read (and checked) by
     #: :func:`validate_predictions` with ``keep_dynamic``; :meth:`dynamic` hands each out once
     _kept: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -145,9 +167,18 @@ class PredictionSet:
     def dynamic(self, seq: str, frames=slice(None)) -> np.ndarray:
         """Predicted scores ``[t, rows, cols]`` float32 of ``frames`` (a slice) of sequence ``seq``;
         a block validation kept is handed out (once) instead of read again."""
+        return _as_float32(self._stored(seq, frames))
+
+    def dynamic_cells(self, seq: str, frames: slice, positions: list[np.ndarray]) -> list[np.ndarray]:
+        """The predicted scores (float32) at each of ``positions`` (flat indices into the block
+        ``[t, rows, cols]`` of ``frames``), as :meth:`dynamic`'s values there: only those cells are
+        converted from float16."""
+        flat = self._stored(seq, frames).ravel()
+        return [_as_float32(flat[at]) for at in positions]
+
+    def _stored(self, seq: str, frames) -> np.ndarray:
         kept = self._kept.pop((seq, frames.start, frames.stop), None) if isinstance(frames, slice) else None
-        values = kept if kept is not None else self.read(f"dynamic/{check_sequence_id(seq)}", frames)
-        return np.asarray(values, dtype=np.float32)
+        return np.asarray(kept if kept is not None else self.read(f"dynamic/{check_sequence_id(seq)}", frames))
 
 
 def check_meta(meta) -> dict:
@@ -224,7 +255,8 @@ def write_predictions(path: str | Path, meta: dict, boxes: pd.DataFrame, dynamic
     dyn = root.require_group("dynamic")
     for seq, values in dynamic.items():
         values = np.asarray(values, dtype=np.float16)
-        dyn.create_array(check_sequence_id(seq), data=values, chunks=(1, *values.shape[1:]), compressors=_ZSTD,
+        chunk = (max(1, min(DYNAMIC_CHUNK_FRAMES, values.shape[0])), *values.shape[1:])
+        dyn.create_array(check_sequence_id(seq), data=values, chunks=chunk, compressors=_ZSTD,
                          dimension_names=["frame", "row", "col"])
     return path
 
@@ -305,7 +337,7 @@ def _check_array_size(arr: zarr.Array, what: str) -> None:
     check_budget(math.prod(arr.shape) * item, f"{what}: an array of shape {tuple(arr.shape)}",
                  "write the prediction set again (dogma-bench predict)")
     check_budget(math.prod(chunk) * item, f"{what}: chunks of shape {tuple(chunk)}",
-                 "write the prediction set again (dogma-bench predict), which stores one frame per chunk")
+                 f"write the prediction set again (dogma-bench predict), which stores {DYNAMIC_CHUNK_FRAMES} frames per chunk")
 
 
 @contextmanager
@@ -459,14 +491,13 @@ def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool 
             raise PredictionError(f"{abs(frames - arr.shape[0])} frames of sequence {seq} {word} in dynamic/{seq} (expected {frames})")
         _check_array_size(arr, f"prediction set {pred.path!r}, dynamic/{seq}")
         for t in range(0, frames, block):
-            # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
-            values = _as_float32(pred.read(f"dynamic/{seq}", slice(t, t + block)))
-            last = min(t + block, frames) - 1
-            low, high = values.min(), values.max()  # NaN propagates: any NaN fails the test below
-            if not (0 <= low and high <= 1) and not np.isfinite(values).all():
-                raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(values))} NaN or inf cells (frames {t}..{last})")
-            if low < 0 or high > 1:
-                raise PredictionError(f"dynamic/{seq} has {_count((values < 0) | (values > 1))} scores outside [0, 1] (frames {t}..{last})")
+            values = np.asarray(pred.read(f"dynamic/{seq}", slice(t, t + block)))
+            if not _in_unit_interval(values):
+                # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
+                wide, last = _as_float32(values), min(t + block, frames) - 1
+                if not np.isfinite(wide).all():
+                    raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(wide))} NaN or inf cells (frames {t}..{last})")
+                raise PredictionError(f"dynamic/{seq} has {_count((wide < 0) | (wide > 1))} scores outside [0, 1] (frames {t}..{last})")
             if keep_dynamic and kept_bytes + values.nbytes <= KEEP_DYNAMIC_BYTES:
                 pred._kept[(seq, t, t + block)] = values
                 kept_bytes += values.nbytes

@@ -153,10 +153,9 @@ def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str
         cells = ReferenceCells(store, split, kinds, care)
     scores = {kind: SegmentationScores() for kind in kinds}
     for seq, sl, per_kind in cells.blocks():
-        dynamic = pred.dynamic(seq, sl).ravel()
-        for kind, acc in scores.items():
-            where, labels = per_kind[kind]
-            acc.update(seq, dynamic[where], labels)
+        values = pred.dynamic_cells(seq, sl, [per_kind[kind][0] for kind in kinds])
+        for kind, dynamic in zip(kinds, values):
+            scores[kind].update(seq, dynamic, per_kind[kind][1])
     return {kind: acc.result(store.split(split)) for kind, acc in scores.items()}
 
 
