@@ -227,3 +227,43 @@ def test_num_fragmentations_is_motmetrics_own():
         own = mm.metrics.create().compute(acc, metrics=["num_fragmentations", "obj_frequencies"], return_cached=True,
                                           return_dataframe=False)
         assert num_fragmentations(mm.metrics.events_to_df_map(acc.events), own["obj_frequencies"]) == own["num_fragmentations"]
+
+
+def _random_hota_data(rng, frames: int) -> dict:
+    """A sequence for TrackEval's HOTA: ids drawn per frame, IoU-like similarities with exact ties,
+    zeros and empty frames."""
+    n_gt, n_tr = int(rng.integers(1, 12)), int(rng.integers(1, 15))
+    data = {"gt_ids": [], "tracker_ids": [], "similarity_scores": [], "num_timesteps": frames}
+    for _ in range(frames):
+        g = np.sort(rng.choice(n_gt, int(rng.integers(0, n_gt + 1)), replace=False))
+        t = np.sort(rng.choice(n_tr, int(rng.integers(0, n_tr + 1)), replace=False))
+        sim = rng.random((len(g), len(t)))
+        sim[rng.random(sim.shape) < 0.4] = 0.0
+        sim[rng.random(sim.shape) < 0.1] = 0.5  # ties, and a value on an alpha
+        data["gt_ids"].append(g)
+        data["tracker_ids"].append(t)
+        data["similarity_scores"].append(sim)
+    for key, count in (("gt_ids", "num_gt_ids"), ("tracker_ids", "num_tracker_ids")):  # ids 0..n-1 of those seen, as hota_data
+        seen = np.unique(np.concatenate(data[key]))
+        data[key] = [np.searchsorted(seen, ids) for ids in data[key]]
+        data[count] = len(seen)
+    data["num_gt_dets"] = int(sum(len(g) for g in data["gt_ids"]))
+    data["num_tracker_dets"] = int(sum(len(t) for t in data["tracker_ids"]))
+    return data
+
+
+def test_hota_sequence_equals_trackevals_eval_sequence_exactly():
+    from dogma_bench.tracking.metrics import hota_sequence
+
+    rng = np.random.default_rng(11)
+    metric = HOTA()
+    cases = [_random_hota_data(rng, int(rng.integers(1, 40))) for _ in range(60)]
+    empty = _random_hota_data(rng, 5)
+    cases.append({**empty, "tracker_ids": [np.zeros(0, np.int64)] * 5, "num_tracker_dets": 0,
+                  "similarity_scores": [np.zeros((len(g), 0)) for g in empty["gt_ids"]]})
+    for data in cases:
+        ours, theirs = hota_sequence(metric, data), metric.eval_sequence(data)
+        assert ours.keys() == theirs.keys()
+        for field in theirs:
+            assert np.array_equal(ours[field], theirs[field]), field
+    assert sum(np.asarray(metric.eval_sequence(d)["HOTA_TP"]).sum() > 0 for d in cases) > 40

@@ -16,13 +16,14 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
+from scipy.optimize import linear_sum_assignment
 
 from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
 __all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
-           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS"]
+           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS", "hota_sequence"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -309,6 +310,63 @@ def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
     return out
 
 
+def hota_sequence(metric, data: dict) -> dict:
+    """TrackEval's ``metric.eval_sequence(data)`` (``metric`` a ``trackeval.metrics.HOTA``) with
+    the same numbers bit for bit, its loop over the 19 alphas per frame done as array operations
+    over all alphas at once: that loop was ~70 % of the tracking metrics' time. Every sum is
+    taken in TrackEval's order (a cumulative sum in place of its left-to-right ``sum``), so the
+    results are equal, not just close (tests/test_tracking_metrics.py compares them on random
+    sequences)."""
+    if data["num_tracker_dets"] == 0 or data["num_gt_dets"] == 0:
+        return metric.eval_sequence(data)  # its early answers
+    alphas = np.asarray(metric.array_labels)
+    eps = np.finfo("float").eps
+    res = {f: np.zeros(len(alphas), dtype=float) for f in metric.float_array_fields + metric.integer_array_fields}
+    res.update({f: 0 for f in metric.float_fields})
+    potential = np.zeros((data["num_gt_ids"], data["num_tracker_ids"]))
+    gt_count = np.zeros((data["num_gt_ids"], 1))
+    tracker_count = np.zeros((1, data["num_tracker_ids"]))
+    for gt_ids, tracker_ids, similarity in zip(data["gt_ids"], data["tracker_ids"], data["similarity_scores"]):
+        denom = similarity.sum(0)[np.newaxis, :] + similarity.sum(1)[:, np.newaxis] - similarity
+        sim_iou = np.zeros_like(similarity)
+        mask = denom > 0 + eps
+        sim_iou[mask] = similarity[mask] / denom[mask]
+        potential[gt_ids[:, np.newaxis], tracker_ids[np.newaxis, :]] += sim_iou
+        gt_count[gt_ids] += 1
+        tracker_count[0, tracker_ids] += 1
+    alignment = potential / (gt_count + tracker_count - potential)
+    matches = np.zeros((len(alphas), *potential.shape))
+    thresholds = (alphas - eps)[:, np.newaxis]
+    for gt_ids, tracker_ids, similarity in zip(data["gt_ids"], data["tracker_ids"], data["similarity_scores"]):
+        if len(gt_ids) == 0:
+            res["HOTA_FP"] += len(tracker_ids)
+            continue
+        if len(tracker_ids) == 0:
+            res["HOTA_FN"] += len(gt_ids)
+            continue
+        rows, cols = linear_sum_assignment(-(alignment[gt_ids[:, np.newaxis], tracker_ids[np.newaxis, :]] * similarity))
+        sims = similarity[rows, cols]
+        matched = sims[np.newaxis, :] >= thresholds  # [alpha, pair]
+        n = matched.sum(axis=1)
+        res["HOTA_TP"] += n
+        res["HOTA_FN"] += len(gt_ids) - n
+        res["HOTA_FP"] += len(tracker_ids) - n
+        # TrackEval adds sum(matched similarities) where n > 0; adding the zeros of the others changes nothing
+        res["LocA"] += np.cumsum(np.where(matched, sims, 0.0), axis=1)[:, -1]
+        a, k = np.nonzero(matched)
+        matches[a, gt_ids[rows[k]], tracker_ids[cols[k]]] += 1
+    for a in range(len(alphas)):
+        count = matches[a]
+        ass_a = count / np.maximum(1, gt_count + tracker_count - count)
+        res["AssA"][a] = np.sum(count * ass_a) / np.maximum(1, res["HOTA_TP"][a])
+        ass_re = count / np.maximum(1, gt_count)
+        res["AssRe"][a] = np.sum(count * ass_re) / np.maximum(1, res["HOTA_TP"][a])
+        ass_pr = count / np.maximum(1, tracker_count)
+        res["AssPr"][a] = np.sum(count * ass_pr) / np.maximum(1, res["HOTA_TP"][a])
+    res["LocA"] = np.maximum(1e-10, res["LocA"]) / np.maximum(1e-10, res["HOTA_TP"])
+    return metric._compute_final_fields(res)
+
+
 def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
          frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """HOTA, DetA, AssA, LocA (means over the 19 localisation thresholds alpha = 0.05 … 0.95) and
@@ -325,7 +383,7 @@ def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
     if frames is None:
         frames = tracking_frames(pred_tracks, truth_tracks, **prepare)
     metric = HOTA()
-    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(None, None, frames).items()}
+    per_seq = {seq: hota_sequence(metric, d) for seq, d in hota_data(None, None, frames).items()}
     if not per_seq:
         raise ValueError("no truth and no predictions to score")
     res = metric.combine_sequences(per_seq)
