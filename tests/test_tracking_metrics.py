@@ -267,3 +267,24 @@ def test_hota_sequence_equals_trackevals_eval_sequence_exactly():
         for field in theirs:
             assert np.array_equal(ours[field], theirs[field]), field
     assert sum(np.asarray(metric.eval_sequence(d)["HOTA_TP"]).sum() > 0 for d in cases) > 40
+
+
+def test_id_global_assignment_is_motmetrics_own():
+    """The array form of the IDF1 assignment gives motmetrics' matrices, assignment and cost."""
+    from dogma_bench.tracking.metrics import id_global_assignment
+
+    rng = np.random.default_rng(5)
+    for case in range(60):
+        acc = mm.MOTAccumulator(auto_id=False)
+        n_obj, n_hyp = rng.integers(1, 8), rng.integers(1, 8)
+        for f in range(rng.integers(1, 40)):
+            oids = rng.permutation(np.flatnonzero(rng.random(n_obj) < 0.7)) * 3 + 7
+            hids = rng.permutation(np.flatnonzero(rng.random(n_hyp) < 0.7) + 100)
+            dist = rng.random((len(oids), len(hids)))
+            dist[dist > 0.6] = np.nan
+            acc.update(oids, hids, dist, frameid=2 * f + case % 3)  # frame numbers with gaps
+        df = mm.metrics.events_to_df_map(acc.events)
+        own, ours = mm.metrics.id_global_assignment(df), id_global_assignment(df)
+        for key in ("fpmatrix", "fnmatrix", "costs", "rids", "cids"):
+            np.testing.assert_array_equal(ours[key], own[key], err_msg=key)
+        assert ours["min_cost"] == own["min_cost"]

@@ -23,7 +23,7 @@ from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
 __all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
-           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS", "hota_sequence"]
+           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS", "hota_sequence", "id_global_assignment"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -156,6 +156,7 @@ def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | Non
     # the same count as motmetrics' own num_fragmentations, whose per-object pandas loop was half of compute_many;
     # motmetrics still sums the sequences' counts for OVERALL (its num_fragmentations_m)
     host.register(num_fragmentations, deps=["obj_frequencies"], name="num_fragmentations")
+    host.register(id_global_assignment)  # the same matrices as motmetrics' own; its pandas group-bys were a third of compute_many
     summary = host.compute_many(accs, metrics=MOT_METRICS, names=names, generate_overall=True)
     o = summary.loc["OVERALL"]
     motp_distance = float(o["motp"])
@@ -288,6 +289,55 @@ def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
     same = codes[1:] == codes[:-1]
     onset = same & ~miss[:-1] & miss[1:]  # a MISS right after a non-MISS of the same object...
     return int(np.count_nonzero(onset & (position[1:] < last_seen[codes[1:]])))  # ...before its last non-MISS
+
+
+def id_global_assignment(df, ana=None) -> dict:
+    """motmetrics' ``id_global_assignment`` (the IDF1 assignment) from its event table in array
+    operations: the same false-positive and false-negative matrices (objects and hypotheses in
+    sorted id order, counts of the frames each appears in and of the frames each pair is within
+    the distance threshold), assigned by motmetrics' own ``linear_sum_assignment``.
+
+    Args:
+        df: motmetrics' ``DataFrameMap`` of one accumulator (``raw``: the RAW events, indexed by
+            FrameId and Event, with OId, HId and D).
+        ana: unused (motmetrics passes its analysis options).
+    """
+    from motmetrics.lap import linear_sum_assignment as mm_assignment
+
+    del ana
+    raw = df.raw
+    frame = raw.index.get_level_values("FrameId").to_numpy(np.int64)
+    oid, hid = raw["OId"].to_numpy(np.float64), raw["HId"].to_numpy(np.float64)
+    d = raw["D"].to_numpy(np.float64)
+    has_o, has_h = ~np.isnan(oid), ~np.isnan(hid)
+    o_ids, o_code = np.unique(oid[has_o], return_inverse=True)
+    h_ids, h_code = np.unique(hid[has_h], return_inverse=True)
+    no, nh = len(o_ids), len(h_ids)
+    span = int(frame.max() - frame.min() + 1) if len(frame) else 1
+
+    def frames_per_id(codes: np.ndarray, frames: np.ndarray, n: int) -> np.ndarray:
+        seen = np.unique(codes.astype(np.int64) * span + (frames - (frame.min() if len(frame) else 0)))
+        return np.bincount(seen // span, minlength=n).astype(np.float64)
+
+    ocs, hcs = frames_per_id(o_code, frame[has_o], no), frames_per_id(h_code, frame[has_h], nh)
+    o_full, h_full = np.full(len(raw), -1, np.int64), np.full(len(raw), -1, np.int64)
+    o_full[has_o], h_full[has_h] = o_code, h_code
+    pair = has_o & has_h & ~np.isnan(d)
+    tps = np.bincount(o_full[pair] * nh + h_full[pair], minlength=no * nh).reshape(no, nh).astype(np.float64)
+    fpmatrix = np.full((no + nh, no + nh), 0.0)
+    fnmatrix = np.full((no + nh, no + nh), 0.0)
+    fpmatrix[no:, :nh] = np.nan
+    fnmatrix[:no, nh:] = np.nan
+    fnmatrix[:no, :nh] = ocs[:, np.newaxis]
+    fnmatrix[np.arange(no), nh + np.arange(no)] = ocs
+    fpmatrix[:no, :nh] = hcs[np.newaxis, :]
+    fpmatrix[no + np.arange(nh), np.arange(nh)] = hcs
+    fpmatrix[:no, :nh] -= tps
+    fnmatrix[:no, :nh] -= tps
+    costs = fpmatrix + fnmatrix
+    rids, cids = mm_assignment(costs)
+    return {"fpmatrix": fpmatrix, "fnmatrix": fnmatrix, "rids": rids, "cids": cids, "costs": costs,
+            "min_cost": costs[rids, cids].sum()}
 
 
 def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
