@@ -35,10 +35,15 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("validate_predictions", "_segmentation", "score_detections", "tracking_scores")
+#: parts of the stages above (or of "other"), timed where a side has them: the tracker and the two
+#: libraries' metrics inside tracking; the store's reads for segmentation (once per process)
+#: inside the first set's segmentation; the reference boxes inside "other"
+SUBSTAGES = ("dogma_bench.tracking:track_boxes", "dogma_bench.tracking:clear_mot", "dogma_bench.tracking:hota",
+             "dogma_bench.evaluate.run:ReferenceCells._read", "dogma_bench.evaluate.run:reference_tables")
 
 # run inside each side's tree: only names both the old and the new code have
 MEASURE = r"""
-import hashlib, json, sys, time
+import hashlib, importlib, inspect, json, sys, time
 from dogma_bench.evaluate import run
 
 spent = {}
@@ -50,8 +55,29 @@ def timed(name, fn):
         finally:
             spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
     return wrapper
+def timed_generator(name, fn):
+    def wrapper(*args, **kwargs):
+        items = fn(*args, **kwargs)
+        while True:
+            t = time.perf_counter()
+            try:
+                item = next(items)
+            except StopIteration:
+                return
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+            yield item
+    return wrapper
 for name in STAGES:
     setattr(run, name, timed(name, getattr(run, name)))
+for key in SUBSTAGES:
+    module, attr = key.split(":")
+    owner, *path = [importlib.import_module(module), *attr.split(".")]
+    for part in path[:-1]:
+        owner = getattr(owner, part, None)
+    fn = getattr(owner, path[-1], None) if owner is not None else None
+    if fn is not None:
+        setattr(owner, path[-1], (timed_generator if inspect.isgeneratorfunction(fn) else timed)(key, fn))
 data, predictions = sys.argv[1], sys.argv[2:]
 t = time.perf_counter()
 results, _ = run.evaluate(predictions, data)
@@ -60,7 +86,7 @@ for r in results.values():
     r.pop("protocol_version", None)
 digest = hashlib.sha256(json.dumps(results, sort_keys=True, default=str).encode()).hexdigest()
 print(json.dumps({"total_s": total, "sets": len(predictions), "stages_s": spent, "digest": digest, "code": run.__file__}))
-""".replace("STAGES", repr(STAGES))
+""".replace("SUBSTAGES", repr(SUBSTAGES)).replace("STAGES", repr(STAGES))
 
 
 def _run_side(tree: Path, data: str, predictions: list[str]) -> dict:
@@ -86,6 +112,8 @@ def summarise(old: list[dict], new: list[dict]) -> dict:
         other = [r["total_s"] - sum(r["stages_s"].get(s, 0.0) for s in STAGES) for r in rounds]
         out[side] = {"code": rounds[0].get("code"), "total_s": _median(rounds, "total_s"), "per_set_s": _median(rounds, "total_s") / sets,
                      "stages_per_set_s": {s: _median(rounds, "", s) / sets for s in STAGES},
+                     "substages_per_set_s": {s: _median(rounds, "", s) / sets for s in SUBSTAGES
+                                             if all(s in r["stages_s"] for r in rounds)},
                      "other_per_set_s": float(np.median(other)) / sets}
     out["speedup"] = out["old"]["total_s"] / out["new"]["total_s"]
     return out

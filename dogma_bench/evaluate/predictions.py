@@ -44,7 +44,7 @@ from dogma_bench.store.format import check_sequence_id
 from dogma_bench.store.read import Store
 
 __all__ = ["PredictionError", "PredictionSet", "META_FIELDS", "DEFAULT_TRACK_MIN_SCORE", "check_new_path", "prediction_meta", "write_predictions", "write_prediction_set",
-           "read_predictions", "validate_predictions", "block_frames", "DYNAMIC_CHUNK_FRAMES"]
+           "read_predictions", "validate_predictions", "block_frames", "DYNAMIC_CHUNK_FRAMES", "as_float32"]
 
 FORMAT_NAME = "dogma-bench-predictions"
 FORMAT_VERSION = 1
@@ -109,7 +109,8 @@ _FLOAT16_TO_32 = np.arange(1 << 16, dtype=np.uint16).view(np.float16).astype(np.
 _FLOAT16_ONE, _FLOAT16_NEGATIVE_ZERO = 0x3C00, 0x8000
 
 
-def _as_float32(values: np.ndarray) -> np.ndarray:
+def as_float32(values: np.ndarray) -> np.ndarray:
+    """``values`` as float32 (float16 by a table of every bit pattern's value: the same values as ``astype``)."""
     if values.dtype == np.float16:
         return np.take(_FLOAT16_TO_32, values.view(np.uint16))
     return values.astype(np.float32, copy=False)
@@ -167,14 +168,14 @@ class PredictionSet:
     def dynamic(self, seq: str, frames=slice(None)) -> np.ndarray:
         """Predicted scores ``[t, rows, cols]`` float32 of ``frames`` (a slice) of sequence ``seq``;
         a block validation kept is handed out (once) instead of read again."""
-        return _as_float32(self._stored(seq, frames))
+        return as_float32(self._stored(seq, frames))
 
     def dynamic_cells(self, seq: str, frames: slice, positions: list[np.ndarray]) -> list[np.ndarray]:
         """The predicted scores (float32) at each of ``positions`` (flat indices into the block
         ``[t, rows, cols]`` of ``frames``), as :meth:`dynamic`'s values there: only those cells are
         converted from float16."""
         flat = self._stored(seq, frames).ravel()
-        return [_as_float32(flat[at]) for at in positions]
+        return [as_float32(flat[at]) for at in positions]
 
     def _stored(self, seq: str, frames) -> np.ndarray:
         kept = self._kept.pop((seq, frames.start, frames.stop), None) if isinstance(frames, slice) else None
@@ -494,7 +495,7 @@ def _validate(pred: PredictionSet, store: Store, split: str, keep_dynamic: bool 
             values = np.asarray(pred.read(f"dynamic/{seq}", slice(t, t + block)))
             if not _in_unit_interval(values):
                 # float32 holds every float16 exactly; numpy's float16 reductions are ~10x slower than float32's
-                wide, last = _as_float32(values), min(t + block, frames) - 1
+                wide, last = as_float32(values), min(t + block, frames) - 1
                 if not np.isfinite(wide).all():
                     raise PredictionError(f"dynamic/{seq} has {_count(~np.isfinite(wide))} NaN or inf cells (frames {t}..{last})")
                 raise PredictionError(f"dynamic/{seq} has {_count((wide < 0) | (wide > 1))} scores outside [0, 1] (frames {t}..{last})")

@@ -13,7 +13,7 @@ import pandas as pd
 from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
-from dogma_bench.evaluate.predictions import PredictionSet, block_frames, read_predictions, validate_predictions
+from dogma_bench.evaluate.predictions import PredictionSet, as_float32, block_frames, read_predictions, validate_predictions
 from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
@@ -114,7 +114,8 @@ class ReferenceCells:
         for seq in store.split(self.split):
             for t in range(0, store.frames(seq), block):
                 sl = slice(t, t + block)
-                m_occ = store.dogma(seq, (sl, 0)) if "truth" in self.kinds else None
+                # m_occ as stored, to float32 by the table (the same values, ~3x faster than astype)
+                m_occ = as_float32(np.asarray(store.read(seq, "dogma", (sl, 0)))) if "truth" in self.kinds else None
                 truth = store.truth_cells(seq, sl) if "truth" in self.kinds else None
                 labels = store.label_cells(seq, sl) if "labels" in self.kinds else None
                 annotated = store.truth_care(seq, sl) if self.care else None
