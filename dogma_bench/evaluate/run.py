@@ -14,7 +14,6 @@ from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.predictions import PredictionSet, as_float32, block_frames, read_predictions, validate_predictions
-from dogma_bench.evaluate.report import write_report
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.outputs import check_target
@@ -183,6 +182,14 @@ def check_report_folder(out: str | Path, overwrite: bool = False) -> None:
             f"--out {str(out)!r} holds {len(tracked)} file(s) tracked by git (e.g. {tracked[0]}); a report would "
             "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite")
     check_target(out, overwrite, kind="folder")
+
+
+def write_report(results: dict, out: Path, against: str) -> dict[str, Path]:
+    """:func:`dogma_bench.evaluate.report.write_report`, imported when a report is written: its
+    matplotlib takes ~0.5 s to import, which scoring without a report need not pay."""
+    from dogma_bench.evaluate.report import write_report as write
+
+    return write(results, out, against)
 
 
 def _write_report_atomically(results: dict, out: Path, against: str) -> None:
