@@ -15,8 +15,7 @@ from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, survival_replicates
 from dogma_bench.evaluate.memory import AblationError, check_ablated_pair, memory_gain
-from dogma_bench.evaluate.predictions import PredictionSet, block_frames, read_predictions, validate_predictions
-from dogma_bench.evaluate.report import write_report
+from dogma_bench.evaluate.predictions import PredictionSet, as_float32, block_frames, read_predictions, validate_predictions
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
 from dogma_bench.numbers import finite_or_none
@@ -139,7 +138,8 @@ class ReferenceCells:
         for seq in store.split(self.split):
             for t in range(0, store.frames(seq), block):
                 sl = slice(t, t + block)
-                m_occ = store.dogma(seq, (sl, 0)) if "truth" in self.kinds else None
+                # m_occ as stored, to float32 by the table (the same values, ~3x faster than astype)
+                m_occ = as_float32(np.asarray(store.read(seq, "dogma", (sl, 0)))) if "truth" in self.kinds else None
                 truth = store.truth_cells(seq, sl) if "truth" in self.kinds else None
                 labels = store.label_cells(seq, sl) if "labels" in self.kinds else None
                 annotated = store.truth_care(seq, sl) if self.care else None
@@ -178,10 +178,9 @@ def _segmentation(pred: PredictionSet, store: Store, split: str, kinds: list[str
         cells = ReferenceCells(store, split, kinds, care)
     scores = {kind: SegmentationScores() for kind in kinds}
     for seq, sl, per_kind in cells.blocks():
-        dynamic = pred.dynamic(seq, sl).ravel()
-        for kind, acc in scores.items():
-            where, labels = per_kind[kind]
-            acc.update(seq, dynamic[where], labels)
+        values = pred.dynamic_cells(seq, sl, [per_kind[kind][0] for kind in kinds])
+        for kind, dynamic in zip(kinds, values):
+            scores[kind].update(seq, dynamic, per_kind[kind][1])
     return {kind: acc.result(store.split(split)) for kind, acc in scores.items()}
 
 
@@ -208,6 +207,14 @@ def check_report_folder(out: str | Path, overwrite: bool = False) -> None:
             f"--out {str(out)!r} holds {len(tracked)} file(s) tracked by git (e.g. {tracked[0]}); a report would "
             "overwrite them: choose another folder (folders named report/ are ignored by git), or pass --overwrite")
     check_target(out, overwrite, kind="folder")
+
+
+def write_report(results: dict, out: Path, against: str) -> dict[str, Path]:
+    """:func:`dogma_bench.evaluate.report.write_report`, imported when a report is written: its
+    matplotlib takes ~0.5 s to import, which scoring without a report need not pay."""
+    from dogma_bench.evaluate.report import write_report as write
+
+    return write(results, out, against)
 
 
 def _write_report_atomically(results: dict, out: Path, against: str) -> None:

@@ -16,13 +16,14 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
+from scipy.optimize import linear_sum_assignment
 
 from dogma_bench.conventions import BOX_COLUMNS, MIN_VISIBILITY
 from dogma_bench.metrics import match
 from dogma_bench.metrics.iou import rotated_iou
 
 __all__ = ["IGNORE_VISIBILITY", "prepare_tracks", "clear_mot", "hota", "MOT_METRICS", "num_fragmentations",
-           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS"]
+           "tracking_frames", "mot_events", "MOT_EVENTS_VERSIONS", "hota_sequence", "id_global_assignment"]
 
 IGNORE_VISIBILITY = MIN_VISIBILITY
 MOT_METRICS = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "mostly_tracked", "partially_tracked",
@@ -155,6 +156,7 @@ def clear_mot(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | Non
     # the same count as motmetrics' own num_fragmentations, whose per-object pandas loop was half of compute_many;
     # motmetrics still sums the sequences' counts for OVERALL (its num_fragmentations_m)
     host.register(num_fragmentations, deps=["obj_frequencies"], name="num_fragmentations")
+    host.register(id_global_assignment)  # the same matrices as motmetrics' own; its pandas group-bys were a third of compute_many
     summary = host.compute_many(accs, metrics=MOT_METRICS, names=names, generate_overall=True)
     o = summary.loc["OVERALL"]
     motp_distance = float(o["motp"])
@@ -289,6 +291,55 @@ def num_fragmentations(df, obj_frequencies: pd.Series) -> int:
     return int(np.count_nonzero(onset & (position[1:] < last_seen[codes[1:]])))  # ...before its last non-MISS
 
 
+def id_global_assignment(df, ana=None) -> dict:
+    """motmetrics' ``id_global_assignment`` (the IDF1 assignment) from its event table in array
+    operations: the same false-positive and false-negative matrices (objects and hypotheses in
+    sorted id order, counts of the frames each appears in and of the frames each pair is within
+    the distance threshold), assigned by motmetrics' own ``linear_sum_assignment``.
+
+    Args:
+        df: motmetrics' ``DataFrameMap`` of one accumulator (``raw``: the RAW events, indexed by
+            FrameId and Event, with OId, HId and D).
+        ana: unused (motmetrics passes its analysis options).
+    """
+    from motmetrics.lap import linear_sum_assignment as mm_assignment
+
+    del ana
+    raw = df.raw
+    frame = raw.index.get_level_values("FrameId").to_numpy(np.int64)
+    oid, hid = raw["OId"].to_numpy(np.float64), raw["HId"].to_numpy(np.float64)
+    d = raw["D"].to_numpy(np.float64)
+    has_o, has_h = ~np.isnan(oid), ~np.isnan(hid)
+    o_ids, o_code = np.unique(oid[has_o], return_inverse=True)
+    h_ids, h_code = np.unique(hid[has_h], return_inverse=True)
+    no, nh = len(o_ids), len(h_ids)
+    span = int(frame.max() - frame.min() + 1) if len(frame) else 1
+
+    def frames_per_id(codes: np.ndarray, frames: np.ndarray, n: int) -> np.ndarray:
+        seen = np.unique(codes.astype(np.int64) * span + (frames - (frame.min() if len(frame) else 0)))
+        return np.bincount(seen // span, minlength=n).astype(np.float64)
+
+    ocs, hcs = frames_per_id(o_code, frame[has_o], no), frames_per_id(h_code, frame[has_h], nh)
+    o_full, h_full = np.full(len(raw), -1, np.int64), np.full(len(raw), -1, np.int64)
+    o_full[has_o], h_full[has_h] = o_code, h_code
+    pair = has_o & has_h & ~np.isnan(d)
+    tps = np.bincount(o_full[pair] * nh + h_full[pair], minlength=no * nh).reshape(no, nh).astype(np.float64)
+    fpmatrix = np.full((no + nh, no + nh), 0.0)
+    fnmatrix = np.full((no + nh, no + nh), 0.0)
+    fpmatrix[no:, :nh] = np.nan
+    fnmatrix[:no, nh:] = np.nan
+    fnmatrix[:no, :nh] = ocs[:, np.newaxis]
+    fnmatrix[np.arange(no), nh + np.arange(no)] = ocs
+    fpmatrix[:no, :nh] = hcs[np.newaxis, :]
+    fpmatrix[no + np.arange(nh), np.arange(nh)] = hcs
+    fpmatrix[:no, :nh] -= tps
+    fnmatrix[:no, :nh] -= tps
+    costs = fpmatrix + fnmatrix
+    rids, cids = mm_assignment(costs)
+    return {"fpmatrix": fpmatrix, "fnmatrix": fnmatrix, "rids": rids, "cids": cids, "costs": costs,
+            "min_cost": costs[rids, cids].sum()}
+
+
 def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
               frames: list[tuple[str, list[_Frame]]] | None = None) -> dict[str, dict]:
     """TrackEval's per-sequence input dicts (ids remapped to ``0..n-1`` per sequence); ``frames``:
@@ -309,6 +360,63 @@ def hota_data(pred: pd.DataFrame | None, truth: pd.DataFrame | None,
     return out
 
 
+def hota_sequence(metric, data: dict) -> dict:
+    """TrackEval's ``metric.eval_sequence(data)`` (``metric`` a ``trackeval.metrics.HOTA``) with
+    the same numbers bit for bit, its loop over the 19 alphas per frame done as array operations
+    over all alphas at once: that loop was ~70 % of the tracking metrics' time. Every sum is
+    taken in TrackEval's order (a cumulative sum in place of its left-to-right ``sum``), so the
+    results are equal, not just close (tests/test_tracking_metrics.py compares them on random
+    sequences)."""
+    if data["num_tracker_dets"] == 0 or data["num_gt_dets"] == 0:
+        return metric.eval_sequence(data)  # its early answers
+    alphas = np.asarray(metric.array_labels)
+    eps = np.finfo("float").eps
+    res = {f: np.zeros(len(alphas), dtype=float) for f in metric.float_array_fields + metric.integer_array_fields}
+    res.update({f: 0 for f in metric.float_fields})
+    potential = np.zeros((data["num_gt_ids"], data["num_tracker_ids"]))
+    gt_count = np.zeros((data["num_gt_ids"], 1))
+    tracker_count = np.zeros((1, data["num_tracker_ids"]))
+    for gt_ids, tracker_ids, similarity in zip(data["gt_ids"], data["tracker_ids"], data["similarity_scores"]):
+        denom = similarity.sum(0)[np.newaxis, :] + similarity.sum(1)[:, np.newaxis] - similarity
+        sim_iou = np.zeros_like(similarity)
+        mask = denom > 0 + eps
+        sim_iou[mask] = similarity[mask] / denom[mask]
+        potential[gt_ids[:, np.newaxis], tracker_ids[np.newaxis, :]] += sim_iou
+        gt_count[gt_ids] += 1
+        tracker_count[0, tracker_ids] += 1
+    alignment = potential / (gt_count + tracker_count - potential)
+    matches = np.zeros((len(alphas), *potential.shape))
+    thresholds = (alphas - eps)[:, np.newaxis]
+    for gt_ids, tracker_ids, similarity in zip(data["gt_ids"], data["tracker_ids"], data["similarity_scores"]):
+        if len(gt_ids) == 0:
+            res["HOTA_FP"] += len(tracker_ids)
+            continue
+        if len(tracker_ids) == 0:
+            res["HOTA_FN"] += len(gt_ids)
+            continue
+        rows, cols = linear_sum_assignment(-(alignment[gt_ids[:, np.newaxis], tracker_ids[np.newaxis, :]] * similarity))
+        sims = similarity[rows, cols]
+        matched = sims[np.newaxis, :] >= thresholds  # [alpha, pair]
+        n = matched.sum(axis=1)
+        res["HOTA_TP"] += n
+        res["HOTA_FN"] += len(gt_ids) - n
+        res["HOTA_FP"] += len(tracker_ids) - n
+        # TrackEval adds sum(matched similarities) where n > 0; adding the zeros of the others changes nothing
+        res["LocA"] += np.cumsum(np.where(matched, sims, 0.0), axis=1)[:, -1]
+        a, k = np.nonzero(matched)
+        matches[a, gt_ids[rows[k]], tracker_ids[cols[k]]] += 1
+    for a in range(len(alphas)):
+        count = matches[a]
+        ass_a = count / np.maximum(1, gt_count + tracker_count - count)
+        res["AssA"][a] = np.sum(count * ass_a) / np.maximum(1, res["HOTA_TP"][a])
+        ass_re = count / np.maximum(1, gt_count)
+        res["AssRe"][a] = np.sum(count * ass_re) / np.maximum(1, res["HOTA_TP"][a])
+        ass_pr = count / np.maximum(1, tracker_count)
+        res["AssPr"][a] = np.sum(count * ass_pr) / np.maximum(1, res["HOTA_TP"][a])
+    res["LocA"] = np.maximum(1e-10, res["LocA"]) / np.maximum(1e-10, res["HOTA_TP"])
+    return metric._compute_final_fields(res)
+
+
 def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
          frames: list[tuple[str, list[_Frame]]] | None = None, **prepare) -> dict:
     """HOTA, DetA, AssA, LocA (means over the 19 localisation thresholds alpha = 0.05 … 0.95) and
@@ -325,7 +433,7 @@ def hota(pred_tracks: pd.DataFrame | None, truth_tracks: pd.DataFrame | None,
     if frames is None:
         frames = tracking_frames(pred_tracks, truth_tracks, **prepare)
     metric = HOTA()
-    per_seq = {seq: metric.eval_sequence(d) for seq, d in hota_data(None, None, frames).items()}
+    per_seq = {seq: hota_sequence(metric, d) for seq, d in hota_data(None, None, frames).items()}
     if not per_seq:
         raise ValueError("no truth and no predictions to score")
     res = metric.combine_sequences(per_seq)
