@@ -13,10 +13,14 @@ History:
   and truth are unchanged (a fresh build and a relabel of the v1 store give the same digests).
   The full data set's fingerprint moved from 1f146c66... (v1, still listed in
   dogma_bench/store/versions.py) to 1e8330cd....
-- a8dace52...: the same v2 built on a CPU with AVX2 and no AVX-512 (an AMD EPYC, 2026-12-17): numpy's
-  vectorised float64 sin/cos/exp differ in the last bit between the two CPU families, so a build is
-  bit-identical within a family only. Full data set: fa00ab05... (an ``other_builds`` entry of v2 in
-  dogma_bench/store/versions.py). Until the build avoids those kernels, the pin is per family.
+- a8dace52...: the same v2 built on a CPU with AVX2 and no AVX-512 (an AMD EPYC): numpy's vectorised
+  float64 sin/cos/exp and libm differ in the last bit between CPU families. Full data set: fa00ab05...
+  (an ``other_builds`` entry of v2 in dogma_bench/store/versions.py).
+- 2e963681...: benchmark-small v3 (issue 26): transcendentals from IEEE-exact operations, no BLAS or libm in
+  the data path, box-muller-simd normals (one digest on every CPU; tests/test_cpu_independent.py builds
+  it with every CPU-specific path off); occluders, groups, crossings behind parked cars, 36 pedestrians
+  and 9 cars; labels version 3 (car pieces joined, occlusions bridged, ``occluded`` label boxes).
+  Full data set: 5d5c5075....
 """
 
 import pytest
@@ -26,19 +30,8 @@ from dogma_bench.sim import load_recipe
 from dogma_bench.pipeline import build_store
 from tests.conftest import DATASETS, ROOT
 
-SEQ_00000_DIGEST = {  # by CPU family (see the history above)
-    "avx512": "2e15add9f616d60c90e0cf543dd0e72d9111077dcb6199b26560f44c25f98de1",
-    "avx2": "a8dace52c5a4cad0546298e47a25b015676c144160d9d936c4a45180f918a9f8",
-}
-FULL_FINGERPRINT = "1e8330cd110ca0ee837d033dad0b558fffc1805bfd5c88958e3f00ef3379f88e"
-AVX2_FINGERPRINT = "fa00ab05f6afb6ae52563ee9d04b4e50405d03e31c3a9daeb76160a491af3542"
-
-
-def cpu_family() -> str:
-    """Which of numpy's float64 transcendental kernels this CPU runs (AVX-512 ones or the others)."""
-    from numpy._core._multiarray_umath import __cpu_features__
-
-    return "avx512" if __cpu_features__.get("AVX512_SKX") else "avx2"
+SEQ_00000_DIGEST = "2e9636810b14e8859a0eaedbd7f809987aba43c0e5c4af81fce83758183188fc"
+FULL_FINGERPRINT = "5d5c50756eb76ddd70de48246c19dce6a4032f4ddcfa7508d74b8c163515490a"
 
 
 def test_benchmark_small_recipe():
@@ -50,13 +43,11 @@ def test_benchmark_small_recipe():
 def test_first_sequence_of_benchmark_small_is_reproduced(tmp_path):
     build_store(DATASETS / "benchmark-small.toml", tmp_path / "b.zarr", sequences=1, workers=1, progress=False)
     digest = zarr.open_group(str(tmp_path / "b.zarr" / "sequences" / "seq-00000"), mode="r").attrs["digest"]
-    assert digest == SEQ_00000_DIGEST[cpu_family()]
+    assert digest == SEQ_00000_DIGEST
 
 
 def test_readme_publishes_the_fingerprint():
     from dogma_bench.store.versions import current_version
 
     assert FULL_FINGERPRINT in (ROOT / "README.md").read_text()
-    assert current_version("benchmark-small").fingerprint == FULL_FINGERPRINT
-    assert current_version("benchmark-small").fingerprints == (FULL_FINGERPRINT, AVX2_FINGERPRINT)
-    assert AVX2_FINGERPRINT in (ROOT / "README.md").read_text()
+    assert current_version("benchmark-small").fingerprints == (FULL_FINGERPRINT,)  # one build on every CPU

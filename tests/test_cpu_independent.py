@@ -20,8 +20,7 @@ import pytest
 
 from tests.conftest import DATASETS, ROOT
 
-# The lead re-pins this when v3's recipe is final (the recipe and the simulator still change).
-V3_FIRST_SEQUENCE_DIGEST = "96f96134a79e21db4c49e626a2ddc1f8b04e09901c1faaee1991e93afca9107c"
+from tests.test_benchmark_recipe import SEQ_00000_DIGEST as V3_FIRST_SEQUENCE_DIGEST  # the one pin, explained there
 
 _CPU_VARS = ("NPY_DISABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "GLIBC_TUNABLES",
              "OPENBLAS_CORETYPE", "ATEN_CPU_CAPABILITY")

@@ -181,7 +181,7 @@ def test_a_store_claiming_the_benchmark_fingerprint_is_refused(tiny, tmp_path, c
     assert open_store(fake).fingerprint == BENCHMARK_SMALL_FINGERPRINT
     pred = _predictions(tiny, tmp_path / "p.zarr", data_fingerprint=BENCHMARK_SMALL_FINGERPRINT)  # as made on it
     board = tmp_path / "board"
-    with pytest.raises(LeaderboardError, match="states the fingerprint 1e8330cd110c…, but its header and sequence digests "
+    with pytest.raises(LeaderboardError, match=f"states the fingerprint {BENCHMARK_SMALL_FINGERPRINT[:12]}…, but its header and sequence digests "
                                                f"give {fingerprint[:12]}…"):
         add_entry(pred, fake, board=board)
     code = main(["leaderboard", "add", pred, "--data", str(fake), "--board", str(board)])

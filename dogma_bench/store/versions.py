@@ -7,13 +7,11 @@ the leaderboard or a checkpoint made on an older version is recognised as such
 generation (``dogma_bench.labels``) a store's labels were made with; it is written into the root
 attributes of every store that is built or relabelled.
 
-A version can have more than one build: the same recipe, seed and code give one fingerprint per
-CPU family, because numpy's vectorised ``sin``/``cos``/``exp`` differ in the last bit between
-AVX-512 and AVX2 machines (found 2026-12-17: v2 built on an AMD EPYC with AVX2 and no AVX-512 gave
-``fa00ab05…``, on the Intel AVX-512 machine it was published from ``1e8330cd…``; numpy, scipy,
-pandas, shapely and numba versions swapped one by one left it unchanged). Within one CPU family a
-build is bit-identical for any number of workers and threads. ``other_builds`` lists the others,
-so that a store or an entry from any of them is recognised as that version.
+A version published before v3 can have more than one build: v2 gives one fingerprint per CPU
+family, because numpy's vectorised ``sin``/``cos``/``exp`` and libm differ in the last bit between
+AVX-512 and AVX2 machines. ``other_builds`` lists those others, so that a store or an entry from any
+of them is recognised as that version. From v3 on the data path uses only CPU-independent
+arithmetic (``docs/determinism.md``): one fingerprint on every machine, and no ``other_builds``.
 """
 
 from __future__ import annotations
@@ -26,7 +24,10 @@ __all__ = ["LABELS_VERSION", "DatasetVersion", "VERSIONS", "current_version", "f
 # 2: extents from the cells' footprint less the DOGMa's blur, boxes placed on the face toward the
 #    sensor, L/I-shaped objects sized by their largest consistent span, flicker tracks dropped,
 #    moving-ego sequences labelled in a world grid (docs/labels.md)
-LABELS_VERSION = 2
+# 3: pieces of one car joined into one track, large objects' headings from long windows turned onto
+#    their faces, track fragments bridged across occlusions (``occluded`` label boxes), moving-ego
+#    tracks with a high filter velocity variance dropped (docs/labels.md)
+LABELS_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,10 @@ VERSIONS: tuple[DatasetVersion, ...] = (
                    "AVX-512)",
                    other_builds=(("fa00ab05f6afb6ae52563ee9d04b4e50405d03e31c3a9daeb76160a491af3542",
                                   "CPUs with AVX2 and no AVX-512"),)),
+    DatasetVersion("benchmark-small", 3, "5d5c50756eb76ddd70de48246c19dce6a4032f4ddcfa7508d74b8c163515490a", 3,
+                   "one fingerprint on every CPU (deterministic transcendentals, no BLAS or libm in the data path); "
+                   "occluders, groups and crossings behind parked cars (26 % of in-grid truth hidden); labels that "
+                   "join car pieces and bridge occlusions"),
 )
 
 
