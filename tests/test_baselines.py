@@ -19,6 +19,10 @@ History:
   3 600 steps, convlstm 3 200) and re-tuned (cnn NMS IoU 0.05 -> 0.2, convlstm 0.3 -> 0.05); the
   AP against this sequence's labels rose (cnn 0.031 -> 0.144, convlstm 0.024 -> 0.188; convlstm is
   the run's step of best val AP, 1 500 of 3 200).
+- benchmark-small v3 (issue 26): the sequence itself changed (CPU-independent arithmetic, occluders,
+  groups, 36 pedestrians and 9 cars, labels version 3), the checkpoints did not: more boxes
+  (cnn 333 -> 395, convlstm 271 -> 308) and a lower AP against the new labels (cnn 0.144 -> 0.079,
+  convlstm 0.188 -> 0.031) on a crowded, occluded first sequence.
 """
 
 import pytest
@@ -35,8 +39,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": (333, 119.25512313097715, 0.9518983960151672, 0.14395055436294607),
-    "convlstm": (271, 85.54388971626759, 0.9338090419769287, 0.18802113274897478),
+    "cnn": (395, 147.49573225528002, 0.9465667605400085, 0.07929864573092883),
+    "convlstm": (308, 110.5669960975647, 0.91880863904953, 0.0314421513365087),
 }
 
 

@@ -17,3 +17,10 @@ def test_benchmark_paper_recipe():
     area = (paper.scene.half_size / small.scene.half_size) ** 2
     for name in ("pedestrian", "cyclist", "car"):
         assert abs(getattr(paper.agents, name).count - area * getattr(small.agents, name).count) <= 1.0
+    # the same scene otherwise: occluders per sidewalk grow with the sidewalks' length, behaviour is the same
+    length = paper.scene.half_size / small.scene.half_size
+    assert paper.scene.curb_parking == small.scene.curb_parking
+    for key in ("kiosks", "columns"):
+        assert abs(getattr(paper.scene, key) - length * getattr(small.scene, key)) <= 0.1
+    for key in ("stop_probability", "behind_occluders", "group_probability", "group_max"):
+        assert getattr(paper.agents.pedestrian, key) == getattr(small.agents.pedestrian, key)

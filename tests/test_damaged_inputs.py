@@ -62,7 +62,7 @@ def _expect_error(capsys, argv, damaged: Path) -> None:
 def test_damaged_prediction_set(clean, capsys, tmp_path, how, part):
     work, store_path, pred, seq = clean
     bad = _copy(pred, tmp_path / "bad.zarr")
-    target = {"dynamic chunk": bad / "dynamic" / seq / "c" / "3" / "0" / "0",
+    target = {"dynamic chunk": max((bad / "dynamic" / seq / "c").rglob("0")),  # the sequence's last chunk of frames
               "box column chunk": bad / "boxes" / "x" / "c" / "0",
               "column metadata": bad / "boxes" / "y" / "zarr.json"}[part]
     _damage(target, how)

@@ -104,7 +104,10 @@ def test_memory_gain_of_a_real_pair(pair, capsys):
     for key, value in (("ap", lambda r: r["detection"]["ap"]), ("auc", lambda r: r["segmentation"]["auc"]),
                        ("occluded_recall", lambda r: r["detection"]["occluded_recall"])):
         assert gain[key]["online"] == value(online) and gain[key]["reset"] == value(reset)
-        assert gain[key]["gain"] == pytest.approx(value(online) - value(reset))
+        if value(online) is None:  # no hidden truth in these sequences: nothing to gain, and no number made up
+            assert value(reset) is None and gain[key]["gain"] is None
+        else:
+            assert gain[key]["gain"] == pytest.approx(value(online) - value(reset))
     # the paired interval: the difference of the two sets' replicates on the same resamples
     diff = np.subtract(online["segmentation"]["bootstrap"]["auc_replicates"], reset["segmentation"]["bootstrap"]["auc_replicates"])
     assert gain["auc"]["gain"] != 0  # the state changes the dynamic scores
