@@ -92,7 +92,9 @@ def info(path: str = typer.Argument(..., help="A store built by dogma-bench buil
     console = Console()
     console.print(table)
     if store.attrs.get("source", "simulation") == "simulation" and i.complete:
-        console.print(_census_table(store))
+        # piped or redirected output gets rich's 80 columns, which would cut the census' eleven
+        # columns to ellipses: a file or a pipe takes the table at its full width instead
+        (console if console.is_terminal else Console(width=200)).print(_census_table(store))
 
 
 def _census_table(store) -> Table:
