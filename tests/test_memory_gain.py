@@ -213,3 +213,31 @@ def test_rescore_tool_writes_the_memory_gain_into_a_card(pair, tmp_path):
     assert tool.memory_gain_line(models["convlstm"]) in card and f"{gain['auc']['online']:.3f} online" in card
     readme = (root / "README.md").read_text()
     assert "reset every frame" not in readme and "`convlstm` (Engel 2018)" in readme
+
+
+def test_rescore_tool_keeps_an_entry_of_an_older_data_set_version(tmp_path):
+    import importlib.util
+
+    from dogma_bench.leaderboard import load_entries
+    from dogma_bench.store.versions import VERSIONS, current_version
+    from tests.conftest import ROOT
+
+    spec = importlib.util.spec_from_file_location("rescore_tool", ROOT / "docs" / "tools" / "rescore.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    entries = tmp_path / "board" / "entries"
+    entries.mkdir(parents=True)
+    held = json.loads((ROOT / "leaderboard" / "entries" / "dogma-bench--cnn-v2.json").read_text())
+    held["model"] = "cnn"  # as it stood before the current version was published
+    entry = entries / "dogma-bench--cnn.json"
+    entry.write_text(json.dumps(held))
+    older = next(v for v in VERSIONS if held["data_fingerprint"] in v.fingerprints)
+    assert older.version < current_version("benchmark-small").version
+    kept = tool.keep_as_older_version(entry, held)
+    assert kept == entries / f"dogma-bench--cnn-v{older.version}.json" and not entry.exists()
+    (loaded,) = load_entries(tmp_path / "board")
+    assert loaded["model"] == f"cnn-v{older.version}" and loaded["metrics"] == held["metrics"]
+    # an entry on the current version, or on no published version, stays where it is
+    for fingerprint in (current_version("benchmark-small").fingerprint, "0" * 64):
+        entry.write_text(json.dumps({**held, "data_fingerprint": fingerprint}))
+        assert tool.keep_as_older_version(entry, {**held, "data_fingerprint": fingerprint}) is None and entry.exists()

@@ -225,6 +225,27 @@ def _entry_of(board: str, model: str) -> Path | None:
     return None
 
 
+def keep_as_older_version(entry: Path, held: dict) -> Path | None:
+    """An entry scored on an older published version of the data set is kept on the board under
+    the name ``<model>-v<version>`` (listed apart, marked older) rather than dropped when the
+    model is scored on the current version: ``leaderboard/entries/<team>--<model>-v<N>.json``.
+    None (and nothing moved) where the entry's data set is not an older published version."""
+    from dogma_bench.leaderboard.validate import entry_key
+    from dogma_bench.store.versions import current_version, find_version
+
+    version = find_version(held.get("data_fingerprint"))
+    if version is None or version.version >= current_version(version.name).version:
+        return None
+    older = {**held, "model": f"{held['model']}-v{version.version}"}
+    target = entry.with_name(entry_key(older["team"], older["model"]) + ".json")
+    if target.exists():  # kept before: the current entry alone is renewed
+        entry.unlink()
+        return target
+    target.write_text(json.dumps(older, indent=2), encoding="utf-8")
+    entry.unlink()
+    return target
+
+
 def renew_baselines(paths: dict[str, Path], board: str) -> None:
     """Remove the entry of a shipped model whose predictions are no longer its predictions (the
     checkpoint was retrained, or the data set was built on another CPU family, whose DOGMa differs
@@ -239,7 +260,9 @@ def renew_baselines(paths: dict[str, Path], board: str) -> None:
             continue
         held, pred = json.loads(entry.read_text()), read_predictions(paths[name])
         reset = paths.get(f"{name}-reset")
-        if held.get("predictions_sha256") != predictions_digest(pred):
+        if held.get("data_fingerprint") != pred.meta["data_fingerprint"] and (kept := keep_as_older_version(entry, held)):
+            print(f"{name}: its entry {entry.name} was scored on an older version of the data set; kept as {kept.name}")
+        elif held.get("predictions_sha256") != predictions_digest(pred):
             print(f"{name}: retrained, its entry {entry.name} is replaced")
             entry.unlink()
         elif held.get("checkpoint_sha256") != pred.meta["checkpoint_sha256"]:
