@@ -6,7 +6,9 @@
    and each recurrent checkpoint again with its state reset before every frame
    (WORK/<name>-reset.zarr, ``predict --reset-state-every 1``: the memory ablation); a set is
    reused when it is already a prediction set of this checkpoint for this store's fingerprint;
-2. a shipped checkpoint whose entry holds other predictions (it was retrained), another
+2. a shipped checkpoint whose entry was scored on an older published version of the data set keeps
+   that entry as ``<model>-v<version>`` (listed apart, marked older); one whose entry holds other
+   predictions (it was retrained), another
    checkpoint (re-tuned), or no memory gain (or another reset set) for a recurrent model gets a
    new entry (``leaderboard add --baseline``, with ``--ablated`` for a recurrent model);
    ``dogma-bench leaderboard rescore`` on all of them: the entries with the same prediction
