@@ -7,6 +7,7 @@ import pandas as pd
 from scipy import ndimage
 
 from dogma_bench.conventions import BOX_COLUMNS, CLASSES, MIN_VISIBILITY
+from dogma_bench.labels.census import track_gaps
 from dogma_bench.metrics import match, orientation_error, rotated_iou
 
 __all__ = ["ASSOCIATION_IOU", "QUALITY_IOUS", "FALSE_CAUSES", "box_quality", "bridged_quality", "cell_scores",
@@ -232,24 +233,15 @@ def _end_truth(box: pd.DataFrame, truth: pd.DataFrame) -> int:
 
 
 def _between_visible(truth: pd.DataFrame, inside: np.ndarray, hidden: np.ndarray) -> np.ndarray:
-    """Per truth row: hidden, in a run of consecutive hidden frames of its track (inside the grid)
-    with a visible frame right before and right after it: what a bridge can span."""
+    """Per truth row: in one of its track's occlusion gaps (:func:`dogma_bench.labels.census.track_gaps`:
+    hidden inside the grid, a visible frame right before and right after): what a bridge can span."""
     out = np.zeros(len(truth), bool)
-    rows = truth[inside]
-    for _, g in rows.groupby(["sequence", "track_id"], sort=False):
+    for _, g in truth.groupby(["sequence", "track_id"], sort=False):
         g = g.sort_values("frame")
-        idx, f, h = g.index.to_numpy(), g["frame"].to_numpy(), hidden[g.index.to_numpy()]
-        i = 0
-        while i < len(f):
-            if not h[i]:
-                i += 1
-                continue
-            j = i
-            while j + 1 < len(f) and h[j + 1] and f[j + 1] == f[j] + 1:
-                j += 1
-            if i > 0 and j < len(f) - 1 and f[i - 1] == f[i] - 1 and f[j + 1] == f[j] + 1:
-                out[idx[i:j + 1]] = True
-            i = j + 1
+        idx, frames = g.index.to_numpy(), g["frame"].to_numpy()
+        for first, length in track_gaps(frames, inside[idx], hidden[idx]):
+            start = int(np.searchsorted(frames, first))
+            out[idx[start:start + length]] = True
     return out
 
 
