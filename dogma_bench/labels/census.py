@@ -98,17 +98,16 @@ class OcclusionCensus:
         gap counts, and the hidden share's minimum over the sequences (JSON-ready)."""
         seq = self.sequences
         n = len(seq)
-        gap_cols = ["gaps", *[f"gaps_{label}" for label, _, _ in GAP_BINS], "gaps_>=8"]
+        # {key in the totals: column}: "all" for every gap, the bin's label for one bin
+        gap_cols = {"all": "gaps", **{label: f"gaps_{label}" for label, _, _ in GAP_BINS}, ">=8": "gaps_>=8"}
         return {
             "sequences": n,
             "box_frames": self.box_frames,
             "hidden": self.hidden,
             "hidden_share": self.hidden_share,
-            "gaps": {c.removeprefix("gaps_") if c != "gaps" else "all": int(seq[c].sum()) for c in gap_cols},
-            "per_sequence_mean": {c.removeprefix("gaps_") if c != "gaps" else "all": float(seq[c].mean()) if n else 0.0
-                                  for c in gap_cols},
-            "per_sequence_min": {**{c.removeprefix("gaps_") if c != "gaps" else "all": int(seq[c].min()) if n else 0
-                                    for c in gap_cols},
+            "gaps": {k: int(seq[c].sum()) for k, c in gap_cols.items()},
+            "per_sequence_mean": {k: float(seq[c].mean()) if n else 0.0 for k, c in gap_cols.items()},
+            "per_sequence_min": {**{k: int(seq[c].min()) if n else 0 for k, c in gap_cols.items()},
                                  "hidden_share": float(seq["hidden_share"].min()) if n else 0.0},
             "longest_gap": int(seq["longest_gap"].max()) if n else 0,
             "min_visibility": MIN_VISIBILITY,
