@@ -314,3 +314,18 @@ def test_frame_array_blocks_and_fill_frames_store_and_hash_every_frame(tmp_path)
     assert stored == [t for t in range(8) if t not in fill]  # fill frames are never stored
     with pytest.raises(RuntimeError, match="in order"):
         arr.write(3, values[3])
+
+
+def test_bulk_reads_change_only_how_zarr_schedules_reads(serial_store):
+    from dogma_bench.store.bulk import BULK_READ_SETTINGS, bulk_reads
+
+    out, _ = serial_store
+    before = {key: zarr.config.get(key) for key in BULK_READ_SETTINGS}
+    plain = open_store(out)
+    with bulk_reads():
+        assert {key: zarr.config.get(key) for key in BULK_READ_SETTINGS} == BULK_READ_SETTINGS
+        bulk = open_store(out)
+        for sid in ("seq-00000", "seq-00002"):
+            assert np.array_equal(bulk.read(sid, "dogma", (slice(None), 0)), plain.read(sid, "dogma", (slice(None), 0)))
+            assert np.array_equal(bulk.label_cells(sid), plain.label_cells(sid))
+    assert {key: zarr.config.get(key) for key in BULK_READ_SETTINGS} == before

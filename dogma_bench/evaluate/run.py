@@ -21,6 +21,7 @@ from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, s
 from dogma_bench.numbers import finite_or_none
 from dogma_bench.outputs import check_target
 from dogma_bench.protocol import DEFAULT_TRACK_MIN_SCORE, PROTOCOL
+from dogma_bench.store.bulk import bulk_reads
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import TrackerParams, tracking_scores
 
@@ -323,32 +324,33 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     if out is not None:
         check_out_outside_inputs(out, [data, *predictions, *ablated])
         check_report_folder(out, overwrite)
-    store = open_store(data, keep_open=True)  # nothing writes it while it is scored
-    if not store.split(split):
-        raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
-                              f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
-                              ", or build the store with more sequences")
-    against = resolve_against(store, split, against)
-    sets = [read_predictions(path) for path in predictions]
-    resets = [read_predictions(path) for path in ablated]
-    result_labels([str(p) for p in [*predictions, *ablated]], [s.meta["model"] for s in [*sets, *resets]])  # none twice
-    labels = result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets])
-    twins = _twins(sets, labels, resets, ablated)  # refused before minutes of scoring
-    reference = reference_tables(store, split, against)
-    paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
-    seqs = store.split(split)
-    care = against == "truth" and has_care(store, seqs)
-    kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
-    cells = ReferenceCells(store, split, kinds, care)
-    results: dict[str, dict] = {}
-    for i, (label, pred) in enumerate(zip(labels, sets)):
-        results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
-        for j in (j for j, twin in twins.items() if twin == i):
-            name = f"{label} (reset every frame)"
-            while name in labels or name in results:
-                name += "'"
-            results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
-            results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
+    with bulk_reads():  # thousands of one-frame chunks (dogma_bench/store/bulk.py)
+        store = open_store(data, keep_open=True)  # nothing writes it while it is scored
+        if not store.split(split):
+            raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
+                                  f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
+                                  ", or build the store with more sequences")
+        against = resolve_against(store, split, against)
+        sets = [read_predictions(path) for path in predictions]
+        resets = [read_predictions(path) for path in ablated]
+        result_labels([str(p) for p in [*predictions, *ablated]], [s.meta["model"] for s in [*sets, *resets]])  # none twice
+        labels = result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets])
+        twins = _twins(sets, labels, resets, ablated)  # refused before minutes of scoring
+        reference = reference_tables(store, split, against)
+        paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
+        seqs = store.split(split)
+        care = against == "truth" and has_care(store, seqs)
+        kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
+        cells = ReferenceCells(store, split, kinds, care)
+        results: dict[str, dict] = {}
+        for i, (label, pred) in enumerate(zip(labels, sets)):
+            results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
+            for j in (j for j, twin in twins.items() if twin == i):
+                name = f"{label} (reset every frame)"
+                while name in labels or name in results:
+                    name += "'"
+                results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
+                results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
     if out is not None:
         _write_report_atomically(results, Path(out), against)
     return results, against

@@ -59,11 +59,17 @@ def occlusion_survival(pred_tracks: pd.DataFrame, truth: pd.DataFrame, iou_thres
     ids = _matched_ids(pred_tracks, truth, iou_threshold)
     t = truth[["sequence", "frame", "track_id", "visibility"]].assign(pred_id=ids)
     t = t.sort_values(["sequence", "track_id", "frame"], kind="stable")
+    seqs, tids = t["sequence"].to_numpy(), t["track_id"].to_numpy()
+    all_frames, all_pid = t["frame"].to_numpy(np.int64), t["pred_id"].to_numpy(np.int64)
+    all_hidden = t["visibility"].to_numpy() < hidden_visibility
+    # one slice per (sequence, track) of the sorted rows: a groupby's per-group column reads were most of this
+    new_group = np.ones(len(t), bool)
+    new_group[1:] = (seqs[1:] != seqs[:-1]) | (tids[1:] != tids[:-1])
+    starts = np.flatnonzero(new_group)
     rows = []
-    for (seq, tid), g in t.groupby(["sequence", "track_id"], sort=True):
-        frames = g["frame"].to_numpy(np.int64)
-        hidden = g["visibility"].to_numpy() < hidden_visibility
-        pid = g["pred_id"].to_numpy(np.int64)
+    for lo, hi in zip(starts, [*starts[1:], len(t)]):
+        seq, tid = seqs[lo], tids[lo]
+        frames, hidden, pid = all_frames[lo:hi], all_hidden[lo:hi], all_pid[lo:hi]
         # runs of hidden frames with consecutive frame numbers
         start = 0
         n = len(frames)

@@ -1,0 +1,28 @@
+"""Zarr's read settings for reading many chunks in a row (scoring a split).
+
+A frame is one chunk (``docs/store-format.md``), so a 1 000-frame split is thousands of small
+chunks, and zarr's default of 10 chunk reads in flight with one chunk per decode batch spends
+more time per chunk in its own machinery than in decompression: 0.4 ms per 37 KB cell chunk.
+With 64 in flight and 100 chunks per batch the same reads take half the time (measured on the
+test split of benchmark-small: 2 000 cell chunks 1.6 s -> 0.7 s, 1 000 DOGMa chunks 1.2 s ->
+1.0 s, 2 cores). Only how zarr schedules its reads changes, not what is read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import zarr
+
+__all__ = ["BULK_READ_SETTINGS", "bulk_reads"]
+
+#: zarr config keys and values for bulk reads
+BULK_READ_SETTINGS = {"async.concurrency": 64, "codec_pipeline.batch_size": 100}
+
+
+@contextlib.contextmanager
+def bulk_reads() -> Iterator[None]:
+    """Within the block, zarr reads with :data:`BULK_READ_SETTINGS`; the previous settings after it."""
+    with zarr.config.set(BULK_READ_SETTINGS):
+        yield
