@@ -303,3 +303,12 @@ def test_tracker_follows_the_stated_operating_point(setup, tmp_path):
     assert strict["tracker"]["min_score"] == 0.99
     kept = int((pred.boxes["score"] >= 0.99).sum())
     assert strict["tracked_boxes"] <= kept < default["tracked_boxes"] or kept == 0 == strict["tracked_boxes"]
+
+
+@pytest.mark.parametrize("split", ["val", "test"])
+def test_caption_names_the_split_the_intervals_resample(split):
+    from dogma_bench.evaluate.report import caption
+
+    boot = {"level": 0.95, "sequences": 10, "resamples": 1000, "seed": 0}
+    text = caption({"m": {"split": split, "detection": {"bootstrap": boot}}}, "truth")
+    assert f"over the 10 {split} sequences (1000 resamples, seed 0)" in text

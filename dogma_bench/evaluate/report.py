@@ -75,7 +75,8 @@ def caption(results: dict[str, dict], against: str) -> str:
         text += "; the paper protocol columns score the same predictions against the automatic labels"
     text += "."
     if boot:
-        text += (f" In brackets: {100 * boot['level']:.0f} % bootstrap intervals over the {boot['sequences']} test "
+        split = next((r["split"] for r in results.values() if r.get("split")), "test")
+        text += (f" In brackets: {100 * boot['level']:.0f} % bootstrap intervals over the {boot['sequences']} {split} "
                  f"sequences ({boot['resamples']} resamples, seed {boot['seed']}).")
     if any(r.get("memory_gain") for r in results.values()):
         text += (" Memory gain: the score online minus that of the same checkpoint with its state reset before every "
