@@ -23,6 +23,11 @@ History:
   groups, 36 pedestrians and 9 cars, labels version 3), the checkpoints did not: more boxes
   (cnn 333 -> 395, convlstm 271 -> 308) and a lower AP against the new labels (cnn 0.144 -> 0.079,
   convlstm 0.188 -> 0.031) on a crowded, occluded first sequence.
+- issue 27: all three retrained on v3 from those checkpoints (cnn 3 000 steps of windows; convlstm
+  with the multiscale memory, stateful BPTT, input withholding and the occluded labels as
+  positives, its best val step 1 500) and re-tuned (NMS IoU 0.3 for both): more, lower boxes
+  (cnn 395 -> 599, convlstm 308 -> 631), AP against this sequence's labels cnn 0.079 -> 0.069,
+  convlstm 0.031 -> 0.100.
 """
 
 import pytest
@@ -39,8 +44,8 @@ from tests.conftest import DATASETS
 FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
-    "cnn": (395, 147.49573225528002, 0.9465667605400085, 0.07929864573092883),
-    "convlstm": (308, 110.5669960975647, 0.91880863904953, 0.0314421513365087),
+    "cnn": (599, 261.46451937407255, 0.9575502872467041, 0.06926907682994053),
+    "convlstm": (631, 273.5578944683075, 0.9470227956771851, 0.10001157189748236),
 }
 
 
@@ -73,14 +78,16 @@ def test_shipped_checkpoint_is_complete(name):
 
     data = checkpoint_config(baseline_checkpoint(name))
     assert data["model"] == name.split("-")[0] and data["grid"] == {"rows": 192, "cols": 192, "resolution": 0.2}
-    # trained on a published benchmark-small (v2, its AVX2 build, until the memory recipe retrains them on v3),
-    # with the recipe its card gives
+    # trained on a published benchmark-small (v3 for cnn, convlstm and convlstm-truth; the paper-loss variant on
+    # v2's AVX2 build), with the recipe its card gives
     trained_on = find_version(data["data_fingerprint"])
     assert trained_on is not None and trained_on.name == "benchmark-small"
     run = data["train"]["config"]
     assert run["supervision"] == ("truth" if name == "convlstm-truth" else "labels")
     assert run["loss"] == ("paper" if name == "convlstm-paper-loss" else "balanced")
     assert set(data["decode"]) == {"score_threshold", "nms_iou", "max_candidates", "vote"}  # tuned on val
+    if name in ("convlstm", "convlstm-truth"):  # the v3 recipe: a memory the heads read, trained as it runs
+        assert data["config"]["options"]["memory"] == "multiscale" and run["bptt"] == "stateful"
     assert len(file_sha256(baseline_checkpoint(name))) == 64
 
 
