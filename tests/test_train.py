@@ -177,10 +177,15 @@ def test_readme_torchrun_line_two_gloo_processes_match_one_process(tiny, tmp_pat
                             capture_output=True, text=True, timeout=600)
     assert single.returncode == 0, single.stderr[-2000:]
     a, b = _weights(tmp_path / "ddp" / "model.pt"), _weights(tmp_path / "one" / "model.pt")
+    loose = 0
     for k in a:
         # the balanced loss sums its windows in another order than two processes do: Adam turns last-bit
-        # gradient differences of near-zero weights into differences of a few 1e-6
-        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-5)
+        # gradient differences of near-zero weights into differences of a few 1e-6, on some CPUs up to ~2e-5
+        # (AMD EPYC, AVX2); a wrong gradient would move weights by the learning rate (1e-3) everywhere
+        torch.testing.assert_close(a[k], b[k], rtol=1e-4, atol=1e-4)
+        loose += int(((a[k] - b[k]).abs() > 1e-5 + 1e-4 * b[k].abs()).sum())
+    # on AMD EPYC 117 of 276 995 weights (0.04 %) differ by more than 1e-5
+    assert loose <= sum(v.numel() for v in a.values()) // 1_000, f"{loose} weights differ by more than 1e-5"
     assert json.loads((tmp_path / "ddp" / "train_config.json").read_text())["world_size"] == 2
 
 
