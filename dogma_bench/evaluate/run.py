@@ -69,6 +69,7 @@ def reference_tables(store: Store, split: str, against: str) -> pd.DataFrame:
     return table
 
 
+@bulk_reads()  # also when called alone (leaderboard add): its reads are the same thousands of chunks
 def score_prediction_set(pred: PredictionSet, store: Store, split: str, against: str, reference: pd.DataFrame | None = None,
                          paper_reference: pd.DataFrame | None = None, cells: ReferenceCells | None = None) -> dict:
     """Every score of one prediction set against ``against``; against the truth on a labelled
@@ -307,6 +308,7 @@ def _twins(sets: list[PredictionSet], labels: list[str], ablated: list[Predictio
     return twins
 
 
+@bulk_reads()  # the store's and the sets' reads: thousands of one-frame chunks (dogma_bench/store/bulk.py)
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
              against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False,
              ablated: list[str | Path] = ()) -> tuple[dict[str, dict], str]:
@@ -324,33 +326,32 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     if out is not None:
         check_out_outside_inputs(out, [data, *predictions, *ablated])
         check_report_folder(out, overwrite)
-    with bulk_reads():  # thousands of one-frame chunks (dogma_bench/store/bulk.py)
-        store = open_store(data, keep_open=True)  # nothing writes it while it is scored
-        if not store.split(split):
-            raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
-                                  f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
-                                  ", or build the store with more sequences")
-        against = resolve_against(store, split, against)
-        sets = [read_predictions(path) for path in predictions]
-        resets = [read_predictions(path) for path in ablated]
-        result_labels([str(p) for p in [*predictions, *ablated]], [s.meta["model"] for s in [*sets, *resets]])  # none twice
-        labels = result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets])
-        twins = _twins(sets, labels, resets, ablated)  # refused before minutes of scoring
-        reference = reference_tables(store, split, against)
-        paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
-        seqs = store.split(split)
-        care = against == "truth" and has_care(store, seqs)
-        kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
-        cells = ReferenceCells(store, split, kinds, care)
-        results: dict[str, dict] = {}
-        for i, (label, pred) in enumerate(zip(labels, sets)):
-            results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
-            for j in (j for j, twin in twins.items() if twin == i):
-                name = f"{label} (reset every frame)"
-                while name in labels or name in results:
-                    name += "'"
-                results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
-                results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
+    store = open_store(data, keep_open=True)  # nothing writes it while it is scored
+    if not store.split(split):
+        raise DogmaBenchError(f"the {split} split of {str(data)!r} has no sequences: nothing to score; choose another "
+                              f"split with --split ({', '.join(k for k, v in store.splits.items() if v) or 'none has any'})"
+                              ", or build the store with more sequences")
+    against = resolve_against(store, split, against)
+    sets = [read_predictions(path) for path in predictions]
+    resets = [read_predictions(path) for path in ablated]
+    result_labels([str(p) for p in [*predictions, *ablated]], [s.meta["model"] for s in [*sets, *resets]])  # none twice
+    labels = result_labels([str(p) for p in predictions], [s.meta["model"] for s in sets])
+    twins = _twins(sets, labels, resets, ablated)  # refused before minutes of scoring
+    reference = reference_tables(store, split, against)
+    paper = reference_tables(store, split, "labels") if against == "truth" and all_labelled(store, store.split(split)) else None
+    seqs = store.split(split)
+    care = against == "truth" and has_care(store, seqs)
+    kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
+    cells = ReferenceCells(store, split, kinds, care)
+    results: dict[str, dict] = {}
+    for i, (label, pred) in enumerate(zip(labels, sets)):
+        results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
+        for j in (j for j, twin in twins.items() if twin == i):
+            name = f"{label} (reset every frame)"
+            while name in labels or name in results:
+                name += "'"
+            results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
+            results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
     if out is not None:
         _write_report_atomically(results, Path(out), against)
     return results, against

@@ -1,4 +1,5 @@
-"""Zarr's read settings for reading many chunks in a row (scoring a split).
+"""Zarr's read settings for reading many chunks in a row (scoring a split: ``evaluate`` and
+``score_prediction_set``, which ``leaderboard add`` calls alone, run under them).
 
 A frame is one chunk (``docs/store-format.md``), so a 1 000-frame split is thousands of small
 chunks, and zarr's default of 10 chunk reads in flight with one chunk per decode batch spends
