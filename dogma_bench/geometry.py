@@ -9,6 +9,7 @@ Boxes follow docs/conventions.md: ``(x, y, width, length, yaw)`` with ``length``
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from dogma_bench import detmath
@@ -65,21 +66,47 @@ def rects_overlap(rects: np.ndarray, others: np.ndarray, margin: float = 0.0) ->
     metres along every one of its four separating axes (so a gap below ``margin`` counts as
     contact; with ``margin = 0`` touching edges do not count).
     """
-    rects = np.asarray(rects, dtype=np.float64)
-    others = np.asarray(others, dtype=np.float64)
+    rects = np.ascontiguousarray(rects, dtype=np.float64)
+    others = np.ascontiguousarray(others, dtype=np.float64)
     k, m = rects.shape[0], others.shape[0]
-    if k == 0 or m == 0:
-        return np.zeros((k, m), dtype=bool)
-    axes_a = rects[:, [1, 2]] - rects[:, [0, 1]]  # [K, 2, 2]
-    axes_b = others[:, [1, 2]] - others[:, [0, 1]]  # [M, 2, 2]
-    axes = np.concatenate(
-        [np.broadcast_to(axes_a[:, None], (k, m, 2, 2)), np.broadcast_to(axes_b[None], (k, m, 2, 2))], axis=2
-    )
-    axes = axes / np.linalg.norm(axes, axis=-1, keepdims=True)  # [K, M, 4, 2]
-    proj_a = np.einsum("kcd,kmad->kmac", rects, axes)  # [K, M, 4 axes, 4 corners]
-    proj_b = np.einsum("mcd,kmad->kmac", others, axes)
-    gap = np.maximum(proj_b.min(-1) - proj_a.max(-1), proj_a.min(-1) - proj_b.max(-1))
-    return np.all(gap < margin, axis=-1)
+    out = np.zeros((k, m), dtype=bool)
+    if k and m:
+        _rects_overlap(rects, others, float(margin), out)
+    return out
+
+
+@numba.njit(cache=True)
+def _rects_overlap(rects, others, margin, out):
+    """:func:`rects_overlap` pair by pair. Compiled: the simulator calls it ~80 times per frame on a
+    few boxes each, where NumPy's broadcasting cost more than the arithmetic. Each value is
+    computed as the array form computed it (an edge over its length, ``sqrt(x*x + y*y)``; a
+    projection ``x*ax + y*ay``; no fused multiply-add), so the decisions are the same."""
+    axes = np.empty((4, 2))
+    for i in range(rects.shape[0]):
+        a = rects[i]
+        for j in range(others.shape[0]):
+            b = others[j]
+            for n in range(2):  # the edges 0->1 and 1->2 of each rectangle
+                axes[n, 0] = a[n + 1, 0] - a[n, 0]
+                axes[n, 1] = a[n + 1, 1] - a[n, 1]
+                axes[n + 2, 0] = b[n + 1, 0] - b[n, 0]
+                axes[n + 2, 1] = b[n + 1, 1] - b[n, 1]
+            apart = False
+            for n in range(4):
+                length = np.sqrt(axes[n, 0] * axes[n, 0] + axes[n, 1] * axes[n, 1])
+                ax, ay = axes[n, 0] / length, axes[n, 1] / length
+                a_lo, a_hi = np.inf, -np.inf
+                b_lo, b_hi = np.inf, -np.inf
+                for c in range(4):
+                    pa = a[c, 0] * ax + a[c, 1] * ay
+                    pb = b[c, 0] * ax + b[c, 1] * ay
+                    a_lo, a_hi = min(a_lo, pa), max(a_hi, pa)
+                    b_lo, b_hi = min(b_lo, pb), max(b_hi, pb)
+                gap = max(b_lo - a_hi, a_lo - b_hi)
+                if not gap < margin:
+                    apart = True
+                    break
+            out[i, j] = not apart
 
 
 def fillet_path(points: np.ndarray, radius: float, arc_step: float = 0.2) -> np.ndarray:

@@ -133,3 +133,22 @@ def test_bad_arguments(small_recipe):
         simulate(small_recipe, seed=-1)
     with pytest.raises(ValueError, match="frames"):
         simulate(small_recipe, seed=0, frames=0)
+
+
+def test_corners_along_a_route_are_np_interp_and_box_corners_bit_for_bit():
+    from dogma_bench.sim.agents import PATH_STEP, Agent
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        m = int(rng.integers(1, 60))
+        path = np.cumsum(rng.normal(0, 0.1, (m, 2)), axis=0) + rng.uniform(-30, 30, 2)
+        heading = np.unwrap(rng.uniform(-4, 4, m))
+        agent = Agent(track_id=0, cls="car", width=float(rng.uniform(0.4, 2.5)), length=float(rng.uniform(0.4, 5)),
+                      cruise_speed=1.0, path=path, heading=heading, free_roaming=False)
+        s = np.concatenate([rng.uniform(-1, m * PATH_STEP + 1, 8), np.arange(m) * PATH_STEP, [0.05]])
+        grow = float(rng.choice([0.0, 0.05, 0.3]))
+        f = np.clip(s / PATH_STEP, 0.0, m - 1.0)
+        samples = np.arange(m)
+        x, y, h = (np.interp(f, samples, v) for v in (path[:, 0], path[:, 1], heading))
+        want = box_corners(x, y, np.full_like(x, agent.width + 2 * grow), np.full_like(x, agent.length + 2 * grow), h)
+        np.testing.assert_array_equal(agent.corners_along(s, grow), want)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Polygon
@@ -22,7 +23,7 @@ from shapely.prepared import prep
 
 from dogma_bench import detmath, detrandom
 from dogma_bench.conventions import CLASSES
-from dogma_bench.geometry import box_corners, fillet_path, rects_overlap, resample_path
+from dogma_bench.geometry import fillet_path, rects_overlap, resample_path
 from dogma_bench.sim.layout import StaticWorld
 from dogma_bench.sim.recipe import AgentClassRecipe, AgentsRecipe
 
@@ -109,17 +110,48 @@ class Agent:
 
     def corners_along(self, s: np.ndarray, grow: float = 0.0) -> np.ndarray:
         """Corners ``[K, 4, 2]`` at several arc lengths along the route."""
-        f = np.clip(np.asarray(s) / PATH_STEP, 0.0, len(self.path) - 1.0)
-        idx = np.arange(len(self.path))
-        x = np.interp(f, idx, self.path[:, 0])
-        y = np.interp(f, idx, self.path[:, 1])
-        h = np.interp(f, idx, self.heading)
-        return box_corners(x, y, np.full_like(x, self.width + 2 * grow), np.full_like(x, self.length + 2 * grow), h)
+        f = np.clip(np.asarray(s, dtype=np.float64) / PATH_STEP, 0.0, len(self.path) - 1.0)
+        out = np.empty((len(f), 4, 2))
+        _corners_along(np.ascontiguousarray(self.path, dtype=np.float64), np.ascontiguousarray(self.heading, dtype=np.float64), f,
+                       self.width + 2 * grow, self.length + 2 * grow, out)
+        return out
 
     def velocity(self) -> tuple[float, float]:
         _, _, h = self.pose()
         s, c = detmath.sincos(h)
         return self.speed * c, self.speed * s
+
+
+@numba.njit(cache=True)
+def _interp_samples(f: float, values: np.ndarray) -> float:
+    """``np.interp(f, arange(len(values)), values)`` for ``0 <= f <= len - 1``, as NumPy computes it
+    (a sample itself where ``f`` is whole; else ``slope * (f - j) + values[j]``)."""
+    last = values.shape[0] - 1
+    if f >= last:
+        return values[last]
+    j = int(f)
+    if f == j:
+        return values[j]
+    slope = (values[j + 1] - values[j]) / 1.0
+    return slope * (f - j) + values[j]
+
+
+@numba.njit(cache=True)
+def _corners_along(path, heading, f, width, length, out):
+    """``box_corners`` of the poses at route positions ``f`` (in samples): compiled, since the
+    simulator asks for a few of them ~50 times per frame, where NumPy's per-call cost was most of
+    the time. Each value is the one ``np.interp`` and ``box_corners`` give (the same operations in
+    the same order, no fused multiply-add; tests/test_world.py compares them)."""
+    hl, hw = length / 2.0, width / 2.0
+    along = (hl, hl, -hl, -hl)
+    across = (-hw, hw, hw, -hw)
+    for k in range(f.shape[0]):
+        x = _interp_samples(f[k], path[:, 0])
+        y = _interp_samples(f[k], path[:, 1])
+        sn, cs = detmath.nb_sincos(_interp_samples(f[k], heading))
+        for c in range(4):
+            out[k, c, 0] = x + along[c] * cs - across[c] * sn
+            out[k, c, 1] = y + along[c] * sn + across[c] * cs
 
 
 def _distance(p: np.ndarray, q: np.ndarray) -> float:
@@ -150,6 +182,30 @@ def route_arrays(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return xy, np.unwrap(heading)
 
 
+class _Positions:
+    """Centres ``[N, 2]`` and corners ``[N, 4, 2]`` of a population, row ``i`` for agent ``i``."""
+
+    def __init__(self, agents: list[Agent]):
+        self.rows = {id(a): i for i, a in enumerate(agents)}
+        self.centres = np.empty((len(agents), 2))
+        self.corners = np.empty((len(agents), 4, 2))
+        for i, agent in enumerate(agents):
+            self.refresh(i, agent)
+
+    def refresh(self, i: int, agent: Agent) -> None:
+        x, y, _ = agent.pose()
+        self.centres[i] = x, y
+        self.corners[i] = agent.corners()
+
+    def near(self, agent: Agent, x: float, y: float, reach: float) -> np.ndarray:
+        """The corners of every other agent with ``|dx|, |dy| < reach`` of ``(x, y)``."""
+        close = (np.abs(self.centres[:, 0] - x) < reach) & (np.abs(self.centres[:, 1] - y) < reach)
+        me = self.rows.get(id(agent))
+        if me is not None:
+            close[me] = False
+        return self.corners[np.flatnonzero(close)]
+
+
 class Crowd:
     """All agents of a scene and the rules that move them. Deterministic given ``rng``."""
 
@@ -172,6 +228,7 @@ class Crowd:
         self.entries = self._walk_entries()
         self.ego_xy = np.asarray(ego_corners, dtype=np.float64).mean(axis=0) if ego_corners is not None else None
         self.occluders = [p for p, kind in zip(world.polygons, world.kinds) if kind in OCCLUDER_KINDS]
+        self._around: _Positions | None = None  # every agent's place during a step (see step)
 
     # --- routes ---------------------------------------------------------------------------
 
@@ -476,8 +533,11 @@ class Crowd:
     # --- collision checks -----------------------------------------------------------------
 
     def _others(self, agent: Agent, reach: float) -> np.ndarray:
-        """Corners ``[M, 4, 2]`` of the agents within ``reach`` metres of ``agent``."""
+        """Corners ``[M, 4, 2]`` of the agents within ``reach`` metres of ``agent``, in population order."""
         x, y, _ = agent.pose()
+        around = self._around
+        if around is not None:
+            return around.near(agent, x, y, reach)
         rows = []
         for other in self.agents:
             if other is agent:
@@ -500,59 +560,71 @@ class Crowd:
 
     def step(self) -> None:
         """Advance every agent by ``dt`` (in track order, so the result is deterministic)."""
-        dt = self.dt
-        leaving = []
-        for agent in self.agents:
-            dyn = DYNAMICS[agent.cls]
-            if agent.wait > 0:
-                agent.wait = max(0.0, agent.wait - dt)
-                agent.speed = 0.0
-                continue
-            target = agent.cruise_speed
-            if agent.stops:
-                to_stop = agent.stops[0][0] - agent.s
-                if to_stop <= 0.05:
-                    agent.wait = agent.stops.pop(0)[1]
-                    agent.speed = 0.0
-                    continue
-                target = min(target, np.sqrt(2 * dyn.decel * to_stop))
-            # brake for whatever is ahead along the route; what is behind the agent's centre is
-            # for that one to avoid (else a turning car waits for the cyclist beside its tail)
-            look = agent.speed * agent.speed / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
-            others = self._others(agent, reach=look + agent.length + 6.0)
-            if len(others):
-                x, y, h = agent.pose()
-                rel = others.mean(axis=1) - (x, y)
-                sin_h, cos_h = detmath.nb_sincos(h)
-                others = others[rel[:, 0] * cos_h + rel[:, 1] * sin_h > 0.0]  # no BLAS: its kernels differ by CPU
-            if len(others):
-                ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
-                ahead = ahead[ahead <= agent.length_of_route]
-                if len(ahead):
-                    probes = agent.corners_along(ahead, grow=CONTACT_MARGIN)
-                    hit = rects_overlap(probes, others).any(axis=1)
-                    if hit.any():
-                        free = ahead[int(np.argmax(hit))] - agent.s - 0.5
-                        target = min(target, np.sqrt(2 * dyn.decel * max(free - dyn.gap, 0.0)))
-            if target >= agent.speed:
-                agent.speed = min(agent.speed + dyn.accel * dt, target)
-            else:
-                agent.speed = max(agent.speed - dyn.hard_decel * dt, target)
-            s_new = min(agent.s + agent.speed * dt, agent.length_of_route)
-            if s_new >= agent.length_of_route and not agent.is_ego:
-                leaving.append(agent)
-                continue
-            if s_new > agent.s and self._pose_is_free(agent, s_new):
-                agent.s = s_new
-                agent.blocked = 0.0
-            else:
-                agent.speed = 0.0
-                agent.blocked += dt
-                if agent.blocked > dyn.patience and (agent.free_roaming or agent.cls == "cyclist"):
-                    self._replan(agent)  # a blocked lane cyclist leaves the lane and rides on
+        leaving: list[Agent] = []
+        # agents move one after another, each seeing the others where they are now: their places
+        # are kept in arrays, each agent's refreshed after its move, so that finding who is near
+        # is one array comparison (a loop over the population per check was a quarter of a step)
+        self._around = around = _Positions(self.agents)
+        try:
+            for i, agent in enumerate(self.agents):
+                self._move(agent, leaving)
+                around.refresh(i, agent)
+        finally:
+            self._around = None
         for agent in leaving:
             self.agents.remove(agent)
         self._spawn()
+
+    def _move(self, agent: Agent, leaving: list[Agent]) -> None:
+        """One agent's move over ``dt``: brake for what is ahead, advance where the pose is free."""
+        dt = self.dt
+        dyn = DYNAMICS[agent.cls]
+        if agent.wait > 0:
+            agent.wait = max(0.0, agent.wait - dt)
+            agent.speed = 0.0
+            return
+        target = agent.cruise_speed
+        if agent.stops:
+            to_stop = agent.stops[0][0] - agent.s
+            if to_stop <= 0.05:
+                agent.wait = agent.stops.pop(0)[1]
+                agent.speed = 0.0
+                return
+            target = min(target, np.sqrt(2 * dyn.decel * to_stop))
+        # brake for whatever is ahead along the route; what is behind the agent's centre is
+        # for that one to avoid (else a turning car waits for the cyclist beside its tail)
+        look = agent.speed * agent.speed / (2 * dyn.decel) + dyn.gap + agent.speed * dt + 1.0
+        others = self._others(agent, reach=look + agent.length + 6.0)
+        if len(others):
+            x, y, h = agent.pose()
+            rel = others.mean(axis=1) - (x, y)
+            sin_h, cos_h = detmath.nb_sincos(h)
+            others = others[rel[:, 0] * cos_h + rel[:, 1] * sin_h > 0.0]  # no BLAS: its kernels differ by CPU
+        if len(others):
+            ahead = agent.s + np.arange(1, int(np.ceil(look / 0.5)) + 1) * 0.5
+            ahead = ahead[ahead <= agent.length_of_route]
+            if len(ahead):
+                probes = agent.corners_along(ahead, grow=CONTACT_MARGIN)
+                hit = rects_overlap(probes, others).any(axis=1)
+                if hit.any():
+                    free = ahead[int(np.argmax(hit))] - agent.s - 0.5
+                    target = min(target, np.sqrt(2 * dyn.decel * max(free - dyn.gap, 0.0)))
+        if target >= agent.speed:
+            agent.speed = min(agent.speed + dyn.accel * dt, target)
+        else:
+            agent.speed = max(agent.speed - dyn.hard_decel * dt, target)
+        s_new = min(agent.s + agent.speed * dt, agent.length_of_route)
+        if s_new >= agent.length_of_route and not agent.is_ego:
+            leaving.append(agent)
+            return
+        if s_new > agent.s and self._pose_is_free(agent, s_new):
+            agent.s = s_new
+            agent.blocked = 0.0
+        else:
+            agent.speed = 0.0
+            agent.blocked += dt
+            if agent.blocked > dyn.patience and (agent.free_roaming or agent.cls == "cyclist"):
+                self._replan(agent)  # a blocked lane cyclist leaves the lane and rides on
 
     def _replan(self, agent: Agent, tries: int = 8) -> None:
         """Plan a new route from where ``agent`` stands, one whose first metres are free now
