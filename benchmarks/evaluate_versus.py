@@ -17,7 +17,9 @@ before and after every round. A process scores every set with ``evaluate`` (no r
 times the stages through the names both sides have in ``dogma_bench.evaluate.run``: validation,
 segmentation, detection (headline and paper protocol), tracking. Both sides' scores are hashed
 (``protocol_version`` aside) and compared: a speed-up that changed a number shows up here.
-Target (issue 29): <= 3 s per prediction set.
+``--before-data``: the store the earlier commits score, where this tree's writer lays the same data
+set out otherwise (its chunks): each side then reads the data set as its own ``build`` writes it
+(the fingerprints must agree). Target (issue 29): <= 3 s per prediction set.
 """
 
 from __future__ import annotations
@@ -153,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rev", required=True, nargs="+", help="the earlier commit(s); the first is the headline baseline")
     parser.add_argument("--data", help="a store (default: a 1 000-frame test split built here)")
     parser.add_argument("--predictions", nargs="*", default=[], help="prediction sets on --data's test split")
+    parser.add_argument("--before-data", help="the store the earlier commits score (default: --data): the same data set "
+                                              "as their own writer laid it out (a layout change is then part of the comparison)")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "evaluate_versus.json")
     args = parser.parse_args(argv)
@@ -169,10 +173,12 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(args.rounds):
             load.append(os.getloadavg()[0])
             for side in sides[k % len(sides):] + sides[:k % len(sides)]:
-                runs[side].append(_run_side(ROOT if side is None else trees[side], data, predictions))
+                store = data if side is None or not args.before_data else args.before_data
+                runs[side].append(_run_side(ROOT if side is None else trees[side], store, predictions))
         load.append(os.getloadavg()[0])
     result = {**summarise(runs[revs[0]], runs[None]), "rev": revs[0],
               "others": {rev: summarise(runs[rev], runs[None]) for rev in revs[1:]},
+              "data": str(data), "before_data": args.before_data or str(data),
               "loadavg_1min_between_rounds": load, "loadavg_1min_at_end": load[-1]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -76,7 +76,7 @@ def test_damaged_store(clean, capsys, tmp_path, how, part):
     work, store_path, pred, seq = clean
     bad = _copy(store_path, tmp_path / "bad.zarr")
     group = bad / "sequences" / seq
-    target = {"dogma chunk": group / "dogma" / "c" / "4" / "0" / "0" / "0",
+    target = {"dogma chunk": group / "dogma" / "c" / "1" / "0" / "0" / "0",
               "truth column": group / "truth" / "boxes" / "x" / "c" / "0",
               "label cells": group / "labels" / "cells" / "c" / "2" / "0" / "0",
               "array metadata": group / "truth" / "cells" / "zarr.json"}[part]

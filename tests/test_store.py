@@ -18,6 +18,8 @@ from dogma_bench.sim import load_recipe, simulate
 from dogma_bench.pipeline import build_store, sequence_seed
 from dogma_bench.store import StoreError, check_sequence_id, open_store
 from dogma_bench.store.check import check_store, store_info
+from dogma_bench.store.fingerprint import restamp_digest
+from dogma_bench.store.write import FRAMES_PER_CHUNK
 from tests.conftest import DATASETS
 
 TINY = DATASETS / "tiny.toml"
@@ -74,7 +76,28 @@ def test_ordinary_zarr_clients_read_it(serial_store):
     assert ds["dogma"].dims == ("frame", "channel", "row", "col")
     assert ds["ego_pose"].dims == ("frame", "pose")
     arr = da.from_zarr(str(out / "sequences" / "seq-00000" / "dogma"))
-    assert arr.shape == (30, 7, 64, 64) and arr.chunksize == (1, 7, 64, 64)
+    assert arr.shape == (30, 7, 64, 64) and arr.chunksize == (FRAMES_PER_CHUNK, 1, 64, 64)
+
+
+def test_digest_is_of_values_whatever_the_chunks(serial_store, tmp_path):
+    """A sequence copied into the layout of stores written before (one frame, every channel, per
+    chunk) has the digest the build stamped: the fingerprint does not depend on the chunking."""
+    out, _ = serial_store
+    group = zarr.open_group(str(out / "sequences" / "seq-00000"), mode="r")
+    stamped = group.attrs["digest"]
+    assert group["dogma"].chunks == (FRAMES_PER_CHUNK, 1, 64, 64) and group["truth/cells"].chunks == (FRAMES_PER_CHUNK, 64, 64)
+    copy = zarr.open_group(str(tmp_path / "old.zarr"), mode="w")
+
+    def walk(src, dst):
+        for name, arr in src.arrays():
+            chunks = (1, *arr.shape[1:]) if arr.ndim >= 3 else arr.chunks
+            dst.create_array(name, data=arr[...], chunks=chunks, compressors=zarr.codecs.ZstdCodec(level=3))
+        for name, sub in src.groups():
+            walk(sub, dst.create_group(name))
+
+    walk(group, copy)
+    assert copy["dogma"].chunks == (1, 7, 64, 64)
+    assert restamp_digest(copy) == stamped
 
 
 def test_same_fingerprint_on_a_dask_cluster_over_loopback(serial_store, tmp_path):
@@ -119,7 +142,7 @@ def test_half_written_sequence_is_detected_and_rebuilt(serial_store, tmp_path):
     shutil.copytree(src, out)
     group = zarr.open_group(str(out / "sequences" / "seq-00002"), mode="r+")
     group.attrs["complete"] = False
-    shutil.rmtree(out / "sequences" / "seq-00002" / "dogma" / "c" / "7")
+    shutil.rmtree(out / "sequences" / "seq-00002" / "dogma" / "c" / "2")
     problems = check_store(open_store(out))
     assert any("seq-00002" in p and "incomplete" in p for p in problems)
     resumed = build_store(TINY, out, sequences=N, workers=1, progress=False)
@@ -132,7 +155,7 @@ def test_check_finds_a_corrupted_chunk(serial_store, tmp_path):
     out = tmp_path / "corrupt.zarr"
     shutil.copytree(src, out)
     assert check_store(open_store(out)) == []
-    chunk = out / "sequences" / "seq-00001" / "dogma" / "c" / "4" / "0" / "0" / "0"
+    chunk = out / "sequences" / "seq-00001" / "dogma" / "c" / "1" / "0" / "0" / "0"
     data = bytearray(chunk.read_bytes())
     data[len(data) // 2] ^= 0xFF
     chunk.write_bytes(bytes(data))
@@ -300,8 +323,9 @@ def test_frame_array_blocks_and_fill_frames_store_and_hash_every_frame(tmp_path)
     from dogma_bench.store.write import FrameArray
 
     rng = np.random.default_rng(3)
-    values = rng.integers(1, 255, (8, 5, 6), dtype=np.uint8)
-    fill = {2, 6, 7}
+    frames = 2 * FRAMES_PER_CHUNK + 5
+    values = rng.integers(1, 255, (frames, 5, 6), dtype=np.uint8)
+    fill = {3, *range(FRAMES_PER_CHUNK, 2 * FRAMES_PER_CHUNK)}  # one frame of chunk 0, all of chunk 1
     values[sorted(fill)] = 0
     group = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
     arr = FrameArray(group, "a/cells", values.shape, "uint8", ["frame", "row", "col"], block_bytes=3 * 5 * 6)
@@ -309,11 +333,26 @@ def test_frame_array_blocks_and_fill_frames_store_and_hash_every_frame(tmp_path)
         arr.write_fill(t) if t in fill else arr.write(t, values[t])
     entry = arr.entry()
     assert entry == ("uint8", values.shape, array_digest(values))
+    assert group["a/cells"].chunks == (FRAMES_PER_CHUNK, 5, 6)
     np.testing.assert_array_equal(group["a/cells"][...], values)
     stored = sorted(int(p.name) for p in (tmp_path / "s.zarr" / "a" / "cells" / "c").iterdir())
-    assert stored == [t for t in range(8) if t not in fill]  # fill frames are never stored
+    assert stored == [0, 2]  # a chunk of fill frames only is never stored
     with pytest.raises(RuntimeError, match="in order"):
         arr.write(3, values[3])
+
+
+def test_frame_array_per_channel_chunks(tmp_path):
+    from dogma_bench.store.fingerprint import array_digest
+    from dogma_bench.store.write import FrameArray
+
+    values = np.random.default_rng(4).random((13, 3, 4, 5)).astype(np.float16)
+    group = zarr.open_group(str(tmp_path / "s.zarr"), mode="w")
+    arr = FrameArray(group, "dogma", values.shape, "float16", ["frame", "channel", "row", "col"], per_channel=True)
+    for t in range(values.shape[0]):
+        arr.write(t, values[t])
+    assert arr.entry() == ("float16", values.shape, array_digest(values))
+    assert group["dogma"].chunks == (FRAMES_PER_CHUNK, 1, 4, 5)
+    np.testing.assert_array_equal(group["dogma"][...], values)
 
 
 def test_bulk_reads_change_only_how_zarr_schedules_reads(serial_store):

@@ -205,7 +205,7 @@ def test_a_store_altered_after_its_build_is_refused(tiny, tmp_path, capsys):
     shutil.copytree(store, altered)
     (seq,) = open_store(altered).split("test")
     chunks = altered / "sequences" / seq / "dogma" / "c"
-    (chunks / "3" / "0" / "0" / "0").write_bytes((chunks / "4" / "0" / "0" / "0").read_bytes())  # decodes, other data
+    (chunks / "0" / "0" / "0" / "0").write_bytes((chunks / "0" / "1" / "0" / "0").read_bytes())  # m_free as m_occ: decodes, other data
     assert open_store(altered).fingerprint == fingerprint  # what it states is unchanged
     pred = _predictions(tiny, tmp_path / "p.zarr")
     board = tmp_path / "board"

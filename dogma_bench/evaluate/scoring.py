@@ -64,11 +64,18 @@ def _cared(matched: pd.DataFrame, truth: pd.DataFrame, care: np.ndarray, pred_ca
     prediction the best still-free truth row, and the dropped predictions only ever took ignored
     rows, so the kept ones see the same free cared rows in both matchings (and the same ties).
     """
-    ignored_truth = set(truth.index[~care])
-    keep = ~matched["truth_index"].isin(ignored_truth)
+    index = matched["truth_index"].to_numpy(np.int64)
+    if isinstance(truth.index, pd.RangeIndex) and truth.index.start == 0 and truth.index.step == 1:
+        row = index  # the labels are the positions (score_detections' tables)
+    else:
+        row = np.where(index >= 0, truth.index.get_indexer(index), -1)
+    took = row >= 0
+    on_ignored = np.zeros(len(row), bool)
+    on_ignored[took] = ~care[row[took]]
+    keep = ~on_ignored
     if pred_care is not None:
-        keep &= pred_care | (matched["matched"] & matched["truth_index"].isin(set(truth.index[care])))
-    return matched[keep.to_numpy()], truth[care]
+        keep &= pred_care | (matched["matched"].to_numpy(bool) & took & ~on_ignored)
+    return matched[keep], truth[care]
 
 
 def _ap(matched: pd.DataFrame, truth: pd.DataFrame) -> float | None:

@@ -16,7 +16,6 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 import zarr
-from zarr.codecs import ZstdCodec
 
 from dogma_bench.dogma import SensorModel, params_for_preset
 from dogma_bench.dogma.sequence import iter_states
@@ -26,7 +25,7 @@ from dogma_bench.pipeline.build import make_splits
 from dogma_bench.pipeline.sequence import sensor_model_attrs, write_labelled_sequence
 from dogma_bench.store.fingerprint import finalize_store
 from dogma_bench.store.format import TRUTH_BOX_COLUMNS, StoreError, check_sequence_id
-from dogma_bench.store.write import prepare_store, store_header
+from dogma_bench.store.write import FrameArray, prepare_store, store_header
 
 __all__ = ["Recording", "ImportResult", "write_recordings", "empty_truth", "sequence_name"]
 
@@ -136,10 +135,9 @@ def _write_one(root: zarr.Group, rec: Recording, g: GridSpec, config: ScanConfig
 def _write_annotations(group: zarr.Group, rec: Recording, g: GridSpec) -> None:
     """The recording's annotated region (``truth/care``, where it has one) and its attributes."""
     if rec.care is not None:
-        care = group.require_group("truth").create_array(
-            "care", shape=(rec.frames, g.rows, g.cols), chunks=(1, g.rows, g.cols), dtype="uint8", compressors=ZstdCodec(level=3),
-            fill_value=0, dimension_names=["frame", "row", "col"], overwrite=True,
-            attributes={"meaning": "1 where truth was annotated (scored); 0 outside the annotated field of view or in an ignore region"})
+        care = FrameArray(group, "truth/care", (rec.frames, g.rows, g.cols), "uint8", ["frame", "row", "col"],
+                          {"meaning": "1 where truth was annotated (scored); 0 outside the annotated field of view or in an ignore region"})
         for t in range(rec.frames):
-            care[t] = np.asarray(rec.care(t, g), dtype=np.uint8)
+            care.write(t, np.asarray(rec.care(t, g), dtype=np.uint8))
+        care.entry()
     group.attrs.update({"recorded": rec.attrs})

@@ -5,7 +5,7 @@ The full specification is ``docs/store-format.md``. In short, a Zarr v3 group::
     zarr.json                      root attributes (below)
     sequences/<id>/                one group per sequence, attributes: seed, frames, objects,
                                    digest, complete (written last: the completion marker)
-        dogma                      float16 [frame, channel, row, col], one chunk per frame, Zstd
+        dogma                      float16 [frame, channel, row, col], chunks of 10 frames x 1 channel, Zstd
         ego_pose                   float64 [frame, pose]  (x, y, yaw; world frame, m and rad)
         truth/cells                uint8   [frame, row, col] 1 where a road user covers the cell
         truth/boxes/<column>       1-D columns of the truth table (docs/conventions.md names)

@@ -34,10 +34,16 @@ from dogma_bench.store.format import (
 from dogma_bench.store.read import root_attrs
 from dogma_bench.store.tables import write_table
 
-__all__ = ["FrameArray", "SequenceResult", "ensure_writable", "float16_frame", "mark_complete", "object_counts", "prepare_store", "store_header", "update_root_attrs",
+__all__ = ["FRAMES_PER_CHUNK", "FrameArray", "SequenceResult", "ensure_writable", "float16_frame", "mark_complete", "object_counts", "prepare_store", "store_header", "update_root_attrs",
            "write_sequence"]
 
 _ZSTD = ZstdCodec(level=3)
+#: frames per chunk of the per-frame arrays (the DOGMa one channel at a time): a one-second chunk.
+#: zarr spends ~0.5 ms on every chunk it reads whatever its size, so one frame per chunk made
+#: scoring's reads of a split's m_occ and cells mostly overhead (and decompressed all 7 DOGMa
+#: channels to use one); a training window of 8-16 frames reads 1-3 chunk rows. Measured in
+#: benchmarks/README.md (issue 29's fifth round).
+FRAMES_PER_CHUNK = 10
 # the per-frame arrays: level 1 compresses a DOGMa frame 1.6-1.8x faster than level 3 for 0-2 %
 # more bytes (float16 velocities and variances are noise to any level; docs/store-format.md)
 _FRAME_ZSTD = ZstdCodec(level=1)
@@ -93,19 +99,23 @@ def store_header(recipe: dict, grid: GridSpec, dt: float, seed: int, sequences: 
 
 
 class FrameArray:
-    """An array written one frame (first-axis chunk) at a time, hashed as it goes.
+    """An array written one frame at a time, hashed as it goes, stored :data:`FRAMES_PER_CHUNK`
+    frames to a chunk (with ``per_channel``, one channel of them: ``[frames, 1, rows, cols]``).
 
-    Frames are gathered into blocks of about ``block_bytes`` and stored one block per call:
-    every chunk is still one frame, encoded as it would be alone, but the store's per-call
-    overhead (an event-loop round trip per write) is paid once per block. :meth:`entry` stores
-    what is pending; the array is complete once it has been called."""
+    Frames are gathered into blocks of about ``block_bytes`` (whole chunks) and stored one block
+    per call, so the store's per-call overhead (an event-loop round trip per write) is paid once
+    per block. :meth:`entry` stores what is pending; the array is complete once it has been called.
+    The digest is of the values alone (:mod:`dogma_bench.store.fingerprint`): any chunking of the
+    same frames gives the same digest, and stores written one frame per chunk read the same."""
 
     def __init__(self, group: zarr.Group, path: str, shape: tuple[int, ...], dtype: str, dims: list[str], attrs: dict | None = None,
-                 block_bytes: int = 8 << 20):
+                 block_bytes: int = 8 << 20, per_channel: bool = False):
         parent, _, name = path.rpartition("/")
         target = group.require_group(parent) if parent else group
+        chunk_frames = max(1, min(shape[0], FRAMES_PER_CHUNK))
+        chunks = (chunk_frames, 1, *shape[2:]) if per_channel else (chunk_frames, *shape[1:])
         self.array = target.create_array(
-            name, shape=shape, chunks=(1, *shape[1:]), dtype=dtype, compressors=_FRAME_ZSTD, fill_value=0,
+            name, shape=shape, chunks=chunks, dtype=dtype, compressors=_FRAME_ZSTD, fill_value=0,
             dimension_names=dims, attributes=attrs or {}, overwrite=True,
         )
         self.path = path
@@ -113,15 +123,13 @@ class FrameArray:
         self.hasher = ArrayHasher()
         self.next = 0
         frame_bytes = max(1, int(np.prod(shape[1:], dtype=np.int64)) * self.dtype.itemsize)
-        self._block = np.empty((max(1, min(shape[0], block_bytes // frame_bytes)), *shape[1:]), self.dtype)
+        block = max(chunk_frames, block_bytes // frame_bytes // chunk_frames * chunk_frames)  # whole chunks per call
+        self._block = np.empty((max(1, min(shape[0], block)), *shape[1:]), self.dtype)
         self._start = 0  # the first frame held in the block
 
-    def _check(self, frame: int) -> None:
+    def write(self, frame: int, values: np.ndarray) -> None:
         if frame != self.next:
             raise RuntimeError(f"{self.path}: frames must be written in order (got {frame}, expected {self.next})")
-
-    def write(self, frame: int, values: np.ndarray) -> None:
-        self._check(frame)
         values = np.asarray(values, dtype=self.dtype)
         self._block[frame - self._start] = values
         self.hasher.update(values)
@@ -130,16 +138,13 @@ class FrameArray:
             self.flush()
 
     def write_fill(self, frame: int) -> None:
-        """Frame ``frame`` is all fill value (0): hashed, not stored (a chunk equal to the fill
-        value is never stored: zarr's ``write_empty_chunks`` is off), so reading it gives zeros."""
-        self._check(frame)
-        self.flush()
-        self.hasher.update(np.zeros(self.array.shape[1:], self.dtype))
-        self.next += 1
-        self._start = self.next
+        """Frame ``frame`` is all fill value (0). A chunk all of fill value is never stored
+        (zarr's ``write_empty_chunks`` is off), so reading it gives zeros."""
+        self.write(frame, np.zeros(self.array.shape[1:], self.dtype))
 
     def flush(self) -> None:
-        """Store the frames gathered so far (one call; one chunk per frame)."""
+        """Store the frames gathered so far (one call). Called when the block is full (it ends on
+        a chunk boundary) and by :meth:`entry` (the array's last frames)."""
         if self.next > self._start:
             self.array[self._start : self.next] = self._block[: self.next - self._start]
         self._start = self.next
@@ -214,7 +219,8 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
     group.require_group("labels")
     T = sim.frames
     dogma = FrameArray(group, "dogma", (T, len(CHANNELS), grid.rows, grid.cols), "float16",
-                       ["frame", "channel", "row", "col"], {"channels": list(CHANNELS), "units": "masses 1; velocities m/s; variances m^2/s^2"})
+                       ["frame", "channel", "row", "col"], {"channels": list(CHANNELS), "units": "masses 1; velocities m/s; variances m^2/s^2"},
+                       per_channel=True)
     truth_cells = FrameArray(group, "truth/cells", (T, grid.rows, grid.cols), "uint8", ["frame", "row", "col"],
                              {"meaning": "1 where a road user's box covers the cell centre"})
     label_cells = FrameArray(group, "labels/cells", (T, grid.rows, grid.cols), "uint8", ["frame", "row", "col"],
