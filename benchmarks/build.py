@@ -5,7 +5,9 @@ and with this tree, alternately, in one run.
     python -m benchmarks.build --rev HEAD~3 --sequences 8 --rounds 3 --out build.json
     python -m benchmarks.build --rev ca9a51d --sequences 120 --rounds 1 --sides new   # the whole data set
 
-The earlier commit is checked out into a temporary git worktree. Each round runs one fresh
+The earlier commit is checked out into a temporary git worktree; each side first builds one
+sequence untimed (a fresh worktree's numba cache is empty: its first build would time the
+compilation). Each round then runs one fresh
 process per side (old, then new; the next round new, then old), which calls ``build_store`` with
 ``--workers`` local Dask workers into a fresh folder: the figures per side are the wall time of
 the build (``BuildResult.seconds``), the CPU time of the whole process tree (the build process
@@ -139,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"cannot check out {args.rev!r}: {add.stderr.strip()}")
         try:
             old, new = [], []
+            # one untimed sequence per side first: a fresh worktree has no numba cache, and its first
+            # build would time the compilation of every kernel (a minute or more) instead of the build
+            for name, tree in (("old", old_tree), ("new", ROOT)):
+                if args.sides in ("both", name):
+                    run_side(tree, tmp / f"{name}-warm.zarr", 1, 1)
             for i in range(args.rounds):
                 order = [("old", old_tree, old), ("new", ROOT, new)]
                 for name, tree, results in (order if i % 2 == 0 else order[::-1]):
