@@ -392,6 +392,32 @@ def _matched_per_frame(truth, labels, pboxes, rng: range) -> dict[str, pd.Series
     return matched
 
 
+
+class _FrameBlocks:
+    """A sequence's DOGMa and label cells read a chunk row at a time (the store keeps several frames
+    per chunk: reading frame by frame would decode each chunk once per frame), handed out per frame."""
+
+    def __init__(self, store, sequence: str):
+        self.store, self.sequence = store, sequence
+        self.step = max(1, int(store.group(sequence)["dogma"].chunks[0]))
+        self._dogma: tuple[int, np.ndarray] | None = None
+        self._cells: tuple[int, np.ndarray] | None = None
+
+    def _block(self, held, t: int, read):
+        start = t - t % self.step
+        if held is None or held[0] != start:
+            held = (start, read(slice(start, min(start + self.step, self.store.frames(self.sequence)))))
+        return held
+
+    def dogma(self, t: int) -> np.ndarray:
+        """``[7, rows, cols]`` float32 of frame ``t``."""
+        self._dogma = self._block(self._dogma, t, lambda sl: self.store.dogma(self.sequence, sl, dtype=np.float16))
+        return self._dogma[1][t - self._dogma[0]].astype(np.float32)
+
+    def label_cells(self, t: int) -> np.ndarray:
+        self._cells = self._block(self._cells, t, lambda sl: self.store.label_cells(self.sequence, sl))
+        return self._cells[1][t - self._cells[0]]
+
 def log_sequence(store, sequence: str, predictions=None, frames=None, recording=None, *, arrow_stride: int = ARROW_STRIDE,
                  scans: bool = True, channels: bool = True, min_score: float = 0.0) -> LogSummary:
     """Log one sequence of ``store`` (a Store or a path) to ``recording`` (a RecordingStream; the
@@ -438,15 +464,16 @@ def log_sequence(store, sequence: str, predictions=None, frames=None, recording=
     def matched_at(name: str, t: int) -> int | None:
         return int(matched[name].get(t, 0)) if name in matched else None
 
+    frames = _FrameBlocks(store, sequence)
     for t in rng:
         rec.set_time("frame", sequence=t)
         rec.set_time("time", duration=t * dt)
-        state = store.dogma(sequence, t)  # [7, rows, cols] float32
+        state = frames.dogma(t)  # [7, rows, cols] float32
         up = state[:, ::-1, :]  # north up
         log_occupancy(log, up)
         if channels:
             log_channels(log, up, store.channels)
-        cells = store.label_cells(sequence, t) if labelled else None
+        cells = frames.label_cells(t) if labelled else None
         if cells is not None:
             log_segmentation(log, cells)
         log_velocity(log, state, cells, arrows)
