@@ -80,9 +80,10 @@ for key in SUBSTAGES:
     fn = getattr(owner, path[-1], None) if owner is not None else None
     if fn is not None:
         setattr(owner, path[-1], (timed_generator if inspect.isgeneratorfunction(fn) else timed)(key, fn))
-data, predictions = sys.argv[1], sys.argv[2:]
+data, workers, predictions = sys.argv[1], sys.argv[2], sys.argv[3:]
+options = {"workers": int(workers)} if workers != "default" and "workers" in inspect.signature(run.evaluate).parameters else {}
 t = time.perf_counter()
-results, _ = run.evaluate(predictions, data)
+results, _ = run.evaluate(predictions, data, **options)
 total = time.perf_counter() - t
 for r in results.values():
     r.pop("protocol_version", None)
@@ -91,10 +92,11 @@ print(json.dumps({"total_s": total, "sets": len(predictions), "stages_s": spent,
 """.replace("SUBSTAGES", repr(SUBSTAGES)).replace("STAGES", repr(STAGES))
 
 
-def _run_side(tree: Path, data: str, predictions: list[str]) -> dict:
+def _run_side(tree: Path, data: str, predictions: list[str], workers: int | None = None) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     # run in the tree: ``python -c`` puts the working folder first on sys.path, ahead of PYTHONPATH
-    done = subprocess.run([sys.executable, "-c", MEASURE, str(Path(data).resolve()), *(str(Path(p).resolve()) for p in predictions)],
+    done = subprocess.run([sys.executable, "-c", MEASURE, str(Path(data).resolve()), "default" if workers is None else str(workers),
+                           *(str(Path(p).resolve()) for p in predictions)],
                           env=env, cwd=tree, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"the measurement in {tree} failed:\n{done.stderr[-2000:]}")
@@ -158,6 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--before-data", help="the store the earlier commits score (default: --data): the same data set "
                                               "as their own writer laid it out (a layout change is then part of the comparison)")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--workers", type=int, default=None,
+                        help="evaluate's --workers on the sides that have it (default: theirs, one process per CPU); the stage "
+                             "times are this process's: with more than one worker they miss the sets scored in the workers")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "evaluate_versus.json")
     args = parser.parse_args(argv)
     revs = list(dict.fromkeys(args.rev))
@@ -174,11 +179,11 @@ def main(argv: list[str] | None = None) -> int:
             load.append(os.getloadavg()[0])
             for side in sides[k % len(sides):] + sides[:k % len(sides)]:
                 store = data if side is None or not args.before_data else args.before_data
-                runs[side].append(_run_side(ROOT if side is None else trees[side], store, predictions))
+                runs[side].append(_run_side(ROOT if side is None else trees[side], store, predictions, args.workers))
         load.append(os.getloadavg()[0])
     result = {**summarise(runs[revs[0]], runs[None]), "rev": revs[0],
               "others": {rev: summarise(runs[rev], runs[None]) for rev in revs[1:]},
-              "data": str(data), "before_data": args.before_data or str(data),
+              "data": str(data), "before_data": args.before_data or str(data), "workers": args.workers,
               "loadavg_1min_between_rounds": load, "loadavg_1min_at_end": load[-1]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -312,3 +312,31 @@ def test_caption_names_the_split_the_intervals_resample(split):
     boot = {"level": 0.95, "sequences": 10, "resamples": 1000, "seed": 0}
     text = caption({"m": {"split": split, "detection": {"bootstrap": boot}}}, "truth")
     assert f"over the 10 {split} sequences (1000 resamples, seed 0)" in text
+
+
+def test_sets_scored_in_worker_processes_score_as_in_one(setup, tmp_path, capsys):
+    from dogma_bench.errors import DogmaBenchError
+    from dogma_bench.evaluate.run import scoring_workers
+
+    work, store_path, first, second = setup
+    alone, _ = evaluate([first, second], store_path, workers=1)
+    forked, _ = evaluate([first, second], store_path, workers=2)
+    assert list(forked) == list(alone)
+    assert json.dumps(forked, sort_keys=True) == json.dumps(alone, sort_keys=True)
+    assert scoring_workers(5, 2) == 2 and scoring_workers(1, 4) == 1
+    with pytest.raises(DogmaBenchError, match="--workers 0"):
+        evaluate([first], store_path, workers=0)
+    # a set that fails in a worker is refused with its own message, as when scored alone
+    broken = tmp_path / "broken.zarr"
+    import shutil
+
+    shutil.copytree(second, broken)
+    seq = open_store(store_path).split("test")[0]
+    chunk = next(p for p in (broken / "dynamic" / seq / "c").rglob("*") if p.is_file())
+    chunk.write_bytes(b"not a zstd frame")
+    capsys.readouterr()
+    assert main(["evaluate", str(first), str(broken), "--data", str(store_path), "--out", str(tmp_path / "r"),
+                 "--workers", "2"]) != 0
+    err = capsys.readouterr().err
+    assert str(chunk) in err or "broken.zarr" in err
+    assert "Traceback" not in err and not (tmp_path / "r" / "metrics.json").exists()

@@ -28,6 +28,9 @@ def evaluate(
                                        help="A prediction set made with --reset-state-every 1 by the checkpoint of one of "
                                             "PREDICTIONS (repeatable): scored beside it, and the memory gain (online minus "
                                             "reset every frame) reported."),
+    workers: Optional[int] = typer.Option(None, "--workers", min=1,
+                                          help="Processes scoring the sets side by side (default: one per CPU, at most one "
+                                               "per set; the scores are the same for any number)."),
 ) -> None:
     """Score prediction sets side by side: AP, box RMSE, AUC and breakdowns; write the report."""
     from dogma_bench.evaluate import evaluate as run
@@ -37,7 +40,7 @@ def evaluate(
     from dogma_bench.evaluate.console import print_scores
 
     results, used = run([str(p) for p in predictions], data, split=split, out=out, against=against, overwrite=overwrite,
-                        ablated=[str(p) for p in ablated])
+                        ablated=[str(p) for p in ablated], workers=workers)
     print_scores(Console(), results, used, full_table=str(Path(out) / "table.md"))
     typer.echo(f"report written to {out}/ (metrics.json, table.md, table.csv, table.tex, pr.png, roc.png, hota.png"
                f"{', occlusion.png' if (Path(out) / 'occlusion.png').exists() else ''})")

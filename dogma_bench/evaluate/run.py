@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import shutil
 import subprocess
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from dogma_bench.store.bulk import bulk_reads
 from dogma_bench.store.read import Store, open_store
 from dogma_bench.tracking import TrackerParams, tracking_scores
 
-__all__ = ["evaluate", "score_prediction_set", "reference_tables", "resolve_against", "has_truth", "all_labelled", "AGAINST",
+__all__ = ["evaluate", "score_prediction_set", "scoring_workers", "reference_tables", "resolve_against", "has_truth", "all_labelled", "AGAINST",
            "check_report_folder", "tracked_files", "check_out_outside_inputs", "result_labels"]
 
 AGAINST = ("auto", "labels", "truth")
@@ -308,10 +310,58 @@ def _twins(sets: list[PredictionSet], labels: list[str], ablated: list[Predictio
     return twins
 
 
+#: what the forked scoring processes score: set by :func:`_score_sets` just before they start
+_FORKED: tuple | None = None
+
+
+def _score_forked(i: int) -> dict:
+    sets, args = _FORKED
+    return score_prediction_set(sets[i], *args)
+
+
+def scoring_workers(jobs: int, workers: int | None = None) -> int:
+    """Processes :func:`evaluate` scores ``jobs`` prediction sets with: ``workers``, or one per CPU
+    this process may use; never more than the sets, and 1 where processes cannot be forked."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise DogmaBenchError(f"--workers {workers!r}: give a whole number of processes, at least 1")
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(jobs, workers if workers is not None else available))
+
+
+def _score_sets(sets: list[PredictionSet], store: Store, split: str, against: str, reference: pd.DataFrame,
+                paper: pd.DataFrame | None, cells: ReferenceCells, workers: int | None) -> list[dict]:
+    """:func:`score_prediction_set` of every set, in order. With more than one worker the sets are
+    scored in forked processes (each set's scoring is independent: the same numbers either way),
+    after the split's reference cells are read here once for all of them. A set whose scoring
+    fails in a worker is scored again here, so that its error is raised as it would be alone."""
+    global _FORKED
+    args = (store, split, against, reference, paper, cells)
+    n = scoring_workers(len(sets), workers)
+    if n < 2:
+        return [score_prediction_set(pred, *args) for pred in sets]
+    for _ in cells.blocks():  # read before the fork: the workers share them
+        pass
+    _FORKED = (sets, args)
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork")) as pool:
+            futures = [pool.submit(_score_forked, i) for i in range(len(sets))]
+            done = []
+            for future in futures:
+                try:
+                    done.append(future.result())
+                except Exception:  # noqa: BLE001 - scored again below, where the error is raised as itself
+                    done.append(None)
+    finally:
+        _FORKED = None
+    return [r if r is not None else score_prediction_set(pred, *args) for r, pred in zip(done, sets)]
+
+
 @bulk_reads()  # the store's and the sets' reads: thousands of one-frame chunks (dogma_bench/store/bulk.py)
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
              against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False,
-             ablated: list[str | Path] = ()) -> tuple[dict[str, dict], str]:
+             ablated: list[str | Path] = (), workers: int | None = None) -> tuple[dict[str, dict], str]:
     """Score every prediction set on ``split`` of the store ``data``; write the report to ``out``.
 
     A folder ``out`` that is not empty (files tracked by git included) is refused before any
@@ -319,10 +369,13 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     then replace their namesakes. ``ablated``: prediction sets made with ``--reset-state-every
     1``, each the twin of the one prediction set of its checkpoint (anything else refused,
     :mod:`dogma_bench.evaluate.memory`); each is scored as a row of its own, ``<twin> (reset every
-    frame)``, and its twin's scores gain ``memory_gain``. Returns ``({model name: metrics}, against)``.
+    frame)``, and its twin's scores gain ``memory_gain``. ``workers``: processes scoring the sets
+    side by side (default: one per CPU this process may use, at most one per set; 1: this process
+    alone); the scores do not depend on it. Returns ``({model name: metrics}, against)``.
     """
     overwrite = overwrite or overwrite_tracked
     ablated = [str(p) for p in ablated]
+    scoring_workers(1, workers)  # a bad number refused before anything is read
     if out is not None:
         check_out_outside_inputs(out, [data, *predictions, *ablated])
         check_report_folder(out, overwrite)
@@ -343,14 +396,15 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     care = against == "truth" and has_care(store, seqs)
     kinds = [against, "labels"] if paper is not None and len(paper) > 0 else [against]
     cells = ReferenceCells(store, split, kinds, care)
+    scored = _score_sets([*sets, *resets], store, split, against, reference, paper, cells, workers)
     results: dict[str, dict] = {}
-    for i, (label, pred) in enumerate(zip(labels, sets)):
-        results[label] = score_prediction_set(pred, store, split, against, reference, paper, cells)
+    for i, label in enumerate(labels):
+        results[label] = scored[i]
         for j in (j for j, twin in twins.items() if twin == i):
             name = f"{label} (reset every frame)"
             while name in labels or name in results:
                 name += "'"
-            results[name] = score_prediction_set(resets[j], store, split, against, reference, paper, cells)
+            results[name] = scored[len(sets) + j]
             results[label]["memory_gain"] = {"ablated": name, **memory_gain(results[label], results[name])}
     if out is not None:
         _write_report_atomically(results, Path(out), against)

@@ -156,49 +156,61 @@ def bootstrap_ap(scores, matched, sequence, truth_per_sequence, weights) -> np.n
 
 @numba.njit(cache=True)
 def _ap_resamples(seq, hit, weights_by_sequence, truth_total):
-    """AP of every resample: one pass over the predictions in score order, every resample at once.
+    """AP of every resample: passes over the predictions in score order, a block of resamples at a time.
 
     ``weights_by_sequence``: ``[S, B]`` (the weights transposed), so that a prediction adds its
-    sequence's row, contiguous over the resamples, to every resample's running counts. The
-    counts are sums of whole numbers (exact in float64), the precisions their quotients, and each
-    resample's envelope is summed from the highest recall down: every resample's AP is the value a
-    pass per resample gives, bit for bit. Hand-written in numba: the per-resample cumulative
+    sequence's row, contiguous over the resamples, to the block's running counts; a block's
+    precisions at the true positives (``[hits, block]``) stay in the CPU's cache for the backward
+    pass. The counts are sums of whole numbers (exact in float64), the precisions their quotients,
+    and each resample's envelope is summed from the highest recall down: every resample's AP is the
+    value a pass per resample gives, bit for bit. Hand-written in numba: the per-resample cumulative
     counts at the true positives could be one matrix product ``weights @ counts``, but at 1 000
-    resamples x thousands of true positives that is several times slower than this loop (and at
-    the mercy of BLAS threads on a busy machine).
+    resamples x thousands of true positives that is several times slower than this loop (and at the
+    mercy of BLAS threads on a busy machine).
     """
     n_resamples = weights_by_sequence.shape[1]
     n_hits = 0
     for i in range(hit.shape[0]):
         n_hits += hit[i]
-    precision = np.empty((n_hits, n_resamples))
     hit_sequence = np.empty(n_hits, np.int64)
-    seen = np.zeros(n_resamples)
-    found = np.zeros(n_resamples)
     k = 0
     for i in range(seq.shape[0]):
-        w = weights_by_sequence[seq[i]]
-        for b in range(n_resamples):
-            seen[b] += w[b]
         if hit[i]:
             hit_sequence[k] = seq[i]
-            for b in range(n_resamples):
-                found[b] += w[b]
-                # a prediction of an undrawn sequence (w = 0) repeats the precision of the last
-                # drawn one, a point of the resampled curve: the envelope is unchanged
-                precision[k, b] = found[b] / seen[b] if seen[b] > 0.0 else 0.0
             k += 1
-    best = np.zeros(n_resamples)
-    total = np.zeros(n_resamples)
-    for j in range(n_hits - 1, -1, -1):  # the monotone envelope, from the highest recall down
-        w = weights_by_sequence[hit_sequence[j]]
-        for b in range(n_resamples):
-            if precision[j, b] > best[b]:
-                best[b] = precision[j, b]
-            total[b] += w[b] * best[b]
+    block = 32
+    precision = np.empty((n_hits, block))
+    seen = np.empty(block)
+    found = np.empty(block)
+    best = np.empty(block)
+    total = np.empty(block)
     out = np.empty(n_resamples)
-    for b in range(n_resamples):
-        out[b] = total[b] / truth_total[b] if truth_total[b] > 0.0 else np.nan
+    for b0 in range(0, n_resamples, block):
+        width = min(block, n_resamples - b0)
+        seen[:] = 0.0
+        found[:] = 0.0
+        k = 0
+        for i in range(seq.shape[0]):
+            w = weights_by_sequence[seq[i], b0:b0 + width]
+            for b in range(width):
+                seen[b] += w[b]
+            if hit[i]:
+                for b in range(width):
+                    found[b] += w[b]
+                    # a prediction of an undrawn sequence (w = 0) repeats the precision of the last
+                    # drawn one, a point of the resampled curve: the envelope is unchanged
+                    precision[k, b] = found[b] / seen[b] if seen[b] > 0.0 else 0.0
+                k += 1
+        best[:] = 0.0
+        total[:] = 0.0
+        for j in range(n_hits - 1, -1, -1):  # the monotone envelope, from the highest recall down
+            w = weights_by_sequence[hit_sequence[j], b0:b0 + width]
+            for b in range(width):
+                if precision[j, b] > best[b]:
+                    best[b] = precision[j, b]
+                total[b] += w[b] * best[b]
+        for b in range(width):
+            out[b0 + b] = total[b] / truth_total[b0 + b] if truth_total[b0 + b] > 0.0 else np.nan
     return out
 
 
