@@ -27,6 +27,10 @@ WINDOWS = ((0, 10), (10, 30), (30, 60), (60, 100))
 EARLY, LATE = (10, 30), (60, 100)
 
 
+def _name(window: tuple[int, int]) -> str:
+    return f"{window[0]}-{window[1] - 1}"
+
+
 def _window(table, lo: int, hi: int):
     frames = table["frame"].to_numpy()
     return table[(frames >= lo) & (frames < hi)].reset_index(drop=True)
@@ -46,13 +50,12 @@ def ap_over_time(data: str, predictions: list[str], split: str = "test") -> dict
         for lo, hi in WINDOWS:
             scores = score_detections(_window(pred.boxes, lo, hi), _window(truth, lo, hi), grid_half_extent=half,
                                       sequences=sequences)
-            key = f"{lo}-{hi - 1}"
-            rows[key] = {"ap": scores["ap"], "ap_interval": scores.get("ap_interval"), "truth_boxes": scores["truth_boxes"]}
+            rows[_name((lo, hi))] = {"ap": scores["ap"], "ap_interval": scores.get("ap_interval"), "truth_boxes": scores["truth_boxes"]}
             replicates[(lo, hi)] = np.asarray(scores.get("bootstrap", {}).get("ap_replicates", []), dtype=np.float64)
         late, early = replicates[LATE], replicates[EARLY]
         rows["late_minus_early"] = {
-            "windows": [f"{LATE[0]}-{LATE[1] - 1}", f"{EARLY[0]}-{EARLY[1] - 1}"],
-            "difference": rows[f"{LATE[0]}-{LATE[1] - 1}"]["ap"] - rows[f"{EARLY[0]}-{EARLY[1] - 1}"]["ap"],
+            "windows": [_name(LATE), _name(EARLY)],
+            "difference": rows[_name(LATE)]["ap"] - rows[_name(EARLY)]["ap"],
             "interval": resamples.interval(late - early) if late.size and late.size == early.size else None,
         }
         out[pred.meta.get("model", path) + ("" if pred.meta.get("reset_state_every") is None
@@ -68,7 +71,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     result = ap_over_time(args.data, args.predictions, args.split)
     print(json.dumps(result, indent=1))
-    keys = [f"{lo}-{hi - 1}" for lo, hi in WINDOWS]
+    keys = [_name(w) for w in WINDOWS]
     print("| model | " + " | ".join(f"AP frames {k}" for k in keys) + " | 60-99 minus 10-29 |")
     print("|---|" + "---:|" * (len(keys) + 1))
     for model, rows in result.items():

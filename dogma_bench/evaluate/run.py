@@ -319,11 +319,15 @@ def _score_forked(i: int) -> dict:
     return score_prediction_set(sets[i], *args)
 
 
+def _check_workers(workers: int | None) -> None:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise DogmaBenchError(f"--workers {workers!r}: give a whole number of processes, at least 1")
+
+
 def scoring_workers(jobs: int, workers: int | None = None) -> int:
     """Processes :func:`evaluate` scores ``jobs`` prediction sets with: ``workers``, or one per CPU
     this process may use; never more than the sets, and 1 where processes cannot be forked."""
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise DogmaBenchError(f"--workers {workers!r}: give a whole number of processes, at least 1")
+    _check_workers(workers)
     if "fork" not in multiprocessing.get_all_start_methods():
         return 1
     available = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -358,7 +362,7 @@ def _score_sets(sets: list[PredictionSet], store: Store, split: str, against: st
     return [r if r is not None else score_prediction_set(pred, *args) for r, pred in zip(done, sets)]
 
 
-@bulk_reads()  # the store's and the sets' reads: thousands of one-frame chunks (dogma_bench/store/bulk.py)
+@bulk_reads()  # the store's and the sets' reads: hundreds to thousands of small chunks (dogma_bench/store/bulk.py)
 def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test", out: str | Path | None = None,
              against: str = "auto", overwrite: bool = False, overwrite_tracked: bool = False,
              ablated: list[str | Path] = (), workers: int | None = None) -> tuple[dict[str, dict], str]:
@@ -375,7 +379,7 @@ def evaluate(predictions: list[str | Path], data: str | Path, split: str = "test
     """
     overwrite = overwrite or overwrite_tracked
     ablated = [str(p) for p in ablated]
-    scoring_workers(1, workers)  # a bad number refused before anything is read
+    _check_workers(workers)  # a bad number refused before anything is read
     if out is not None:
         check_out_outside_inputs(out, [data, *predictions, *ablated])
         check_report_folder(out, overwrite)

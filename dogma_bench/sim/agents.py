@@ -125,14 +125,15 @@ class Agent:
 @numba.njit(cache=True)
 def _interp_samples(f: float, values: np.ndarray) -> float:
     """``np.interp(f, arange(len(values)), values)`` for ``0 <= f <= len - 1``, as NumPy computes it
-    (a sample itself where ``f`` is whole; else ``slope * (f - j) + values[j]``)."""
+    (a sample itself where ``f`` is whole; else ``slope * (f - j) + values[j]``, the slope over a
+    step of 1 being the difference of the samples)."""
     last = values.shape[0] - 1
     if f >= last:
         return values[last]
     j = int(f)
     if f == j:
         return values[j]
-    slope = (values[j + 1] - values[j]) / 1.0
+    slope = values[j + 1] - values[j]
     return slope * (f - j) + values[j]
 
 

@@ -392,7 +392,6 @@ def _matched_per_frame(truth, labels, pboxes, rng: range) -> dict[str, pd.Series
     return matched
 
 
-
 class _FrameBlocks:
     """A sequence's DOGMa and label cells read a chunk row at a time (the store keeps several frames
     per chunk: reading frame by frame would decode each chunk once per frame), handed out per frame."""
@@ -417,6 +416,7 @@ class _FrameBlocks:
     def label_cells(self, t: int) -> np.ndarray:
         self._cells = self._block(self._cells, t, lambda sl: self.store.label_cells(self.sequence, sl))
         return self._cells[1][t - self._cells[0]]
+
 
 def log_sequence(store, sequence: str, predictions=None, frames=None, recording=None, *, arrow_stride: int = ARROW_STRIDE,
                  scans: bool = True, channels: bool = True, min_score: float = 0.0) -> LogSummary:
@@ -464,16 +464,16 @@ def log_sequence(store, sequence: str, predictions=None, frames=None, recording=
     def matched_at(name: str, t: int) -> int | None:
         return int(matched[name].get(t, 0)) if name in matched else None
 
-    frames = _FrameBlocks(store, sequence)
+    blocks = _FrameBlocks(store, sequence)
     for t in rng:
         rec.set_time("frame", sequence=t)
         rec.set_time("time", duration=t * dt)
-        state = frames.dogma(t)  # [7, rows, cols] float32
+        state = blocks.dogma(t)  # [7, rows, cols] float32
         up = state[:, ::-1, :]  # north up
         log_occupancy(log, up)
         if channels:
             log_channels(log, up, store.channels)
-        cells = frames.label_cells(t) if labelled else None
+        cells = blocks.label_cells(t) if labelled else None
         if cells is not None:
             log_segmentation(log, cells)
         log_velocity(log, state, cells, arrows)
