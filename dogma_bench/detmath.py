@@ -33,7 +33,7 @@ import numba
 import numpy as np
 
 __all__ = ["sin", "cos", "sincos", "tan", "exp", "log", "power", "arctan2", "arctan",
-           "nb_sin", "nb_cos", "nb_sincos", "nb_exp", "nb_log", "nb_atan2",
+           "nb_sin", "nb_cos", "nb_sincos", "nb_exp", "nb_log", "nb_atan2", "nb_sum",
            "sincos_np", "exp_np", "log_np", "arctan2_np"]
 
 
@@ -346,6 +346,77 @@ def nb_atan2(y: float, x: float) -> float:
     elif neg:
         a = PI_HI - (a - PI_LO)
     return math.copysign(a, y)
+
+
+@_nb
+def _pairwise_leaf(a, lo: int, n: int) -> float:
+    """NumPy's pairwise summation of ``a[lo : lo + n]`` for ``n <= 128`` (``pairwise_sum`` in its
+    ``loops_utils``): one pass below 8 values, else eight running sums combined as a tree, the
+    rest added one by one."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    whole = n - n % 8
+    for i in range(lo + 8, lo + whole, 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(lo + whole, lo + n):
+        res += a[i]
+    return res
+
+
+@_nb
+def _pairwise_sum(a, n: int) -> float:
+    """NumPy's pairwise summation of ``a[:n]``: above 128 values the sum of two halves split at a
+    multiple of 8, recursively. The recursion is walked with an explicit stack (numba's compiled
+    self-recursion does not survive inlining and caching)."""
+    if n <= 128:
+        return _pairwise_leaf(a, 0, n)
+    los = np.empty(64, np.int64)
+    sizes = np.empty(64, np.int64)
+    left = np.empty(64)
+    has_left = np.zeros(64, np.bool_)
+    top = 0
+    los[0], sizes[0], has_left[0] = 0, n, False
+    while True:
+        lo, m = los[top], sizes[top]
+        if m > 128:  # a fresh inner node: descend into its first half
+            half = m // 2
+            half -= half % 8
+            top += 1
+            los[top], sizes[top], has_left[top] = lo, half, False
+            continue
+        value = _pairwise_leaf(a, lo, m)
+        top -= 1
+        while top >= 0 and has_left[top]:  # a second half done: its node's sum goes up
+            value = left[top] + value
+            top -= 1
+        if top < 0:
+            return value
+        left[top], has_left[top] = value, True  # a first half done: on to the second
+        half = sizes[top] // 2
+        half -= half % 8
+        lo, m = los[top] + half, sizes[top] - half
+        top += 1
+        los[top], sizes[top], has_left[top] = lo, m, False
+
+
+@_nb_public
+def nb_sum(a) -> float:
+    """``np.sum`` of a 1-D float64 array, bit for bit, for numba kernels (NumPy starts the sum
+    from 0.0 and adds the pairwise sum of every value)."""
+    return 0.0 + _pairwise_sum(a, a.shape[0])
 
 
 # --- the public functions: compiled loops over the numba form ---------------------------------

@@ -18,6 +18,7 @@ from dogma_bench.grid import GridSpec
 __all__ = [
     "box_corners",
     "rasterize_box",
+    "rasterize_boxes",
     "polygon_segments",
     "rects_overlap",
     "regular_polygon",
@@ -173,6 +174,60 @@ def resample_path(points: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarr
 
 def rasterize_box(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: float, length: float, yaw: float) -> None:
     """Set ``mask`` (bool ``[rows, cols]``) where a cell centre lies inside the box (grid frame)."""
+    rasterize_boxes(mask, grid, np.array([[x, y, width, length, yaw]], dtype=np.float64))
+
+
+def rasterize_boxes(mask: np.ndarray, grid: GridSpec, boxes: np.ndarray) -> None:
+    """:func:`rasterize_box` of each box ``[N, 5]`` ``(x, y, width, length, yaw)`` into one ``mask``."""
+    if mask.shape != grid.shape or mask.dtype != np.bool_:
+        raise ValueError(f"mask must be bool {grid.shape}, got {mask.dtype} {mask.shape}")
+    boxes = np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, 5)
+    if len(boxes):
+        reach = 0.5 * np.hypot(boxes[:, 2], boxes[:, 3])  # NumPy's hypot, as the array form
+        _rasterize(mask, boxes, reach, float(grid.resolution), grid.width / 2, grid.height / 2)
+
+
+_INT64_MIN = np.iinfo(np.int64).min
+
+
+@numba.njit(inline="always")
+def _floor_cell(v):
+    """``int64(floor(v))`` as NumPy's ``astype`` gives it on x86 (NaN, inf, out of range: the minimum)."""
+    f = np.floor(v)
+    if not (-9.2e18 < f < 9.2e18):
+        return _INT64_MIN
+    return np.int64(f)
+
+
+@numba.njit(cache=True)
+def _rasterize(mask, boxes, reach, res, half_w, half_h):
+    """:func:`rasterize_box_np` box by box. Compiled: the store's truth cells rasterise every truth
+    box of every frame, where NumPy's small arrays cost more than the arithmetic. Each value as the
+    array form computes it (``GridSpec.cell_of`` / ``cell_center``; no fused multiply-add)."""
+    rows, cols = mask.shape
+    for i in range(boxes.shape[0]):
+        x, y, width, length, yaw = boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3], boxes[i, 4]
+        c0 = max(_floor_cell(((x - reach[i]) + half_w) / res), 0)
+        r0 = max(_floor_cell(((y - reach[i]) + half_h) / res), 0)
+        c1 = min(_floor_cell(((x + reach[i]) + half_w) / res), cols - 1)
+        r1 = min(_floor_cell(((y + reach[i]) + half_h) / res), rows - 1)
+        if r1 < r0 or c1 < c0:
+            continue
+        s, c = detmath.nb_sincos(yaw)
+        half_length, half_width = length / 2, width / 2
+        for r in range(r0, r1 + 1):
+            dy = ((r + 0.5) * res - half_h) - y
+            for k in range(c0, c1 + 1):
+                dx = ((k + 0.5) * res - half_w) - x
+                along = dx * c + dy * s
+                across = -dx * s + dy * c
+                if abs(along) <= half_length and abs(across) <= half_width:
+                    mask[r, k] = True
+
+
+def rasterize_box_np(mask: np.ndarray, grid: GridSpec, x: float, y: float, width: float, length: float, yaw: float) -> None:
+    """:func:`rasterize_box` in NumPy operations on the box's cells: the reference the compiled form
+    is checked against."""
     reach = 0.5 * np.hypot(width, length)
     r0, c0 = grid.cell_of(x - reach, y - reach)
     r1, c1 = grid.cell_of(x + reach, y + reach)

@@ -1,10 +1,11 @@
-"""rects_overlap: the separating-axis test against shapely and against its array form."""
+"""rects_overlap (the separating-axis test) and the box rasteriser against shapely and their array forms."""
 
 import numpy as np
 import pytest
 import shapely
 
-from dogma_bench.geometry import box_corners, rects_overlap
+from dogma_bench.geometry import box_corners, rasterize_box, rasterize_box_np, rasterize_boxes, rects_overlap
+from dogma_bench.grid import GridSpec
 
 
 def _array_form(rects, others, margin):
@@ -63,3 +64,68 @@ def test_rects_overlap_edges_and_shapes():
     assert rects_overlap(unit[None], unit[None])[0, 0]
     assert rects_overlap(np.zeros((0, 4, 2)), unit[None]).shape == (0, 1)
     assert rects_overlap(unit[None], np.zeros((0, 4, 2))).shape == (1, 0)
+
+
+def _grid_boxes(rng, grid, n):
+    """Boxes on and off ``grid``: centres and sizes on the cell lattice (edges through cell centres)
+    and anywhere, headings axis-aligned and free."""
+    on_lattice = rng.random(n) < 0.5
+    half = grid.resolution / 2
+    x = np.where(on_lattice, rng.integers(-grid.cols, grid.cols, n) * half, rng.uniform(-0.7, 0.7, n) * grid.width)
+    y = np.where(on_lattice, rng.integers(-grid.rows, grid.rows, n) * half, rng.uniform(-0.7, 0.7, n) * grid.height)
+    w = np.where(on_lattice, rng.integers(1, 12, n) * grid.resolution, rng.uniform(0.05, 3.0, n))
+    length = np.where(on_lattice, rng.integers(1, 30, n) * grid.resolution, rng.uniform(0.05, 6.0, n))
+    yaw = rng.choice([0.0, np.pi / 2, -np.pi, np.pi / 4, 1e-12], n)
+    yaw = np.where(rng.random(n) < 0.5, yaw, rng.uniform(-7, 7, n))
+    return np.column_stack([x, y, w, length, yaw])
+
+
+@pytest.mark.parametrize("grid", [GridSpec(64, 64, 0.3), GridSpec(48, 80, 0.15), GridSpec(192, 192, 0.2)])
+def test_rasterize_box_is_its_array_form_cell_for_cell(grid):
+    rng = np.random.default_rng(11)
+    boxes = _grid_boxes(rng, grid, 600)
+    cells = 0
+    for box in boxes:
+        got, want = np.zeros(grid.shape, bool), np.zeros(grid.shape, bool)
+        rasterize_box(got, grid, *box)
+        rasterize_box_np(want, grid, *box)
+        np.testing.assert_array_equal(got, want)
+        cells += int(want.sum())
+    assert cells > 10_000
+    together = np.zeros(grid.shape, bool)
+    rasterize_boxes(together, grid, boxes[:40])
+    one_by_one = np.zeros(grid.shape, bool)
+    for box in boxes[:40]:
+        rasterize_box_np(one_by_one, grid, *box)
+    np.testing.assert_array_equal(together, one_by_one)
+
+
+def test_rasterize_box_holds_the_cell_centres_shapely_finds_inside():
+    grid = GridSpec(64, 64, 0.3)
+    rng = np.random.default_rng(12)
+    xs, ys = grid.cell_centers()
+    centres = shapely.points(xs.ravel(), ys.ravel())
+    for box in _grid_boxes(rng, grid, 60):
+        mask = np.zeros(grid.shape, bool)
+        rasterize_box(mask, grid, *box)
+        polygon = shapely.Polygon(box_corners(*box))
+        inside = shapely.contains(polygon, centres).reshape(grid.shape)  # strictly inside
+        near_edge = (shapely.distance(polygon.exterior, centres) < 1e-9).reshape(grid.shape)
+        np.testing.assert_array_equal(mask[~near_edge], inside[~near_edge])
+
+
+def test_rasterize_box_answers_odd_boxes_and_masks():
+    grid = GridSpec(16, 16, 0.5)
+    for box in ([np.nan, 0, 1, 1, 0], [0, 0, np.inf, 1, 0], [0, 0, 1, 1, np.nan], [1e300, 0, 1, 1, 0], [0, 0, 1e30, 1e30, 0]):
+        got, want = np.zeros(grid.shape, bool), np.zeros(grid.shape, bool)
+        with np.errstate(all="ignore"):
+            rasterize_box(got, grid, *box)
+            rasterize_box_np(want, grid, *box)
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="mask must be bool"):
+        rasterize_boxes(np.zeros((16, 16), np.uint8), grid, np.zeros((1, 5)))
+    with pytest.raises(ValueError, match="mask must be bool"):
+        rasterize_boxes(np.zeros((8, 16), bool), grid, np.zeros((1, 5)))
+    empty = np.zeros(grid.shape, bool)
+    rasterize_boxes(empty, grid, np.zeros((0, 5)))
+    assert not empty.any()

@@ -112,6 +112,27 @@ def test_same_fingerprint_on_a_dask_cluster_over_loopback(serial_store, tmp_path
     assert two.fingerprint == serial.fingerprint
 
 
+def _worker_environs(names) -> list[dict]:
+    from dask.distributed import Client
+
+    from dogma_bench.pipeline.build import local_cluster
+
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        return list(client.run(lambda: {name: os.environ.get(name) for name in names}).values())
+
+
+def test_local_workers_start_with_the_malloc_thresholds(monkeypatch):
+    from dogma_bench.pipeline.build import WORKER_MALLOC
+
+    names = (*WORKER_MALLOC, "OMP_NUM_THREADS")
+    for name in WORKER_MALLOC:  # as in a fresh process (an earlier Dask cluster here leaves Dask's values behind)
+        monkeypatch.delenv(name, raising=False)
+    expected = {**{name: str(value) for name, value in WORKER_MALLOC.items()}, "OMP_NUM_THREADS": "1"}
+    assert _worker_environs(names) == [expected, expected]
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "123456")  # the user's own setting wins
+    assert [env["MALLOC_TRIM_THRESHOLD_"] for env in _worker_environs(names)] == ["123456", "123456"]
+
+
 def test_killed_build_resumes_to_the_same_fingerprint(serial_store, tmp_path):
     _, serial = serial_store
     out = tmp_path / "killed.zarr"

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 import shapely
 from scipy import ndimage
@@ -151,21 +152,63 @@ def region_box(points: np.ndarray, resolution: float, blur: float = 0.0, yaw: fl
     Centre: the middle of the footprint's span along and across; extents: the footprint's
     second moments (:func:`footprint_extent`) less ``blur`` on each side, at least a tenth of a cell.
     """
-    px, py = points[:, 0], points[:, 1]
+    points = np.ascontiguousarray(points, dtype=np.float64)
     if yaw is None:
-        yaw = _orientation(px, py)
-    s, c = detmath.sincos(yaw)
-    along = px * c + py * s
-    across = -px * s + py * c
-    a_lo, a_hi = footprint_span(along, yaw, resolution)
-    b_lo, b_hi = footprint_span(across, yaw, resolution)
+        yaw = _orientation(points[:, 0], points[:, 1])
+    return _box_at_heading(points, float(yaw), float(resolution), float(blur))
+
+
+# The label stages measure thousands of small regions per sequence, where NumPy's per-call cost
+# was most of the time: the kernels below do per region what footprint_span / footprint_extent /
+# region_box do on arrays, operation for operation (NumPy's pairwise sum, ``detmath.nb_sum``;
+# sincos from detmath; no fused multiply-add), so the labels are the same to the last bit
+# (tests/test_labels_kernels.py checks them against the array forms).
+
+
+@numba.njit(inline="always")
+def nb_span(proj, s, c, resolution):
+    """:func:`footprint_span` of ``proj`` along an axis with ``(s, c) = sincos(yaw_to_grid)``."""
+    half = 0.5 * resolution * (abs(c) + abs(s))
+    return proj.min() - half, proj.max() + half
+
+
+@numba.njit(inline="always")
+def nb_extent(proj, resolution):
+    """:func:`footprint_extent` of ``proj`` (1-D float64)."""
+    n = proj.shape[0]
+    mean = detmath.nb_sum(proj) / n
+    sq = np.empty(n)
+    for i in range(n):
+        d = proj[i] - mean
+        sq[i] = d * d
+    return np.sqrt(12.0 * detmath.nb_sum(sq) / n + CELL_VARIANCE_SHARE * (resolution * resolution))
+
+
+@numba.njit(inline="always")
+def nb_axes(pts, s, c):
+    """Points ``[n, 2]`` along ``(c, s)`` and across ``(-s, c)``: two arrays ``[n]``."""
+    n = pts.shape[0]
+    along = np.empty(n)
+    across = np.empty(n)
+    for j in range(n):
+        along[j] = pts[j, 0] * c + pts[j, 1] * s
+        across[j] = -pts[j, 0] * s + pts[j, 1] * c
+    return along, across
+
+
+@numba.njit(cache=True)
+def _box_at_heading(points, yaw, resolution, blur):
+    s, c = detmath.nb_sincos(yaw)
+    along, across = nb_axes(points, s, c)
+    a_lo, a_hi = nb_span(along, s, c, resolution)
+    b_lo, b_hi = nb_span(across, s, c, resolution)
     a_mid, b_mid = 0.5 * (a_lo + a_hi), 0.5 * (b_lo + b_hi)
-    length = max(footprint_extent(along, resolution) - 2 * blur, 0.1 * resolution)
-    width = max(footprint_extent(across, resolution) - 2 * blur, 0.1 * resolution)
+    length = max(nb_extent(along, resolution) - 2 * blur, 0.1 * resolution)
+    width = max(nb_extent(across, resolution) - 2 * blur, 0.1 * resolution)
     x = a_mid * c - b_mid * s
     y = a_mid * s + b_mid * c
     if width > length:  # keep length along the heading axis
-        width, length, yaw = length, width, yaw + np.pi / 2
+        return x, y, length, width, yaw + np.pi / 2
     return x, y, width, length, yaw
 
 

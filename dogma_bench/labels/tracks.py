@@ -25,12 +25,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 from dogma_bench import detmath
-from dogma_bench.labels.boxes import footprint_extent, footprint_span, region_box
+from dogma_bench.labels.boxes import nb_axes, nb_extent, nb_span, region_box
 from dogma_bench.labels.bridge import BridgeRule, bridge_fragments, fill_gaps
 
 __all__ = ["TrackRule", "label_tracks", "LABEL_COLUMNS"]
@@ -190,12 +191,6 @@ def _smooth(values: np.ndarray, window: int) -> np.ndarray:
     return (np.lib.stride_tricks.sliding_window_view(padded, window, axis=0) * kernel).sum(axis=-1)
 
 
-def _to_axes(pts: np.ndarray, s: float, c: float) -> np.ndarray:
-    """Points ``[n, 2]`` (m) in the frame of the axes ``(c, s)`` (along) and ``(-s, c)`` (across),
-    ``[n, 2]``; written out, not a matrix product (BLAS, whose rounding differs by CPU)."""
-    return np.stack([pts[:, 0] * c + pts[:, 1] * s, -pts[:, 0] * s + pts[:, 1] * c], axis=1)
-
-
 def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, rule: TrackRule, blur: float,
                  span_blur: float, percentile: float | None = None):
     """One ``(width, length)`` for a track from its regions' footprints along and across ``yaw``.
@@ -210,12 +205,9 @@ def _track_sizes(points: list[np.ndarray], yaw: np.ndarray, resolution: float, r
     ext = np.empty((len(points), 2))
     moment_sq = np.empty((len(points), 2))  # squared footprint moments, pooled over the track
     filled = np.empty(len(points), bool)
-    for i, (pts, h) in enumerate(zip(points, yaw)):
-        proj = _to_axes(pts, *detmath.sincos(h))  # along, across
-        spans = [np.subtract(*footprint_span(proj[:, k], h, resolution)[::-1]) for k in (0, 1)]
-        filled[i] = len(pts) * (resolution * resolution) >= rule.min_fill * spans[0] * spans[1]
-        moment_sq[i] = [e * e for e in (footprint_extent(proj[:, k], resolution) for k in (0, 1))]
-        ext[i] = np.sqrt(moment_sq[i]) - 2 * blur if filled[i] else [spans[0] - span_blur, spans[1] - span_blur]
+    flat, starts = _packed(points)
+    _frame_sizes(flat, starts, np.asarray(yaw, dtype=np.float64), float(resolution), float(rule.min_fill), float(blur),
+                 float(span_blur), ext, moment_sq, filled)
     # seen whole: the second moments pooled over the frames (the root of a mean, unbiased where a
     # median of per-frame roots is not)
     whole = filled if filled.any() else np.ones(len(points), bool)
@@ -237,20 +229,65 @@ def _anchored_centres(points: list[np.ndarray], yaw: np.ndarray, sensor: np.ndar
     middle by how much the axis points at the sensor (``|cos|`` of the angle between them).
     """
     out = np.empty((len(points), 2))
-    for i, (pts, h) in enumerate(zip(points, yaw)):
-        s, c = detmath.sincos(h)  # axes along, across: (c, s), (-s, c)
-        proj = _to_axes(pts, s, c)
-        d = _to_axes((sensor[i] - pts.mean(axis=0))[None], s, c)[0]
-        d = d / max(np.hypot(*d), 1e-9)
+    flat, starts = _packed(points)
+    _anchor_frames(flat, starts, np.asarray(yaw, dtype=np.float64), np.ascontiguousarray(sensor, dtype=np.float64),
+                   float(width), float(length), float(resolution), float(blur), out)
+    return out
+
+
+def _packed(points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Regions ``[n_i, 2]`` as one array ``[sum n_i, 2]`` and their starts ``[len + 1]``."""
+    starts = np.zeros(len(points) + 1, np.int64)
+    np.cumsum([len(p) for p in points], out=starts[1:])
+    return np.ascontiguousarray(np.concatenate(points), dtype=np.float64), starts
+
+
+@numba.njit(cache=True)
+def _frame_sizes(flat, starts, yaw, resolution, min_fill, blur, span_blur, ext, moment_sq, filled):
+    """Per frame of :func:`_track_sizes`: the extents ``ext``, the squared moments and whether the
+    region fills its span (the array forms' arithmetic, see ``labels.boxes``)."""
+    for i in range(yaw.shape[0]):
+        pts = flat[starts[i]:starts[i + 1]]
+        s, c = detmath.nb_sincos(yaw[i])
+        along, across = nb_axes(pts, s, c)
+        a_lo, a_hi = nb_span(along, s, c, resolution)
+        b_lo, b_hi = nb_span(across, s, c, resolution)
+        span_a, span_b = a_hi - a_lo, b_hi - b_lo
+        filled[i] = pts.shape[0] * (resolution * resolution) >= min_fill * span_a * span_b
+        e_a, e_b = nb_extent(along, resolution), nb_extent(across, resolution)
+        moment_sq[i, 0], moment_sq[i, 1] = e_a * e_a, e_b * e_b
+        if filled[i]:
+            ext[i, 0], ext[i, 1] = np.sqrt(moment_sq[i, 0]) - 2 * blur, np.sqrt(moment_sq[i, 1]) - 2 * blur
+        else:
+            ext[i, 0], ext[i, 1] = span_a - span_blur, span_b - span_blur
+
+
+@numba.njit(cache=True)
+def _anchor_frames(flat, starts, yaw, sensor, width, length, resolution, blur, out):
+    """Per frame of :func:`_anchored_centres` (the array forms' arithmetic: ``pts.mean(axis=0)``
+    of a C-ordered ``[n, 2]`` adds the rows in order)."""
+    for i in range(yaw.shape[0]):
+        pts = flat[starts[i]:starts[i + 1]]
+        n = pts.shape[0]
+        s, c = detmath.nb_sincos(yaw[i])  # axes along, across: (c, s), (-s, c)
+        along, across = nb_axes(pts, s, c)
+        m_x, m_y = 0.0, 0.0
+        for j in range(n):
+            m_x += pts[j, 0]
+            m_y += pts[j, 1]
+        v_x, v_y = sensor[i, 0] - m_x / n, sensor[i, 1] - m_y / n
+        d_a, d_b = v_x * c + v_y * s, -v_x * s + v_y * c
+        norm = max(np.hypot(d_a, d_b), 1e-9)
+        d_a, d_b = d_a / norm, d_b / norm
         pos = np.zeros(2)
-        for k, size in ((0, length), (1, width)):
-            lo, hi = footprint_span(proj[:, k], h, resolution)  # |cos|+|sin| is the same for both axes
-            toward = float(d[k])
+        for k in range(2):
+            proj, size, toward = (along, length, d_a) if k == 0 else (across, width, d_b)
+            lo, hi = nb_span(proj, s, c, resolution)  # |cos|+|sin| is the same for both axes
             near = hi - blur if toward > 0 else lo + blur
             anchored = near - np.sign(toward) * size / 2
             pos[k] = abs(toward) * anchored + (1 - abs(toward)) * 0.5 * (lo + hi)
-        out[i] = (c * pos[0] - s * pos[1], s * pos[0] + c * pos[1])
-    return out
+        out[i, 0] = c * pos[0] - s * pos[1]
+        out[i, 1] = s * pos[0] + c * pos[1]
 
 
 def _heading(centre: np.ndarray, moving: np.ndarray, fallback: np.ndarray, dt: float, rule: TrackRule,

@@ -172,17 +172,45 @@ def _connect(scheduler: str):
         raise StoreError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}") from None
 
 
+#: glibc's malloc thresholds for the local workers (bytes). Dask starts its workers with
+#: ``MALLOC_TRIM_THRESHOLD_=65536`` (to hand freed memory back to the OS), and setting any threshold
+#: turns off glibc's adaptive mmap threshold: every array over 128 KiB (a DOGMa channel of the small
+#: grid, a particle array) is then mapped and unmapped anew each frame, one page fault per 4 KiB
+#: (about 5·10⁵ faults and 2 s of system time per small sequence). These are the values glibc's
+#: adaptive rule stops at (mmap at 32 MiB, trim at twice that); a worker's peak memory barely moves.
+#: A variable already set in the environment wins (Dask's rule), and a cluster named by
+#: ``scheduler`` runs with whatever its workers were started with.
+WORKER_MALLOC = {"MALLOC_MMAP_THRESHOLD_": 32 * 2**20, "MALLOC_TRIM_THRESHOLD_": 64 * 2**20}
+
+
+def worker_environ() -> dict:
+    """The environment the local cluster's worker processes start with: Dask's, then :data:`WORKER_MALLOC`."""
+    import dask
+    import distributed  # noqa: F401 - registers Dask's defaults for the nanny
+
+    return {**dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **WORKER_MALLOC}
+
+
+def local_cluster(workers: int):
+    """A loopback Dask cluster of ``workers`` one-thread worker processes started with :func:`worker_environ`."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": worker_environ()}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=":0", silence_logs=logging.ERROR)
+
+
 def _run_on_dask(out, todo, recipe_dict, seeds, workers, client, done) -> None:
     """Run the tasks on ``client`` (kept open), or on a local cluster made and closed here."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
     cluster = None
     own_client = client is None
     if client is not None:
         threads = None
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0",
-                               silence_logs=logging.ERROR)
+        cluster = local_cluster(workers)
         client = Client(cluster)
         threads = max(1, (os.cpu_count() or 1) // workers)
     try:

@@ -18,7 +18,7 @@ from zarr.codecs import ZstdCodec
 
 from dogma_bench import __version__
 from dogma_bench.conventions import CHANNELS
-from dogma_bench.geometry import rasterize_box
+from dogma_bench.geometry import rasterize_boxes
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.fingerprint import ArrayHasher, array_digest, fingerprint_header, sequence_digest
 from dogma_bench.store.format import (
@@ -169,21 +169,19 @@ class SequenceResult:
     entries: dict = field(default_factory=dict, repr=False)
 
 
-def _truth_boxes_by_frame(truth: pd.DataFrame) -> dict[int, list[tuple[float, ...]]]:
-    """``{frame: [(x, y, width, length, yaw), ...]}`` in row order (plain floats, as ``itertuples``
-    gives them): pandas indexing per frame costs more than rasterising the frame's boxes."""
+def _truth_boxes_by_frame(truth: pd.DataFrame) -> dict[int, np.ndarray]:
+    """``{frame: boxes [n, 5] (x, y, width, length, yaw)}`` in row order."""
     frames = truth["frame"].to_numpy()
-    values = truth[["x", "y", "width", "length", "yaw"]].to_numpy(np.float64).tolist()
-    out: dict[int, list[tuple[float, ...]]] = {}
-    for f, row in zip(frames.tolist(), values):
-        out.setdefault(int(f), []).append(row)
-    return out
+    values = truth[["x", "y", "width", "length", "yaw"]].to_numpy(np.float64)
+    order = np.argsort(frames, kind="stable")
+    present, starts = np.unique(frames[order], return_index=True)
+    return {int(f): values[idx] for f, idx in zip(present, np.split(order, starts[1:]))}
 
 
-def _truth_cells_frame(boxes: list[tuple[float, ...]], grid: GridSpec) -> np.ndarray:
+def _truth_cells_frame(boxes: np.ndarray | None, grid: GridSpec) -> np.ndarray:
     mask = np.zeros(grid.shape, dtype=bool)
-    for x, y, w, length, yaw in boxes:
-        rasterize_box(mask, grid, x, y, w, length, yaw)
+    if boxes is not None:
+        rasterize_boxes(mask, grid, boxes)
     return mask
 
 
@@ -236,7 +234,7 @@ def write_sequence(root: zarr.Group, seq_id: str, sim, grid: GridSpec, states, s
         dogma.write(t, stored)
         if masses is not None:
             masses[t] = stored[:2]
-        truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t, []), grid))
+        truth_cells.write(t, _truth_cells_frame(truth_by_frame.get(t), grid))
         label_cells.write_fill(t)
         t0 = time.perf_counter()
         write_s += t0 - t1
