@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 from scipy import ndimage
 
+from dogma_bench import detmath
 from dogma_bench.grid import GridSpec
 
 __all__ = ["naive_frame", "naive_predict", "naive_sha256"]
@@ -30,9 +31,12 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 
 def naive_frame(state: np.ndarray, grid: GridSpec, speed_threshold: float = 1.0, occupied: float = 0.6):
     """Dynamic scores ``[rows, cols]`` and boxes (list of ``(x, y, width, length, yaw, score)``) of one frame."""
+    # float64 and detmath: NumPy's float32 exp and hypot take CPU-specific code paths (their last
+    # bits differ between CPUs), these are exact IEEE operations and one implementation of exp
     m_occ = state[0]
-    speed = np.hypot(state[2], state[3])
-    dyn = 1.0 / (1.0 + np.exp(-(speed - speed_threshold) / 0.25))
+    vx, vy = state[2].astype(np.float64), state[3].astype(np.float64)
+    speed = np.sqrt(vx * vx + vy * vy)
+    dyn = 1.0 / (1.0 + detmath.exp(-(speed - speed_threshold) / 0.25))
     score = np.where(m_occ > 0.5, dyn, dyn * m_occ).astype(np.float32)
     fast = (m_occ > occupied) & (speed > speed_threshold)
     labels, n = ndimage.label(fast, structure=_EIGHT)
@@ -45,18 +49,19 @@ def naive_frame(state: np.ndarray, grid: GridSpec, speed_threshold: float = 1.0,
             if count < 2:
                 continue
             px, py = xs[sl][cells], ys[sl][cells]
-            vx, vy = state[2][sl][cells].mean(), state[3][sl][cells].mean()
-            yaw = float(np.arctan2(vy, vx))
+            mean_vx, mean_vy = float(vx[sl][cells].mean()), float(vy[sl][cells].mean())
+            yaw = float(detmath.arctan2(mean_vy, mean_vx))
+            s, c = detmath.sincos(yaw)
             cx, cy = px.mean(), py.mean()
-            along = (px - cx) * np.cos(yaw) + (py - cy) * np.sin(yaw)
-            across = -(px - cx) * np.sin(yaw) + (py - cy) * np.cos(yaw)
+            along = (px - cx) * c + (py - cy) * s
+            across = -(px - cx) * s + (py - cy) * c
             length = float(along.max() - along.min() + grid.resolution)
             width = float(across.max() - across.min() + grid.resolution)
             centre_along = 0.5 * (along.max() + along.min())
             centre_across = 0.5 * (across.max() + across.min())
-            x = cx + centre_along * np.cos(yaw) - centre_across * np.sin(yaw)
-            y = cy + centre_along * np.sin(yaw) + centre_across * np.cos(yaw)
-            conf = float(score[sl][cells].mean() * (1.0 - np.exp(-count / 4.0)))
+            x = cx + centre_along * c - centre_across * s
+            y = cy + centre_along * s + centre_across * c
+            conf = float(score[sl][cells].mean() * (1.0 - detmath.exp(-count / 4.0)))
             boxes.append((float(x), float(y), width, length, yaw, min(max(conf, 0.0), 1.0)))
     return score, boxes
 

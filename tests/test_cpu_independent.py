@@ -89,3 +89,31 @@ def test_first_sequence_is_the_same_on_a_generic_cpu():
     assert default["numba_cpu"] == "host"
     assert generic["digest"] == default["digest"]
     assert default["digest"] == V3_FIRST_SEQUENCE_DIGEST
+
+
+_NAIVE = """
+import hashlib
+import numpy as np
+from dogma_bench.grid import preset
+from dogma_bench.naive import naive_frame
+grid = preset("small")
+rng = np.random.default_rng(5)
+h = hashlib.sha256()
+for _ in range(4):
+    state = np.zeros((7, grid.rows, grid.cols), np.float32)
+    state[0] = rng.random(grid.shape)  # m_occ: about a third of the cells occupied and fast enough to join a box
+    state[2:4] = (rng.random((2, *grid.shape)) * 6.0 - 3.0)  # velocities east/north, m/s
+    score, boxes = naive_frame(state, grid)
+    h.update(score.tobytes())
+    h.update(np.asarray(boxes, dtype=np.float64).tobytes())
+    report.setdefault("boxes", 0)
+    report["boxes"] += len(boxes)
+report["digest"] = h.hexdigest()
+"""
+
+
+def test_naive_predictor_is_the_same_on_a_generic_cpu():
+    generic = run_child(_NAIVE, generic_cpu_env(), timeout=300)
+    default = run_child(_NAIVE, default_cpu_env(), timeout=300)
+    assert generic["numpy_dispatched_on"] == [] and default["boxes"] > 100
+    assert generic["digest"] == default["digest"]
