@@ -353,7 +353,7 @@ def test_tune_decode_writes_the_best_into_the_checkpoint_and_predict_uses_it(tin
 def test_score_form_is_checked():
     from dogma_bench.models.loss import BalancedLoss
 
-    with pytest.raises(ValueError, match="score_form must be 'paper' or 'bce'"):
+    with pytest.raises(ValueError, match="score_form must be one of 'paper', 'bce'"):
         BalancedLoss(score_form="focal")
     with pytest.raises(TrainError, match="score_form"):
         TrainConfig(balanced_loss={"score_form": "focal"})

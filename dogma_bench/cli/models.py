@@ -9,7 +9,19 @@ from typing import Annotated, Optional
 import typer
 
 from dogma_bench.cli.app import app
-from dogma_bench.cli.options import DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, Overwrite, PredictSplit, Team
+from dogma_bench import choices as named
+from dogma_bench.cli.options import (DEFAULT_CODE, DEFAULT_TEAM, Code, DataStore, NewPredictions, Overwrite, PredictSplit, Team,
+                                     choices)
+
+ChannelSet = choices("ChannelSet", named.CHANNEL_SETS)
+Loss = choices("Loss", named.LOSSES)
+Supervision = choices("Supervision", named.SUPERVISIONS)
+OccludedLabels = choices("OccludedLabels", named.OCCLUDED_LABELS)
+LrSchedule = choices("LrSchedule", named.LR_SCHEDULES)
+ScoreForm = choices("ScoreForm", named.SCORE_FORMS)
+MemoryLayout = choices("MemoryLayout", named.MEMORY_LAYOUTS)
+Bptt = choices("Bptt", named.BPTT_MODES)
+WithholdRegion = choices("WithholdRegion", named.WITHHOLD_REGIONS)
 
 
 @app.command("models")
@@ -41,7 +53,7 @@ def train_cmd(
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out where it stopped."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace what --out holds (refused otherwise)."),
     preset: Optional[str] = typer.Option(None, "--preset", help="Network preset tiny/small/paper (default: from the grid)."),
-    channels: str = typer.Option("all", "--channels", help="'all' seven DOGMa channels or 'masses' (m_occ, m_free)."),
+    channels: ChannelSet = typer.Option("all", "--channels", help="'all' seven DOGMa channels or 'masses' (m_occ, m_free)."),
     window: int = typer.Option(8, "--window", help="Frames per window (T, the BPTT truncation)."),
     stride: int = typer.Option(4, "--stride", help="Frames between window starts."),
     crop: Optional[int] = typer.Option(None, "--crop", help="Train on random crop x crop cells of the grid."),
@@ -57,22 +69,22 @@ def train_cmd(
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for torch."),
     workers: int = typer.Option(0, "--workers", help="DataLoader worker processes."),
     checkpoint_every: int = typer.Option(200, "--checkpoint-every", help="Steps between checkpoints."),
-    loss: str = typer.Option("balanced", "--loss", help="'balanced' (learns at small scale) or 'paper' (the paper's loss and network)."),
-    supervision: str = typer.Option("labels", "--supervision", help="Targets from the automatic 'labels' (the paper's protocol) or the simulator's 'truth'."),
-    occluded_labels: str = typer.Option("ignore", "--occluded-labels", help="Label boxes carried through occlusions: 'ignore' them (as hidden truth) or train on them as 'positive'."),
-    lr_schedule: str = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
+    loss: Loss = typer.Option("balanced", "--loss", help="'balanced' (learns at small scale) or 'paper' (the paper's loss and network)."),
+    supervision: Supervision = typer.Option("labels", "--supervision", help="Targets from the automatic 'labels' (the paper's protocol) or the simulator's 'truth'."),
+    occluded_labels: OccludedLabels = typer.Option("ignore", "--occluded-labels", help="Label boxes carried through occlusions: 'ignore' them (as hidden truth) or train on them as 'positive'."),
+    lr_schedule: LrSchedule = typer.Option("constant", "--lr-schedule", help="'constant' or 'cosine' (to 5 % of --lr over the run)."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Steps of linear learning-rate warm-up."),
     val_ap_every: int = typer.Option(0, "--val-ap-every", help="Steps between val-split AP measurements (the learning curve, and best.pt: the weights at the best; 0: none)."),
-    score_form: str = typer.Option("paper", "--score-form", help="With --loss balanced: the score term as the paper's weighted squared error ('paper') or cross-entropy ('bce')."),
+    score_form: ScoreForm = typer.Option("paper", "--score-form", help="With --loss balanced: the score term as the paper's weighted squared error ('paper') or cross-entropy ('bce')."),
     init_from: Optional[str] = typer.Option(None, "--init-from", help="Start from this checkpoint's weights where they fit (a warm start)."),
-    memory: Optional[str] = typer.Option(None, "--memory", help="The recurrent path: 'paper' (default), 'normed' (normalised input, forget bias 3) or 'multiscale' (normed ConvLSTMs on the two coarsest skips too)."),
-    bptt: str = typer.Option("windows", "--bptt", help="'windows' (independent windows from a zero state) or 'stateful' (whole sequences, consecutive windows, state carried)."),
+    memory: Optional[MemoryLayout] = typer.Option(None, "--memory", help="The recurrent path: 'paper' (default), 'normed' (normalised input, forget bias 3) or 'multiscale' (normed ConvLSTMs on the two coarsest skips too)."),
+    bptt: Bptt = typer.Option("windows", "--bptt", help="'windows' (independent windows from a zero state) or 'stateful' (whole sequences, consecutive windows, state carried)."),
     burn_in: int = typer.Option(0, "--burn-in", help="Frames after a zero state that are run but not scored."),
     window_max: Optional[int] = typer.Option(None, "--window-max", help="With --bptt stateful: the window grows from --window to this."),
     window_curriculum_steps: int = typer.Option(0, "--window-curriculum-steps", help="Steps over which the window grows to --window-max."),
     withhold_rate: float = typer.Option(0.0, "--withhold-rate", help="Chance per window that a few frames' input is withheld (targets unchanged)."),
     withhold_frames: int = typer.Option(2, "--withhold-frames", help="Frames withheld in a row."),
-    withhold_region: str = typer.Option("frame", "--withhold-region", help="'frame' (whole frames) or 'square' (a square of half the crop)."),
+    withhold_region: WithholdRegion = typer.Option("frame", "--withhold-region", help="'frame' (whole frames) or 'square' (a square of half the crop)."),
     truth_horizon: int = typer.Option(0, "--truth-horizon", help="With --supervision truth: hidden objects are positives for this many frames after last seen."),
     hidden_weight: float = typer.Option(1.0, "--hidden-weight", help="Loss weight of the cells of those hidden positives."),
 ) -> None:
@@ -88,16 +100,16 @@ def train_cmd(
             raise TrainError("--threads must be at least 1")
         torch.set_num_threads(threads)
     try:
-        config = TrainConfig(model=model, preset=preset, channels=channels, window=window, stride=stride, crop=crop,
+        config = TrainConfig(model=model, preset=preset, channels=channels.value, window=window, stride=stride, crop=crop,
                              batch_size=batch_size, epochs=epochs, max_steps=max_steps, max_minutes=max_minutes, lr=lr,
-                             dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss,
-                             supervision=supervision, occluded_labels=occluded_labels, lr_schedule=lr_schedule,
+                             dropout=dropout, seed=seed, workers=workers, checkpoint_every=checkpoint_every, loss=loss.value,
+                             supervision=supervision.value, occluded_labels=occluded_labels.value, lr_schedule=lr_schedule.value,
                              warmup_steps=warmup_steps,
-                             val_ap_every=val_ap_every, init_from=init_from, memory=memory, bptt=bptt, burn_in=burn_in,
+                             val_ap_every=val_ap_every, init_from=init_from, memory=memory.value if memory else None, bptt=bptt.value, burn_in=burn_in,
                              window_max=window_max, window_curriculum_steps=window_curriculum_steps,
-                             withhold_rate=withhold_rate, withhold_frames=withhold_frames, withhold_region=withhold_region,
+                             withhold_rate=withhold_rate, withhold_frames=withhold_frames, withhold_region=withhold_region.value,
                              truth_horizon=truth_horizon, hidden_weight=hidden_weight,
-                             balanced_loss={"score_form": score_form})
+                             balanced_loss={"score_form": score_form.value})
     except ValueError as err:
         raise TrainError(str(err)) from None
     quiet = world_size() > 1 and int(__import__("os").environ.get("RANK", "0")) != 0

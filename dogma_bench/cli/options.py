@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Iterable
 
 import typer
 
 from dogma_bench.conventions import DEFAULT_CODE, DEFAULT_TEAM
 
-__all__ = ["DEFAULT_CODE", "DEFAULT_TEAM", "Code", "DataStore", "NewPredictions", "Overwrite", "PredictSplit", "RecipeFile",
+__all__ = ["DEFAULT_CODE", "DEFAULT_TEAM", "choices", "Code", "DataStore", "NewPredictions", "Overwrite", "PredictSplit", "RecipeFile",
            "Seed", "Team"]
 
 #: a data set recipe, the first argument of ``build``, ``scene`` and ``dogma``
@@ -28,3 +29,9 @@ PredictSplit = Annotated[str, typer.Option("--split", help="Split to predict.")]
 #: the meta block's team and code link
 Team = Annotated[str, typer.Option("--team", help="Team in the meta block.")]
 Code = Annotated[str, typer.Option("--code", help="Link to the code.")]
+
+
+def choices(name: str, values: Iterable[str]) -> type[Enum]:
+    """A ``str`` enum of ``values`` (the tuple the library checks against, so the two never differ)
+    for an option's type: ``--help`` lists the choices and any other value is refused by typer."""
+    return Enum(name, [(v, v) for v in values], type=str)

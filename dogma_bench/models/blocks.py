@@ -12,6 +12,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from dogma_bench.choices import MEMORY_LAYOUTS
 from dogma_bench.models.interface import HEADS, OPTIONAL_HEADS, ModelOutput
 
 __all__ = ["ARCHITECTURES", "MEMORY_LAYOUTS", "scale_input", "EncoderStage", "DecoderStage", "Heads", "ConvLSTMCell", "architecture"]
@@ -26,12 +27,6 @@ ARCHITECTURES = {
 }
 
 
-#: the recurrent path's layouts (``memory`` option, docs/models.md): ``paper``, one ConvLSTM at the
-#: coarsest resolution fed the raw encoder features; ``normed``, the same with its input
-#: group-normalised and the forget gate's bias at 3; ``multiscale``, normed ConvLSTMs also on the
-#: two coarsest skip connections, which the decoder then reads through them (no skip of those
-#: scales bypasses the memory)
-MEMORY_LAYOUTS = ("paper", "normed", "multiscale")
 #: skip connections (counted from the coarsest) that ``multiscale`` runs through a ConvLSTM
 MULTISCALE_SKIPS = 2
 

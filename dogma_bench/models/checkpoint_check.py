@@ -15,10 +15,10 @@ from typing import Any
 
 import torch
 
+from dogma_bench.choices import MEMORY_LAYOUTS
 from dogma_bench.conventions import CHANNELS
 from dogma_bench.grid import PRESETS
 from dogma_bench.limits import check_budget
-from dogma_bench.models.blocks import MEMORY_LAYOUTS
 from dogma_bench.models.interface import HEADS, ModelError
 from dogma_bench.numbers import is_int, is_number
 from dogma_bench.targets import DecodeParams

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch.nn import functional as F
 
+from dogma_bench.choices import SCORE_FORMS
 from dogma_bench.models.interface import ModelOutput
 
 __all__ = ["BalancedLoss", "LossWeights", "balanced_loss", "grid_loss", "TARGET_KEYS"]
@@ -110,8 +111,8 @@ class BalancedLoss:
     weight_decay: float = 1e-7
 
     def __post_init__(self):
-        if self.score_form not in ("paper", "bce"):
-            raise ValueError(f"score_form must be 'paper' or 'bce', got {self.score_form!r}")
+        if self.score_form not in SCORE_FORMS:
+            raise ValueError(f"score_form must be one of {', '.join(map(repr, SCORE_FORMS))}, got {self.score_form!r}")
         for key, value in asdict(self).items():
             if key == "score_form":
                 continue

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from dogma_bench.choices import CHANNEL_SETS, OCCLUDED_LABELS
 from dogma_bench.conventions import MIN_VISIBILITY
 from dogma_bench.limits import check_budget
 from dogma_bench.store.attrs import frame_bytes
@@ -21,14 +22,6 @@ from dogma_bench.store.format import StoreError
 from dogma_bench.store.read import Store, open_store
 
 __all__ = ["DogmaWindows", "collate_windows", "CHANNEL_SETS", "OCCLUDED_LABELS"]
-
-#: what label boxes marked ``occluded`` (carried through a gap, unseen) become in a window
-OCCLUDED_LABELS = ("ignore", "positive")
-
-CHANNEL_SETS = {
-    "all": ("m_occ", "m_free", "v_east", "v_north", "var_v_east", "var_v_north", "cov_v_en"),
-    "masses": ("m_occ", "m_free"),
-}
 
 
 class DogmaWindows(Dataset):

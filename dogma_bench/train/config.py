@@ -26,17 +26,11 @@ from dataclasses import asdict, dataclass, field, fields
 
 import torch
 
+from dogma_bench.choices import BPTT_MODES, CHANNEL_SETS, LOSSES, LR_SCHEDULES, OCCLUDED_LABELS, SUPERVISIONS, WITHHOLD_REGIONS
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.models.loss import BalancedLoss, LossWeights, balanced_loss, grid_loss
-from dogma_bench.store.torch_dataset import CHANNEL_SETS, OCCLUDED_LABELS
-from dogma_bench.train.data import SUPERVISIONS
 
 __all__ = ["BPTT_MODES", "LOSSES", "LR_SCHEDULES", "WITHHOLD_REGIONS", "TrainConfig", "TrainError", "preset_for_grid"]
-
-LOSSES = ("balanced", "paper")
-LR_SCHEDULES = ("constant", "cosine")
-BPTT_MODES = ("windows", "stateful")
-WITHHOLD_REGIONS = ("frame", "square")
 
 
 class TrainError(DogmaBenchError, ValueError):

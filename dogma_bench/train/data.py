@@ -26,6 +26,7 @@ import torch
 from torch.utils.data import Dataset
 
 from dogma_bench.anchors import Anchors, store_anchors
+from dogma_bench.choices import SUPERVISIONS
 from dogma_bench.geometry import rasterize_box
 from dogma_bench.grid import GridSpec
 from dogma_bench.store.torch_dataset import DogmaWindows
@@ -33,8 +34,6 @@ from dogma_bench.targets import encode
 
 __all__ = ["SUPERVISIONS", "TARGETS", "TargetWindows", "store_anchors", "collate_targets"]
 
-#: what the targets can come from (``dogma-bench train --supervision``)
-SUPERVISIONS = ("labels", "truth")
 #: the target tensors of an item (those of both losses)
 TARGETS = ("static", "dynamic", "iou", "dw", "dl", "dori", "a_max", "centre", "care", "weight")
 

@@ -45,12 +45,13 @@ import torch
 from torch.utils.data import DataLoader
 
 from dogma_bench.atomic import replacing
+from dogma_bench.choices import CHANNEL_SETS
 from dogma_bench.models.checkpoint import save_checkpoint
 from dogma_bench.models.interface import run_model
 from dogma_bench.models.registry import accepts, check_model_config, create_model, is_installed_model, model_class
 from dogma_bench.outputs import check_target
 from dogma_bench.store import open_store
-from dogma_bench.store.torch_dataset import CHANNEL_SETS, DogmaWindows
+from dogma_bench.store.torch_dataset import DogmaWindows
 from dogma_bench.train import distributed
 from dogma_bench.train.checkpoints import (append_row, best_val_ap, carry_path, deciding_ap, initialise, load_carry, restore,
                                            save_carry, save_last)
