@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from dogma_bench.cli import main
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL_FINGERPRINT
 from dogma_bench.leaderboard.site import build_site
 from dogma_bench.protocol import PROTOCOL_VERSION
 
@@ -29,7 +30,7 @@ def _entry(model: str, team: str, ap: float, auc: float, position: float, ms: fl
     recall = [i / 20 for i in range(21)]
     return {
         "model": model, "team": team, "date": "2026-12-01", "code": code, "checkpoint_sha256": "c" * 64,
-        "hardware": "x86_64 CPU", "ms_per_frame": ms, "data_fingerprint": "f" * 64, "split": "test",
+        "hardware": "x86_64 CPU", "ms_per_frame": ms, "data_fingerprint": BENCHMARK_SMALL_FINGERPRINT, "split": "test",
         "against": "truth", "baseline": baseline, "predictions_sha256": "p" * 64, "protocol_version": PROTOCOL_VERSION,
         "metrics": {
             "ap": ap, "auc": auc, "occluded_recall": occluded_recall,
@@ -81,7 +82,6 @@ def test_site_has_every_page(board, tmp_path):
     assert index.count("<tr>") == 1 + 3  # the header and a row per entry
     assert 'href="entries/dogma-bench--naive-velocity.html"' in index
     assert 'class="tag">baseline' in index
-    assert "ffffffffffff\u2026" in index and f'title="{"f" * 64}"' in index  # shortened fingerprint, full in title
     page = files["entries/lab-a--convlstm.html"].decode()
     assert "<svg" in page and "<polyline" in page
     for needle in ("By class", "By range", "By visibility", "p" * 64, "c" * 64,
@@ -90,6 +90,23 @@ def test_site_has_every_page(board, tmp_path):
                    "dogma-bench leaderboard add PRED --data benchmark-small.zarr"):
         assert needle in page
     assert "leaderboard site --out SITE/ --data benchmark-small.zarr" in files["dataset.html"].decode()
+
+
+def test_entries_not_comparable_are_listed_apart_and_never_ranked(tmp_path):
+    older_data = dict(copy.deepcopy(ENTRIES[1]), model="convlstm-old", data_fingerprint="f" * 64)
+    older_data["metrics"]["ap"] = 0.99  # would top the ranking and take its best value
+    older_protocol = dict(copy.deepcopy(ENTRIES[0]), model="naive-old-protocol", protocol_version=PROTOCOL_VERSION - 1)
+    board = _write_board(tmp_path / "board", [*ENTRIES, older_data, older_protocol])
+    index = (build_site(board, tmp_path / "site") / "index.html").read_text()
+    ranked, older = index.split('<h2 id="older-versions">')
+    assert ranked.count("<tr>") == 1 + 3 and "convlstm-old" not in ranked and "naive-old-protocol" not in ranked
+    assert older.count("<tr>") == 1 + 2 and 'id="older"' in older and 'class="num best"' not in older
+    assert "ffffffffffff\u2026" in older and f'title="{"f" * 64}"' in older  # shortened fingerprint, full in title
+    assert '<td class="num best" data-value="0.6"><strong>' in ranked  # the best AP among the ranked entries
+    assert len(list((tmp_path / "site" / "entries").glob("*.html"))) == 5  # every entry keeps its page
+    only_older = _write_board(tmp_path / "board-old", [older_data])
+    index = (build_site(only_older, tmp_path / "site-old") / "index.html").read_text()
+    assert 'id="leaderboard"' not in index and "leaderboard rescore" in index and 'id="older"' in index
 
 
 def test_site_is_deterministic(board, tmp_path):
@@ -322,9 +339,8 @@ def test_readme_picture_retaken_in_chromium(browser, tmp_path):
     index = _shipped_index(tmp_path)
     browser.set_window_size(1600, 1000)
     browser.get(index.as_uri())
-    table = browser.find_element("css selector", "#leaderboard")
-    assert len(table.find_elements("css selector", "tbody tr")) == len(list((index.parents[1] / "shipped-site").glob(
-        "entries/*.html")))
+    rows = browser.find_elements("css selector", "#leaderboard tbody tr, #older tbody tr")
+    assert len(rows) == len(list((index.parents[1] / "shipped-site").glob("entries/*.html")))
     png = browser.find_element("tag name", "main").screenshot_as_png
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     PICTURE.write_bytes(png)

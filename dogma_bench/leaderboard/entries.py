@@ -33,8 +33,8 @@ from dogma_bench.store.read import Store, open_store
 from dogma_bench.store.versions import current_version, find_version, version_label
 from dogma_bench.untrusted_text import markdown_cell
 
-__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "is_current_protocol_entry", "add_entry", "rescore_entries", "load_entries",
-           "render_markdown", "predictions_digest"]
+__all__ = ["BENCHMARK_SMALL_FINGERPRINT", "LeaderboardError", "is_current", "is_current_protocol_entry", "is_comparable",
+           "older_version_first", "add_entry", "rescore_entries", "load_entries", "render_markdown", "predictions_digest"]
 
 # benchmark-small (datasets/benchmark-small.toml, seed 0): its current version, as published in the
 # README; entries scored on an older version stay, marked as such (dogma_bench.store.versions)
@@ -136,9 +136,14 @@ def is_current_protocol_entry(entry: dict) -> bool:
     return is_current_protocol(entry.get("protocol_version"))
 
 
-def _comparable(entry: dict) -> bool:
+def is_comparable(entry: dict) -> bool:
     """Ranked together: the current data set version, scored under the current protocol."""
     return is_current(entry) and is_current_protocol_entry(entry)
+
+
+def older_version_first(entry: dict) -> int:
+    """Sort key of the entries that are not comparable: the newest data set version first (0: unknown)."""
+    return -(getattr(find_version(entry.get("data_fingerprint")), "version", 0))
 
 
 def _older_mark(entry: dict) -> str:
@@ -165,7 +170,7 @@ def render_markdown(entries: list[dict]) -> str:
     an older version of the data set, or under an older scoring protocol, are never ranked with
     the others: they follow in their own table, each marked with what is older."""
     columns = columns_for(MARKDOWN)
-    against = sorted({str(e.get("against")) for e in entries if _comparable(e)}) or ["truth"]
+    against = sorted({str(e.get("against")) for e in entries if is_comparable(e)}) or ["truth"]
     head = ("| # | " + " | ".join(c.title for c in columns) + " |", "|---" * (len(columns) + 1) + "|")
     lines = [
         "# dogma-bench leaderboard",
@@ -187,14 +192,14 @@ def render_markdown(entries: list[dict]) -> str:
         cells = [_markdown_cell(c, e) + (mark if c.key == "model" else "") for c in columns]
         return f"| {i} | " + " | ".join(cells) + " |"
 
-    current = [e for e in entries if _comparable(e)]
-    older = [e for e in entries if not _comparable(e)]
+    current = [e for e in entries if is_comparable(e)]
+    older = [e for e in entries if not is_comparable(e)]
     lines += [row(i, e) for i, e in enumerate(sorted(current, key=_sort_key), start=1)]
     if older:
         lines += ["", "Scored on an older version of the data set, on another data set, or under an older scoring protocol",
                   f"(not comparable with the table above; `dogma-bench leaderboard rescore` on {BENCHMARK_SMALL.label} "
                   "ranks them):", "", *head]
-        older.sort(key=lambda e: (-(getattr(find_version(e.get("data_fingerprint")), "version", 0)), *_sort_key(e)))
+        older.sort(key=lambda e: (older_version_first(e), *_sort_key(e)))
         lines += [row("-", e, _older_mark(e)) for e in older]
     return "\n".join(lines) + "\n"
 

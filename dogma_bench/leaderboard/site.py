@@ -21,7 +21,7 @@ from html import escape
 from pathlib import Path
 
 from dogma_bench.evaluate.columns import SITE, columns_for, format_value
-from dogma_bench.leaderboard.entries import BENCHMARK_SMALL, _slug, load_entries
+from dogma_bench.leaderboard.entries import BENCHMARK_SMALL, _slug, is_comparable, load_entries, older_version_first
 from dogma_bench.leaderboard.site_assets import COMPARE_JS, CSS, SORT_JS
 from dogma_bench.leaderboard.site_svg import Series, svg_plot
 from dogma_bench.numbers import format_number, is_number
@@ -164,21 +164,37 @@ def _index_cell(entry: dict, slug: str, column, best: dict) -> str:
     return f'<td class="num" data-value="{value!r}">{shown}</td>'
 
 
-def _index_page(entries: list[dict], slugs: list[str]) -> str:
-    best = _best_values(entries)
+def _index_table(table_id: str, rows: list[tuple[dict, str]], best: dict[str, float]) -> str:
     heads = []
     for c in TABLE_COLUMNS:
         kind = "text" if c.better is None else "num"
         first = {"high": "desc", "low": "asc"}.get(c.better, "asc")
         heads.append(f'<th data-key="{c.key}" data-type="{kind}" data-first="{first}" title="click to sort">'
                      f'{_text(c.title)}</th>')
-    rows = ["<tr>" + "".join(_index_cell(e, s, c, best) for c in TABLE_COLUMNS) + "</tr>"
-            for e, s in zip(entries, slugs)]
-    table = (f'<table class="sortable" id="leaderboard">\n<thead><tr>{"".join(heads)}</tr></thead>\n'
-             f"<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
-    if not entries:
+    body = ["<tr>" + "".join(_index_cell(e, s, c, best) for c in TABLE_COLUMNS) + "</tr>" for e, s in rows]
+    return (f'<table class="sortable" id="{table_id}">\n<thead><tr>{"".join(heads)}</tr></thead>\n'
+            f"<tbody>\n" + "\n".join(body) + "\n</tbody>\n</table>")
+
+
+def _index_page(entries: list[dict], slugs: list[str]) -> str:
+    """The ranked table of the comparable entries (current data set version and protocol), best
+    values marked among them; the others below in a table of their own, newest version first."""
+    ranked = [(e, s) for e, s in zip(entries, slugs) if is_comparable(e)]
+    older = sorted(((e, s) for e, s in zip(entries, slugs) if not is_comparable(e)),
+                   key=lambda pair: (older_version_first(pair[0]), _rank_key(pair[0])))
+    if ranked:
+        table = _index_table("leaderboard", ranked, _best_values([e for e, _ in ranked]))
+    elif older:
+        table = (f"<p>No entry scored on {_text(BENCHMARK_SMALL.label)} under scoring protocol {PROTOCOL_VERSION} yet: "
+                 "<code>dogma-bench leaderboard rescore</code> renews the older ones below.</p>")
+    else:
         table = ("<p>No entries yet: add one with "
                  "<code>dogma-bench leaderboard add PRED --data benchmark-small.zarr</code>.</p>")
+    if older:
+        table += ('\n<h2 id="older-versions">Older versions</h2>\n<p class="note">Scored on an older version of the data '
+                  "set, on another data set, or under an older scoring protocol: not comparable with the table above "
+                  "and not ranked with it (no best values marked); <code>dogma-bench leaderboard rescore</code> on "
+                  f"{_text(BENCHMARK_SMALL.label)} renews them.</p>\n" + _index_table("older", older, {}))
     body = f"""<h1>dogma-bench leaderboard</h1>
 <p class="note">Object tracking on Dynamic Occupancy Grid Maps, benchmark-small data set, test split. Every number is
 recomputed from the submitted predictions by <code>dogma-bench leaderboard add</code>. Ranked by AP against the
@@ -188,7 +204,8 @@ against the automatic labels, as the paper did. In brackets: 95&nbsp;% bootstrap
 (click again to reverse); the best value of each column is <strong>bold</strong> (highest AP, AUC and recall; lowest
 errors and time). <span class="tag">baseline</span> marks the baselines shipped with the toolkit. Scoring protocol
 {PROTOCOL_VERSION} (<code>docs/scoring-protocol.md</code>); an entry scored on an older data set or under an older
-protocol is marked <em>older</em> and is not comparable until <code>dogma-bench leaderboard rescore</code> renews it.</p>
+protocol is marked <em>older</em> and listed apart, below the ranking: it is not comparable until
+<code>dogma-bench leaderboard rescore</code> renews it.</p>
 {table}"""
     return _page("dogma-bench leaderboard", body, script=SORT_JS if entries else "")
 
