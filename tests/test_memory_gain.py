@@ -136,6 +136,9 @@ def test_bad_ablated_pairs_are_refused(pair, capsys, tmp_path):
                         "--reset-state-every 1")
     refused_in_one_line(capsys, [*base, "--ablated", str(sets["online"])], "given twice")
     refused_in_one_line(capsys, [*base, "--ablated", str(foreign)], "another data set", "data_fingerprint")
+    # `--ablated A B`: B lands among the prediction sets, beside its online twin
+    refused_in_one_line(capsys, [*base, str(sets["reset"]), "--ablated", str(other)], "beside its online twin",
+                        "--ablated A --ablated B")
     online, reset = read_predictions(sets["online"]).meta, pred.meta
     with pytest.raises(DogmaBenchError, match="another checkpoint"):
         check_ablated_pair(online, {**reset, "checkpoint_sha256": "d" * 64}, "a", "b")

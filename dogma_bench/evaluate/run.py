@@ -16,7 +16,7 @@ from dogma_bench.atomic import temporary_beside
 from dogma_bench.errors import DogmaBenchError
 from dogma_bench.evaluate.care import has_care, where_annotated
 from dogma_bench.evaluate.intervals import REPLICATE_DIGITS, Resamples, survival_replicates
-from dogma_bench.evaluate.memory import AblationError, check_ablated_pair, memory_gain
+from dogma_bench.evaluate.memory import AblationError, check_ablated_pair, is_ablated, memory_gain
 from dogma_bench.evaluate.predictions import PredictionSet, as_float32, block_frames, read_predictions, validate_predictions
 from dogma_bench.evaluate.results import PaperProtocolScores, SetScores
 from dogma_bench.evaluate.scoring import SegmentationScores, score_detections, segmentation_labels
@@ -287,11 +287,28 @@ def result_labels(paths: list[str], models: list[str]) -> list[str]:
     return labels
 
 
+def _refuse_ablated_given_as_online(sets: list[PredictionSet], labels: list[str]) -> None:
+    """With ``--ablated`` in use, a prediction set reset before every frame beside its checkpoint's
+    online set is the ``--ablated A B`` slip (the option takes one set, B became a prediction set)."""
+    for i, s in enumerate(sets):
+        if not is_ablated(s.meta):
+            continue
+        sha = s.meta.get("checkpoint_sha256")
+        online = [k for k, t in enumerate(sets) if k != i and t.meta.get("checkpoint_sha256") == sha
+                  and t.meta.get("reset_state_every") is None]
+        if online:
+            raise AblationError(f"the prediction set {labels[i]!r} was predicted with --reset-state-every 1 and is given "
+                                f"beside its online twin {labels[online[0]]!r}, not with --ablated: --ablated takes one "
+                                "set, so repeat it for each (`--ablated A --ablated B`)")
+
+
 def _twins(sets: list[PredictionSet], labels: list[str], ablated: list[PredictionSet],
            ablated_paths: list[str]) -> dict[int, int]:
     """``{index of an ablated set: index of its online set}``: each ablated set's twin is the one
     prediction set of its checkpoint (:func:`~dogma_bench.evaluate.memory.check_ablated_pair`)."""
     twins: dict[int, int] = {}
+    if ablated:
+        _refuse_ablated_given_as_online(sets, labels)
     for j, (pred, path) in enumerate(zip(ablated, ablated_paths)):
         sha = pred.meta.get("checkpoint_sha256")
         same = [i for i, s in enumerate(sets) if s.meta.get("checkpoint_sha256") == sha]
