@@ -28,6 +28,9 @@ History:
   positives, its best val step 1 500) and re-tuned (NMS IoU 0.3 for both): more, lower boxes
   (cnn 395 -> 599, convlstm 308 -> 631), AP against this sequence's labels cnn 0.079 -> 0.069,
   convlstm 0.031 -> 0.100.
+- issue 27, the convlstm run finished (two more sittings, steps 4 180 -> 6 000; shipped its best val
+  step, 5 500) and re-tuned (NMS IoU 0.3, no box voting, gate 0.407): fewer boxes (631 -> 542), AP
+  against this sequence's labels 0.100 -> 0.066 (on the test split against the truth 0.181 -> 0.237).
 """
 
 import pytest
@@ -45,7 +48,7 @@ FRAMES = 30
 # per baseline: boxes, sum of scores, mean dynamic probability, AP against the labels
 PINNED = {
     "cnn": (599, 261.46451937407255, 0.9575502872467041, 0.06926907682994053),
-    "convlstm": (631, 273.5578944683075, 0.9470227956771851, 0.10001157189748236),
+    "convlstm": (542, 246.13848098367453, 0.9514889121055603, 0.066451318505024),
 }
 
 

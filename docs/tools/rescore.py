@@ -265,7 +265,9 @@ def renew_baselines(paths: dict[str, Path], board: str) -> None:
         if held.get("data_fingerprint") != pred.meta["data_fingerprint"] and (kept := keep_as_older_version(entry, held)):
             print(f"{name}: its entry {entry.name} was scored on an older version of the data set; kept as {kept.name}")
         elif held.get("predictions_sha256") != predictions_digest(pred):
-            print(f"{name}: retrained, its entry {entry.name} is replaced")
+            why = ("the same checkpoint predicted other bits (torch's CPU kernels differ between CPUs)"
+                   if held.get("checkpoint_sha256") == pred.meta["checkpoint_sha256"] else "retrained")
+            print(f"{name}: {why}; its entry {entry.name} is replaced")
             entry.unlink()
         elif held.get("checkpoint_sha256") != pred.meta["checkpoint_sha256"]:
             print(f"{name}: its checkpoint changed (e.g. decoding or tracker gate tuned), its entry {entry.name} is replaced")
