@@ -209,3 +209,21 @@ def test_evaluate_versus_summary_per_set_and_stage():
     assert not evaluate_versus.summarise([side(20.0, "x")], [side(4.0, "y")])["identical_scores"]
     with pytest.raises(SystemExit, match="cannot check out"):
         evaluate_versus.main(["--rev", "no-such-revision-anywhere", "--data", "x", "--predictions", "p"])
+
+
+def test_frames_since_seen_counts_from_the_last_visible_frame_of_each_track():
+    import numpy as np
+    import pandas as pd
+
+    from benchmarks.occluded_recall import frames_since_seen
+
+    # track 1: hidden from its start, seen at frame 2, hidden 3-5, seen again at 6; track 2 in another
+    # sequence with the same id: seen at 0, then hidden; rows out of frame order
+    truth = pd.DataFrame({
+        "sequence": ["a"] * 7 + ["b"] * 3,
+        "track_id": [1] * 7 + [1] * 3,
+        "frame": [0, 1, 2, 3, 4, 5, 6, 2, 0, 1],
+        "visibility": [0.0, 0.1, 0.9, 0.2, 0.0, 0.29, 0.3, 0.0, 1.0, 0.0],
+    })
+    since = frames_since_seen(truth)
+    np.testing.assert_array_equal(since, [np.nan, np.nan, 0, 1, 2, 3, 0, 2, 0, 1])
