@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -61,7 +62,7 @@ def best_overlaps(pred: pd.DataFrame, truth: pd.DataFrame) -> np.ndarray:
 
 
 def occluded_breakdown(data: str, predictions: list[str], split: str = "test") -> dict:
-    """``{"groups": {name: hidden boxes}, "models": {model: {name: {...}}}}`` (see the module doc)."""
+    """``{"groups": {group: hidden boxes}, "models": {set: {group: {...}}}}`` (see the module doc)."""
     store = open_store(data)
     sequences = store.split(split)
     half = store.grid.width / 2
@@ -92,10 +93,11 @@ def occluded_breakdown(data: str, predictions: list[str], split: str = "test") -
                 "overlap_0.5_any_score": float((best_iou[mask] >= 0.5).mean()) if n else None,
                 "overlap_0.3_any_score": float((best_iou[mask] >= 0.3).mean()) if n else None,
             }
-        model = pred.meta.get("model", path)
+        # the file's name: two sets of one architecture (and so one ``model``) stay apart
+        name = f"{Path(path).stem} ({pred.meta.get('model', '?')}"
         if pred.meta.get("reset_state_every") is not None:
-            model += f" (reset every {pred.meta['reset_state_every']})"
-        out["models"][model] = rows
+            name += f", reset every {pred.meta['reset_state_every']}"
+        out["models"][name + ")"] = rows
     return out
 
 
@@ -109,13 +111,13 @@ def main(argv: list[str] | None = None) -> None:
     print(json.dumps(result, indent=1))
     names = list(result["groups"])
     print("\nhidden truth boxes by frames since last seen: " + ", ".join(f"{k} {v}" for k, v in result["groups"].items()))
-    print("| model (operating score) | " + " | ".join(names) + " |")
+    print("| prediction set (model; operating score) | " + " | ".join(names) + " |")
     print("|---|" + "---:|" * len(names))
     for model, rows in result["models"].items():
         cells = [f"{rows[k]['recall_at_operating_point']:.3f} / {rows[k]['overlap_0.5_any_score']:.2f} / "
                  f"{rows[k]['overlap_0.3_any_score']:.2f}"
                  if rows[k]["boxes"] else "-" for k in names]
-        print(f"| {model} ({rows['operating_score']:.2f}) | " + " | ".join(cells) + " |")
+        print(f"| {model[:-1]}; {rows['operating_score']:.2f}) | " + " | ".join(cells) + " |")
     print("cells: recall at the operating point / overlap IoU>=0.5 at any score / overlap IoU>=0.3 at any score")
 
 
