@@ -216,6 +216,12 @@ def test_rescore_tool_writes_the_memory_gain_into_a_card(pair, tmp_path):
     assert tool.memory_gain_line(models["convlstm"]) in card and f"{gain['auc']['online']:.3f} online" in card
     readme = (root / "README.md").read_text()
     assert "reset every frame" not in readme and "`convlstm` (Engel 2018)" in readme
+    # a set is reused only under the name the tables know it by (a set predicted by hand without
+    # --name carries the architecture's name and would mislabel the report)
+    fingerprint, checkpoint = open_store(store).fingerprint, root / "baselines" / "convlstm" / "model.pt"
+    online = tmp_path / "work" / "convlstm.zarr"
+    assert tool._current(online, fingerprint, checkpoint, None, "convlstm")
+    assert not tool._current(online, fingerprint, checkpoint, None, "convlstm-truth")
 
 
 def test_rescore_tool_keeps_an_entry_of_an_older_data_set_version(tmp_path):

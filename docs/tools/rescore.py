@@ -48,9 +48,11 @@ def _run(args: list[str]) -> None:
     subprocess.run(CLI + args, check=True, cwd=ROOT)
 
 
-def _current(path: Path, fingerprint: str, checkpoint: Path | None, reset: int | None = None) -> bool:
+def _current(path: Path, fingerprint: str, checkpoint: Path | None, reset: int | None = None,
+             model: str | None = None) -> bool:
     """``path`` holds predictions on this store, by this checkpoint as it is now (when given),
-    with the state reset every ``reset`` frames (None: carried)."""
+    with the state reset every ``reset`` frames (None: carried), under the model name ``model``
+    (when given: the report and the tables tell the shipped models apart by it)."""
     from dogma_bench.evaluate import read_predictions
     from dogma_bench.models.checkpoint import file_sha256
 
@@ -59,6 +61,7 @@ def _current(path: Path, fingerprint: str, checkpoint: Path | None, reset: int |
     except Exception:  # noqa: BLE001 - anything unreadable is made again
         return False
     return (meta["data_fingerprint"] == fingerprint and meta.get("reset_state_every") == reset
+            and (model is None or meta.get("model") == model)
             and (checkpoint is None or meta["checkpoint_sha256"] == file_sha256(checkpoint)))
 
 
@@ -94,7 +97,7 @@ def predict(data: str, work: Path, jobs: int = 2, shipped: dict[str, Path] | Non
             plan[f"{name}-reset"] = (work / f"{name}-reset.zarr", checkpoint, 1)
     todo = []
     for name, (path, checkpoint, reset) in plan.items():
-        if _current(path, fingerprint, checkpoint, reset):
+        if _current(path, fingerprint, checkpoint, reset, None if checkpoint is None else name.removesuffix("-reset")):
             print(f"reusing {path}")
             continue
         shutil.rmtree(path, ignore_errors=True)
