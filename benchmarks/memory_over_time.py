@@ -12,11 +12,11 @@ interval. Issue 27's target: the later window not below the earlier one.
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
 
+from benchmarks._util import prediction_sets_args, set_label
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import reference_tables
 from dogma_bench.evaluate.intervals import Resamples
@@ -37,7 +37,7 @@ def _window(table, lo: int, hi: int):
 
 
 def ap_over_time(data: str, predictions: list[str], split: str = "test") -> dict:
-    """``{model: {"lo-hi": {ap, ap_interval, truth_boxes}, "late_minus_early": {...}}}``."""
+    """``{set label (``set_label``): {"lo-hi": {ap, ap_interval, truth_boxes}, "late_minus_early": {...}}}``."""
     store = open_store(data)
     sequences = store.split(split)
     truth = reference_tables(store, split, "truth")
@@ -58,21 +58,16 @@ def ap_over_time(data: str, predictions: list[str], split: str = "test") -> dict
             "difference": rows[_name(LATE)]["ap"] - rows[_name(EARLY)]["ap"],
             "interval": resamples.interval(late - early) if late.size and late.size == early.size else None,
         }
-        out[pred.meta.get("model", path) + ("" if pred.meta.get("reset_state_every") is None
-                                            else f" (reset every {pred.meta['reset_state_every']})")] = rows
+        out[set_label(path, pred.meta)] = rows
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("predictions", nargs="+")
-    parser.add_argument("--data", required=True)
-    parser.add_argument("--split", default="test")
-    args = parser.parse_args(argv)
+    args = prediction_sets_args(__doc__.split("\n\n")[0], argv)
     result = ap_over_time(args.data, args.predictions, args.split)
     print(json.dumps(result, indent=1))
     keys = [_name(w) for w in WINDOWS]
-    print("| model | " + " | ".join(f"AP frames {k}" for k in keys) + " | 60-99 minus 10-29 |")
+    print("| prediction set (model) | " + " | ".join(f"AP frames {k}" for k in keys) + " | 60-99 minus 10-29 |")
     print("|---|" + "---:|" * (len(keys) + 1))
     for model, rows in result.items():
         diff = rows["late_minus_early"]

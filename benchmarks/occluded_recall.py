@@ -14,13 +14,12 @@ at IoU >= 0.3. A memory that keeps hidden objects but doubts them shows as overl
 
 from __future__ import annotations
 
-import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from benchmarks._util import prediction_sets_args, set_label
 from dogma_bench.conventions import MIN_VISIBILITY
 from dogma_bench.evaluate.predictions import read_predictions
 from dogma_bench.evaluate.run import reference_tables
@@ -39,13 +38,13 @@ def frames_since_seen(truth: pd.DataFrame) -> np.ndarray:
     """Per truth row: frames since its track was last seen (visibility >= ``MIN_VISIBILITY``) in
     its sequence, 0 where it is seen now, NaN where it has not been seen yet."""
     out = np.full(len(truth), np.nan)
-    for _, rows in truth.groupby(["sequence", "track_id"], sort=False):
-        order = rows.sort_values("frame")
+    frames, visible = truth["frame"].to_numpy(), (truth["visibility"] >= MIN_VISIBILITY).to_numpy()
+    for positions in truth.groupby(["sequence", "track_id"], sort=False).indices.values():
         last = np.nan
-        for idx, frame, vis in zip(order.index, order["frame"].to_numpy(), order["visibility"].to_numpy()):
-            if vis >= MIN_VISIBILITY:
-                last = frame
-            out[truth.index.get_loc(idx)] = frame - last
+        for i in positions[np.argsort(frames[positions], kind="stable")]:
+            if visible[i]:
+                last = frames[i]
+            out[i] = frames[i] - last
     return out
 
 
@@ -93,20 +92,12 @@ def occluded_breakdown(data: str, predictions: list[str], split: str = "test") -
                 "overlap_0.5_any_score": float((best_iou[mask] >= 0.5).mean()) if n else None,
                 "overlap_0.3_any_score": float((best_iou[mask] >= 0.3).mean()) if n else None,
             }
-        # the file's name: two sets of one architecture (and so one ``model``) stay apart
-        name = f"{Path(path).stem} ({pred.meta.get('model', '?')}"
-        if pred.meta.get("reset_state_every") is not None:
-            name += f", reset every {pred.meta['reset_state_every']}"
-        out["models"][name + ")"] = rows
+        out["models"][set_label(path, pred.meta)] = rows
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("predictions", nargs="+")
-    parser.add_argument("--data", required=True)
-    parser.add_argument("--split", default="test")
-    args = parser.parse_args(argv)
+    args = prediction_sets_args(__doc__.split("\n\n")[0], argv)
     result = occluded_breakdown(args.data, args.predictions, args.split)
     print(json.dumps(result, indent=1))
     names = list(result["groups"])
